@@ -1,0 +1,1 @@
+"""Policies (analytic baselines and PPO), training and evaluation."""

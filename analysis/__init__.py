@@ -1,0 +1,1 @@
+"""Analysis of return maps: fixed points, Jacobians, multipliers, Jury, sweeps."""

@@ -1,0 +1,29 @@
+"""slip-envs: Gymnasium environments for the stability of running.
+
+Importing the package registers three ids (safe to repeat):
+``slip_envs/Hopper-v0``, ``slip_envs/SLIP-v0`` and ``slip_envs/SLIPPER-v0``.
+``gym.make("slip_envs:slip_envs/SLIP-v0")`` imports it for you.
+"""
+from __future__ import annotations
+
+from gymnasium.envs.registration import register as _register
+from gymnasium.envs.registration import registry as _registry
+
+__version__ = "0.1.0"
+
+#: env id -> (entry point, max_episode_steps)
+ENV_IDS: dict[str, tuple[str, int]] = {
+    "slip_envs/Hopper-v0": ("slip_envs.envs.hopper:HopperEnv", 200),
+    "slip_envs/SLIP-v0": ("slip_envs.envs.slip:SLIPEnv", 200),
+    "slip_envs/SLIPPER-v0": ("slip_envs.envs.slipper:SLIPPEREnv", 200),
+}
+
+
+def register() -> None:
+    """Register every slip_envs id with Gymnasium; a second call does nothing."""
+    for env_id, (entry_point, max_steps) in ENV_IDS.items():
+        if env_id not in _registry:
+            _register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+
+
+register()

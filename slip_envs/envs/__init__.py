@@ -1,0 +1,1 @@
+"""One Gymnasium env per model, all over StrideEnv (base.py)."""

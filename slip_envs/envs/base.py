@@ -1,0 +1,134 @@
+"""StrideEnv: a Gymnasium env over any :class:`slip_envs.models.base.Model`.
+
+One ``step`` is one stride. The observation is the model's Poincaré-section state
+(float32, inside a finite Box), the action is the model's action (float32 Box; an
+out-of-range action is clipped, as Gymnasium's Pendulum does, and
+``info["action_clipped"]`` says so; NaN or inf raises ``ValueError``). A failed
+stride terminates the episode and ``info["failure"]`` names it. A state that leaves
+the observation Box also terminates, with ``failure == "out_of_bounds"``.
+
+Subclasses supply the starting state, the reward, the next ground height and any
+extra termination rule.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from slip_envs.models.base import Model, Stride
+
+OUT_OF_BOUNDS = "out_of_bounds"  #: env-level failure: the state left the observation Box
+
+
+class StrideEnv(gym.Env):
+    """Base class; see the module docstring. Not registered itself."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(self, model: Model, action_low: np.ndarray, action_high: np.ndarray,
+                 obs_low: np.ndarray, obs_high: np.ndarray,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.model = model
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(np.asarray(action_low, np.float32),
+                                       np.asarray(action_high, np.float32), dtype=np.float32)
+        self.observation_space = spaces.Box(np.asarray(obs_low, np.float32),
+                                            np.asarray(obs_high, np.float32), dtype=np.float32)
+        self._a_low = self.action_space.low.astype(np.float64)
+        self._a_high = self.action_space.high.astype(np.float64)
+        self._o_low = self.observation_space.low.astype(np.float64)
+        self._o_high = self.observation_space.high.astype(np.float64)
+        self.state: np.ndarray = np.zeros(len(model.state_names))
+        self.ground: float = 0.0  # absolute height of the last stance's ground [m]
+        self.last_stride: Stride | None = None
+        self.last_action: np.ndarray | None = None
+
+    # ---- hooks for subclasses --------------------------------------------------
+    def _initial_state(self, options: dict[str, Any] | None) -> np.ndarray:
+        raise NotImplementedError
+
+    def _reward(self, state: np.ndarray, action: np.ndarray, stride: Stride) -> float:
+        raise NotImplementedError
+
+    def _next_ground(self) -> float:
+        """Absolute height [m] of the next stance's ground. Flat by default."""
+        return 0.0
+
+    def _extra_failure(self, state: np.ndarray) -> str | None:
+        """An env-level termination rule on a valid new state (None: keep going)."""
+        return None
+
+    def _stride_info(self, stride: Stride) -> dict[str, Any]:
+        return {}
+
+    # ---- gymnasium API ---------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.state = np.asarray(self._initial_state(options), dtype=np.float64)
+        self.ground = 0.0
+        self.last_stride = None
+        self.last_action = None
+        return self._obs(), {"state": self.state.copy(), "ground": 0.0}
+
+    def _obs(self) -> np.ndarray:
+        return np.clip(self.state, self._o_low, self._o_high).astype(np.float32)
+
+    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != self._a_low.shape:
+            raise ValueError(
+                f"action must have shape {self._a_low.shape} "
+                f"({', '.join(self.model.action_names)}), got shape {np.shape(action)}"
+            )
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        clipped = np.clip(a, self._a_low, self._a_high)
+        return clipped, bool((clipped != a).any())
+
+    def step(self, action: Any):
+        a, was_clipped = self._check_action(action)
+        next_ground = self._next_ground()
+        rel_ground = next_ground - self.ground
+        stride = self.model.stride(self.state, a, ground=rel_ground,
+                                   record=self.render_mode == "rgb_array")
+        self.last_stride = stride
+        self.last_action = a
+        failure = stride.failure
+        if failure is None:
+            new_state = stride.state
+            if (new_state < self._o_low).any() or (new_state > self._o_high).any():
+                failure = OUT_OF_BOUNDS
+            else:
+                failure = self._extra_failure(new_state)
+            self.state = new_state
+            self.ground = next_ground
+        terminated = failure is not None
+        reward = 0.0 if stride.failure is not None else float(self._reward(self.state, a, stride))
+        info = {
+            "t_stance": float(stride.t_stance),
+            "t_flight": float(stride.t_flight),
+            "duty_factor": float(stride.duty_factor),
+            "stride_length": float(stride.info.get("stride_length", math.nan)),
+            "energy": float(stride.info.get("energy", math.nan)),
+            "failure": failure,
+            "ground": float(self.ground),
+            "action_clipped": was_clipped,
+        }
+        info.update(self._stride_info(stride))
+        return self._obs(), reward, bool(terminated), False, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from slip_envs.render import render_stride
+
+        return render_stride(self.last_stride, self.last_action, self.model, self.ground)
