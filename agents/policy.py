@@ -1,0 +1,81 @@
+"""The policy interface shared by analytic baselines and trained PPO models.
+
+A policy is a callable ``obs -> action`` (raw SI units, float64 arrays) that also has
+``predict(obs, deterministic=True) -> (action, None)`` like a Stable-Baselines3 model,
+so the two are interchangeable in evaluation and analysis. A policy that knows its
+own derivative provides ``jacobian(obs) -> dπ/dx`` (shape: n_action × n_state);
+analysis uses it for the closed-loop return map instead of finite differences.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class Policy:
+    """Base class: subclasses implement ``action(state)`` on float64 section states."""
+
+    #: a short name for reports
+    name: str = "policy"
+
+    def action(self, state: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return np.atleast_1d(np.asarray(self.action(np.asarray(obs, dtype=np.float64)),
+                                        dtype=np.float64))
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """SB3-style prediction. Accepts one observation or a batch (n_envs × n_state)."""
+        arr = np.asarray(obs, dtype=np.float64)
+        if arr.ndim == 2:
+            return np.stack([self(o) for o in arr]).astype(np.float32), None
+        return self(arr).astype(np.float32), None
+
+    def reset(self) -> None:
+        """Clear any internal state between episodes (stateless by default)."""
+
+
+class FunctionPolicy(Policy):
+    """Wrap a plain callable ``state -> action`` (and optionally its Jacobian)."""
+
+    def __init__(self, fn, jacobian=None, name: str = "function") -> None:
+        self._fn = fn
+        self._jac = jacobian
+        self.name = name
+        if jacobian is not None:
+            self.jacobian = lambda x: np.atleast_2d(np.asarray(jacobian(x), dtype=np.float64))
+
+    def action(self, state: np.ndarray) -> np.ndarray:
+        return self._fn(state)
+
+
+class LinearPolicy(Policy):
+    """u = u* + K (x − x*), clipped to [low, high] if bounds are given.
+
+    Its exact Jacobian is K (where no bound is active).
+    """
+
+    def __init__(self, x_star: Any, u_star: Any, K: Any, low: Any = None, high: Any = None,
+                 name: str = "linear") -> None:
+        self.x_star = np.atleast_1d(np.asarray(x_star, dtype=np.float64))
+        self.u_star = np.atleast_1d(np.asarray(u_star, dtype=np.float64))
+        self.K = np.atleast_2d(np.asarray(K, dtype=np.float64))
+        if self.K.shape != (self.u_star.size, self.x_star.size):
+            raise ValueError(
+                f"K must have shape ({self.u_star.size}, {self.x_star.size}), got {self.K.shape}"
+            )
+        self.low = None if low is None else np.asarray(low, dtype=np.float64)
+        self.high = None if high is None else np.asarray(high, dtype=np.float64)
+        self.name = name
+
+    def action(self, state: np.ndarray) -> np.ndarray:
+        u = self.u_star + self.K @ (state - self.x_star)
+        if self.low is not None or self.high is not None:
+            u = np.clip(u, self.low, self.high)
+        return u
+
+    def jacobian(self, state: np.ndarray) -> np.ndarray:
+        return self.K.copy()
