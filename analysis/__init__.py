@@ -1,1 +1,51 @@
-"""Analysis of return maps: fixed points, Jacobians, multipliers, Jury, sweeps."""
+"""Analysis of return maps: fixed points, Jacobians, multipliers, Jury, sweeps.
+
+Works on any model of :mod:`slip_envs.models` (the ``Model`` protocol), optionally
+under a policy. Names load lazily so that ``import analysis`` stays cheap.
+
+    from analysis import find_fixed_point, return_map_jacobian, floquet_multipliers, jury_stable
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    # stability.py
+    "floquet_multipliers": "stability", "spectral_radius": "stability",
+    "jury_conditions": "stability", "jury_stable": "stability",
+    "characteristic_polynomial": "stability", "classify_multipliers": "stability",
+    "restrict_to_invariants": "stability", "MultiplierReport": "stability",
+    "JuryCondition": "stability",
+    # linearize.py
+    "return_map_jacobian": "linearize", "action_jacobian": "linearize",
+    "estimate_linear_map": "linearize", "policy_jacobian": "linearize",
+    # fixed_points.py
+    "find_fixed_point": "fixed_points", "find_fixed_points": "fixed_points",
+    "FixedPoint": "fixed_points",
+    # sweeps.py
+    "stability_map": "sweeps", "StabilityMap": "sweeps",
+    # robustness.py
+    "basin_line": "robustness", "basin_grid": "robustness",
+    "max_step_height": "robustness", "terrain_survival": "robustness",
+    # dimensionless.py
+    "relative_stiffness": "dimensionless", "froude_number": "dimensionless",
+    "source_stiffness": "dimensionless", "source_gravity": "dimensionless",
+    "stiffness_from_relative": "dimensionless", "stiffness_from_source": "dimensionless",
+    "relative_to_source": "dimensionless", "source_to_relative": "dimensionless",
+    "source_si_params": "dimensionless", "speed_from_froude": "dimensionless",
+    "froude_from_source_gravity": "dimensionless", "source_gravity_from_froude": "dimensionless",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"analysis.{module}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
