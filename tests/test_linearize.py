@@ -1,0 +1,137 @@
+"""Return-map Jacobians: central differences vs closed forms; closed loop; notes §6.1 fit."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.policy import FunctionPolicy, LinearPolicy
+from analysis.linearize import (
+    action_jacobian,
+    estimate_linear_map,
+    fd_jacobian,
+    return_map_jacobian,
+)
+from slip_envs.models.base import Stride, failed
+
+
+class Henon:
+    """Toy model: the Hénon map P(x, y; a) = (1 - a x^2 + y, b x); fails for |x| > 10."""
+
+    state_names = ("x", "y")
+    action_names = ("a",)
+    conserves_energy = False
+
+    def __init__(self, b: float = 0.3):
+        self.params = {"b": b}
+        self.b = b
+
+    def stride(self, state, action, *, ground=0.0, record=False):
+        x, y = state
+        a = action[0]
+        if abs(x) > 10:
+            return failed(2, "fell")
+        return Stride(np.array([1 - a * x * x + y + ground, self.b * x]), None, 0.1, 0.2)
+
+    def energy(self, state):
+        return None
+
+    def exact(self, state, a):
+        x = state[0]
+        return np.array([[-2 * a * x, 1.0], [self.b, 0.0]]), np.array([[-x * x], [0.0]])
+
+
+def test_fd_jacobian_matches_henon_closed_form():
+    m = Henon()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x = rng.uniform(-2, 2, 2)
+        a = rng.uniform(0.5, 1.5)
+        Jx, Ju = m.exact(x, a)
+        np.testing.assert_allclose(return_map_jacobian(m, x, [a], method="fd"), Jx, atol=1e-8)
+        np.testing.assert_allclose(action_jacobian(m, x, [a]), Ju, atol=1e-8)
+    # "auto" falls back to differences for a model with no exact linearization
+    np.testing.assert_allclose(return_map_jacobian(m, x, [a]), Jx, atol=1e-8)
+    with pytest.raises(ValueError, match="no exact linearization"):
+        return_map_jacobian(m, x, [a], method="exact")
+
+
+def test_closed_loop_jacobian_with_and_without_policy_jacobian():
+    m = Henon()
+    x = np.array([0.4, -0.2])
+    a0 = 1.1
+    K = np.array([[0.7, -0.3]])
+    lin = LinearPolicy(x, [a0], K)
+    Jx, Ju = m.exact(x, a0)
+    expected = Jx + Ju @ K
+    np.testing.assert_allclose(return_map_jacobian(m, x, policy=lin), expected, atol=1e-8)
+    # a plain callable: dpi/dx by central differences of the policy
+    plain = lambda s: np.array([a0 + K[0] @ (np.asarray(s) - x) + 0.5 * (s[0] - x[0]) ** 2])
+    np.testing.assert_allclose(return_map_jacobian(m, x, policy=plain), expected, atol=1e-7)
+    # a policy with a nonlinear known Jacobian
+    fp = FunctionPolicy(lambda s: np.array([a0 + np.sin(s[0])]),
+                        jacobian=lambda s: np.array([[np.cos(s[0]), 0.0]]))
+    u = a0 + np.sin(x[0])
+    Jx2, Ju2 = m.exact(x, u)
+    np.testing.assert_allclose(return_map_jacobian(m, x, policy=fp),
+                               Jx2 + Ju2 @ np.array([[np.cos(x[0]), 0.0]]), atol=1e-8)
+
+
+def test_one_sided_difference_where_a_side_fails():
+    m = Henon()
+    x = np.array([10.0 - 1e-6, 0.1])  # x + h fails, x - h succeeds
+    J = return_map_jacobian(m, x, [1.0], step=1e-4, method="fd")
+    Jx, _ = m.exact(x, 1.0)
+    np.testing.assert_allclose(J[:, 1], Jx[:, 1], atol=1e-8)
+    assert J[0, 0] == pytest.approx(Jx[0, 0], rel=1e-4)
+
+
+def test_bad_arguments():
+    m = Henon()
+    with pytest.raises(ValueError, match="method"):
+        return_map_jacobian(m, [0.1, 0.1], [1.0], method="magic")
+    with pytest.raises(ValueError, match="step"):
+        return_map_jacobian(m, [0.1, 0.1], [1.0], step=-1.0)
+    with pytest.raises(ValueError, match="action or a policy"):
+        return_map_jacobian(m, [0.1, 0.1])
+
+
+def test_fd_jacobian_of_smooth_function_is_accurate():
+    f = lambda z: np.array([np.exp(z[0]) * np.sin(z[1]), z[0] ** 3 * z[1]])
+    z = np.array([0.3, 2.0])
+    J = np.array([[np.exp(z[0]) * np.sin(z[1]), np.exp(z[0]) * np.cos(z[1])],
+                  [3 * z[0] ** 2 * z[1], z[0] ** 3]])
+    np.testing.assert_allclose(fd_jacobian(f, z), J, atol=1e-9)
+
+
+def test_estimate_linear_map_recovers_jacobian_near_fixed_point():
+    # Hénon fixed point for a=0.2 (stable: multipliers inside the unit circle)
+    m = Henon()
+    a = 0.2
+    b = m.b
+    xs = (-(1 - b) + np.sqrt((1 - b) ** 2 + 4 * a)) / (2 * a)
+    xstar = np.array([xs, b * xs])
+    Jx, _ = m.exact(xstar, a)
+    assert np.max(np.abs(np.linalg.eigvals(Jx))) < 1
+    rng = np.random.default_rng(1)
+    runs = []
+    for _ in range(6):  # perturbed rollouts near x*
+        x = xstar + 1e-4 * rng.standard_normal(2)
+        seq = [x]
+        for _ in range(8):
+            x = m.stride(x, [a]).state
+            seq.append(x)
+        runs.append(np.array(seq))
+    est = estimate_linear_map(runs)
+    np.testing.assert_allclose(est.A, Jx, atol=1e-3)
+    np.testing.assert_allclose(est.fixed_point, xstar, atol=1e-7)
+    assert est.n_pairs == 48 and est.rank == 3
+    # with the fixed point given, the fit is on deviations only
+    est2 = estimate_linear_map(runs, fixed_point=xstar)
+    np.testing.assert_allclose(est2.A, Jx, atol=1e-3)
+    # explicit pairs, a linear map: exact recovery
+    A = np.array([[0.5, 0.2], [-0.1, 0.8]])
+    X0 = rng.standard_normal((10, 2))
+    est3 = estimate_linear_map(X0, X0 @ A.T, fixed_point=[0.0, 0.0])
+    np.testing.assert_allclose(est3.A, A, atol=1e-12)
+    with pytest.raises(ValueError, match="at least"):
+        estimate_linear_map(X0[:2])
