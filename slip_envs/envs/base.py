@@ -7,6 +7,10 @@ out-of-range action is clipped, as Gymnasium's Pendulum does, and
 stride terminates the episode and ``info["failure"]`` names it. A state that leaves
 the observation Box also terminates, with ``failure == "out_of_bounds"``.
 
+``info`` after each step: t_stance [s], t_flight [s], duty_factor, stride_length [m],
+energy [J], failure (None or a name), ground (absolute height of the last stance's
+ground [m]), action_clipped. Stride facts that a failure left unknown are None.
+
 Subclasses supply the starting state, the reward, the next ground height and any
 extra termination rule.
 """
@@ -22,6 +26,13 @@ from gymnasium import spaces
 from slip_envs.models.base import Model, Stride
 
 OUT_OF_BOUNDS = "out_of_bounds"  #: env-level failure: the state left the observation Box
+
+
+def _known(value: float) -> float | None:
+    """A stride fact as a Python float, or None where the stride failed before it was known
+    (None rather than NaN keeps infos comparable, e.g. by Gymnasium's checker)."""
+    v = float(value)
+    return None if math.isnan(v) else v
 
 
 class StrideEnv(gym.Env):
@@ -114,11 +125,11 @@ class StrideEnv(gym.Env):
         terminated = failure is not None
         reward = 0.0 if stride.failure is not None else float(self._reward(self.state, a, stride))
         info = {
-            "t_stance": float(stride.t_stance),
-            "t_flight": float(stride.t_flight),
-            "duty_factor": float(stride.duty_factor),
-            "stride_length": float(stride.info.get("stride_length", math.nan)),
-            "energy": float(stride.info.get("energy", math.nan)),
+            "t_stance": _known(stride.t_stance),
+            "t_flight": _known(stride.t_flight),
+            "duty_factor": _known(stride.duty_factor),
+            "stride_length": _known(stride.info.get("stride_length", math.nan)),
+            "energy": _known(stride.info.get("energy", math.nan)),
             "failure": failure,
             "ground": float(self.ground),
             "action_clipped": was_clipped,

@@ -1,0 +1,90 @@
+"""Independent slow reference for SLIP (tests and benchmarks only, never the product).
+
+Everything is integrated with scipy's DOP853 at rtol = atol = 1e-12 and located with
+its event finder: flight in Cartesian coordinates, stance in the *polar* form of
+MODELS.md (l, θ about the foot), a different formulation from the compiled kernel.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+RTOL = ATOL = 1e-12
+
+
+def _flight(t, s, g):
+    # s = (x, y, vx, vy)
+    return [s[2], s[3], 0.0, -g]
+
+
+def _stance_polar(t, s, k_m, l0, g):
+    # s = (l, theta, ldot, thetadot); MODELS.md SLIP stance equations
+    l, th, ld, thd = s
+    ldd = l * thd**2 - k_m * (l - l0) - g * math.sin(th)
+    thdd = -(g * math.cos(th) + 2.0 * ld * thd) / l
+    return [ld, thd, ldd, thdd]
+
+
+def reference_stance(beta, vx, vy, m, k, l0, g, t_max=10.0):
+    """Stance from touchdown with velocity (vx, vy); returns (t_stance, x, y, vx, vy)
+    at liftoff relative to the foot, or None if the leg never extends back."""
+    # polar: x = -l cos(th), y = l sin(th) =>
+    # ldot = -vx cos(th) + vy sin(th); l thdot = vx sin(th) + vy cos(th)
+    th0 = beta
+    ld0 = -vx * math.cos(th0) + vy * math.sin(th0)
+    thd0 = (vx * math.sin(th0) + vy * math.cos(th0)) / l0
+
+    def liftoff(t, s, *a):
+        return s[0] - l0
+    liftoff.terminal = True
+    liftoff.direction = 1
+
+    sol = solve_ivp(_stance_polar, (0.0, t_max), [l0, th0, ld0, thd0], method="DOP853",
+                    rtol=RTOL, atol=ATOL, events=liftoff, args=(k / m, l0, g))
+    if sol.t_events[0].size == 0:
+        return None
+    l, th, ld, thd = sol.y_events[0][0]
+    t = sol.t_events[0][0]
+    x = -l * math.cos(th)
+    y = l * math.sin(th)
+    vxl = -ld * math.cos(th) + l * thd * math.sin(th)
+    vyl = ld * math.sin(th) + l * thd * math.cos(th)
+    return t, x, y, vxl, vyl
+
+
+def reference_apex_stride(state, beta, m=80.0, k=20_000.0, l0=1.0, g=9.81, ground=0.0):
+    """Apex (y, vx) -> next apex (y', vx'), or None if the stride fails."""
+    y0, vx0 = state
+    y_td = ground + l0 * math.sin(beta)
+    if y0 < y_td:
+        return None
+
+    def td(t, s, g):
+        return s[1] - y_td
+    td.terminal = True
+    td.direction = -1
+    if y0 == y_td:
+        vy_td, t_fall = 0.0, 0.0
+    else:
+        sol = solve_ivp(_flight, (0.0, 100.0), [0.0, y0, vx0, 0.0], method="DOP853",
+                        rtol=RTOL, atol=ATOL, events=td, args=(g,))
+        t_fall = sol.t_events[0][0]
+        vy_td = sol.y_events[0][0][3]
+    st = reference_stance(beta, vx0, vy_td, m, k, l0, g)
+    if st is None:
+        return None
+    t_st, x, y, vx, vy = st
+    if vy <= 0:
+        return None
+
+    def apex(t, s, g):
+        return s[3]
+    apex.terminal = True
+    apex.direction = -1
+    sol = solve_ivp(_flight, (0.0, 100.0), [x, y, vx, vy], method="DOP853",
+                    rtol=RTOL, atol=ATOL, events=apex, args=(g,))
+    ya = sol.y_events[0][0][1]
+    t_rise = sol.t_events[0][0]
+    return np.array([ya, vx]), t_st, t_fall + t_rise
