@@ -135,3 +135,80 @@ def test_estimate_linear_map_recovers_jacobian_near_fixed_point():
     np.testing.assert_allclose(est3.A, A, atol=1e-12)
     with pytest.raises(ValueError, match="at least"):
         estimate_linear_map(X0[:2])
+
+
+# --- SLIP: exact linearization (variational equations + event-time corrections) ---------
+from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown  # noqa: E402
+
+from analysis._slip_variational import saltation_matrix, stance_vector_field  # noqa: E402
+from analysis.linearize import has_exact_linearization, linearize  # noqa: E402
+
+SLIP_CASES = [  # (y, vx), beta [deg], ground [m]
+    ((1.0, 5.0), 68.0, 0.0),
+    ((0.96, 5.1), 66.0, 0.02),
+    ((1.3, 3.0), 75.0, -0.05),
+    ((1.1, 6.0), 60.0, 0.0),
+    ((1.15, 4.0), 80.0, 0.1),
+]
+
+
+@pytest.mark.parametrize("state, beta_deg, ground", SLIP_CASES)
+def test_slip_exact_jacobian_matches_central_differences(state, beta_deg, ground):
+    m = SLIP(SLIPParams())
+    x = np.array(state)
+    u = np.array([np.deg2rad(beta_deg)])
+    assert has_exact_linearization(m)
+    P, Jx, Ju = linearize(m, x, u, ground=ground, method="exact")
+    P2, Jx2, Ju2 = linearize(m, x, u, ground=ground, method="fd")
+    assert m.stride(x, u, ground=ground).failure is None
+    np.testing.assert_allclose(P, P2, atol=1e-11)  # the two integrators agree
+    np.testing.assert_allclose(Jx, Jx2, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(Ju, Ju2, atol=1e-6, rtol=0)
+    # default "auto" picks the exact one
+    np.testing.assert_array_equal(return_map_jacobian(m, x, u, ground=ground), Jx)
+
+
+@pytest.mark.parametrize("delta", [0.1, 0.2, 0.3])
+def test_slip_touchdown_exact_jacobian_matches_central_differences(delta):
+    m = SLIPTouchdown(SLIPParams(), speed=5.0)
+    x = np.array([delta])
+    u = np.array([np.deg2rad(68.0)])
+    _, Jx, Ju = linearize(m, x, u, method="exact")
+    Jx2 = return_map_jacobian(m, x, u, method="fd")
+    # the map curves strongly in beta: a smaller step keeps the h^2 error below 1e-8
+    Ju2 = action_jacobian(m, x, u, step=1e-6, method="fd")
+    np.testing.assert_allclose(Jx, Jx2, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(Ju, Ju2, atol=1e-6, rtol=0)
+
+
+def test_slip_closed_loop_exact_matches_fd():
+    m = SLIP(SLIPParams())
+    x = np.array([1.0, 5.0])
+    pol = LinearPolicy(x, [np.deg2rad(68)], [[0.3, -0.05]])
+    np.testing.assert_allclose(return_map_jacobian(m, x, policy=pol, method="exact"),
+                               return_map_jacobian(m, x, policy=pol, method="fd"), atol=1e-6)
+
+
+def test_slip_saltation_matrices_are_identity():
+    # the leg force vanishes at r = l0, so flight and stance fields agree at both events
+    p = SLIPParams()
+    w2 = p.k / p.m
+    beta = np.deg2rad(68)
+    s = np.array([-p.l0 * np.cos(beta), p.l0 * np.sin(beta), 5.0, -1.2])
+    f_stance = stance_vector_field(s, w2, p.l0, p.g)
+    f_flight = np.array([s[2], s[3], 0.0, -p.g])
+    normal = np.array([s[0], s[1], 0.0, 0.0]) / p.l0  # grad of r - l0
+    np.testing.assert_allclose(saltation_matrix(f_flight, f_stance, normal), np.eye(4),
+                               atol=1e-12)
+
+
+def test_slip_exact_energy_left_eigenvector():
+    # energy conservation: grad E^T J = grad E^T at any apex state
+    m = SLIP(SLIPParams())
+    p = m.params
+    for x, b in [((1.0, 5.0), 68), ((1.2, 4.0), 72)]:
+        J = return_map_jacobian(m, x, [np.deg2rad(b)], method="exact")
+        P = m.stride(np.array(x), np.array([np.deg2rad(b)])).state
+        g_in = np.array([p.m * p.g, p.m * x[1]])
+        g_out = np.array([p.m * p.g, p.m * P[1]])
+        np.testing.assert_allclose(g_out @ J, g_in, rtol=1e-9)
