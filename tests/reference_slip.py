@@ -55,7 +55,10 @@ def reference_stance(beta, vx, vy, m, k, l0, g, t_max=10.0):
 
 
 def reference_apex_stride(state, beta, m=80.0, k=20_000.0, l0=1.0, g=9.81, ground=0.0):
-    """Apex (y, vx) -> next apex (y', vx'), or None if the stride fails."""
+    """Apex (y, vx) -> (next apex, t_stance, t_flight), or None if the stride fails.
+
+    ``ground`` is the next stance's ground relative to the ground of ``state``; the
+    returned apex height is measured from that new ground (the foot's level)."""
     y0, vx0 = state
     y_td = ground + l0 * math.sin(beta)
     if y0 < y_td:

@@ -217,6 +217,9 @@ def _stance(x, y, vx, vy, w2, l0, g, h_macro, t_cap):
                     break
                 hstep = hnew
                 ex, ey, evx, evy = _gbs_step(x, y, vx, vy, hstep, w2, l0, g, table)
+            if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(evx)
+                    and math.isfinite(evy) and math.isfinite(hstep)):
+                return CODE_INTEGRATION_FAILED, t, x, y, vx, vy
             return CODE_OK, t + hstep, ex, ey, evx, evy
         x, y, vx, vy = nx, ny, nvx, nvy
         t += h_macro
@@ -252,6 +255,8 @@ def _apex_stride(y_apex, vx_apex, beta, ground, w2, l0, g, h_macro, t_cap):
     t_rise = vy / g
     y_next = y + 0.5 * vy * t_rise
     length = vx_apex * t_fall + (x - x_td) + vx * t_rise
+    if not (math.isfinite(y_next) and math.isfinite(length) and math.isfinite(t_rise)):
+        return CODE_INTEGRATION_FAILED, nan, nan, t_st, nan, nan, x_td, t_fall, x, y, vx, vy
     return (CODE_OK, y_next, vx, t_st, t_fall + t_rise, length, x_td, t_fall, x, y, vx, vy)
 
 
@@ -318,7 +323,10 @@ class _SLIPBase:
     action_names = ("beta",)
     conserves_energy = True
 
-    def __init__(self, params: SLIPParams | None = None) -> None:
+    def __init__(self, params: SLIPParams | None = None,
+                 stance_time_cap: float | None = None) -> None:
+        """``stance_time_cap`` [s]: a stance still running after it is ``no_liftoff``
+        (default: STANCE_CAP_HALF_PERIODS half periods of the leg spring)."""
         if params is None:
             params = SLIPParams()
         if not isinstance(params, SLIPParams):
@@ -329,7 +337,12 @@ class _SLIPBase:
         self._g = params.g
         half_period = math.pi / params.omega
         self._h = half_period / STEPS_PER_HALF_PERIOD
-        self._t_cap = STANCE_CAP_HALF_PERIODS * half_period
+        if stance_time_cap is None:
+            stance_time_cap = STANCE_CAP_HALF_PERIODS * half_period
+        if not (isinstance(stance_time_cap, (int, float)) and math.isfinite(stance_time_cap)
+                and stance_time_cap > 0):
+            raise ValueError(f"stance_time_cap must be a finite time > 0 s, got {stance_time_cap!r}")
+        self._t_cap = float(stance_time_cap)
 
     def _beta(self, action) -> float:
         if type(action) is np.ndarray and action.shape == (1,):
@@ -337,10 +350,10 @@ class _SLIPBase:
         return float(as_vector(action, 1, "action", self.action_names)[0])
 
     def __getstate__(self):
-        return {"params": self.params}
+        return {"params": self.params, "stance_time_cap": self._t_cap}
 
     def __setstate__(self, d):
-        self.__init__(d["params"])
+        self.__init__(d["params"], d["stance_time_cap"])
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params!r})"
@@ -449,17 +462,18 @@ class SLIPTouchdown(_SLIPBase):
 
     state_names = ("delta",)
 
-    def __init__(self, params: SLIPParams | None = None, speed: float = 5.0) -> None:
-        super().__init__(params)
+    def __init__(self, params: SLIPParams | None = None, speed: float = 5.0,
+                 stance_time_cap: float | None = None) -> None:
+        super().__init__(params, stance_time_cap)
         if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be a finite touchdown speed > 0 m/s, got {speed!r}")
         self.speed = float(speed)
 
     def __getstate__(self):
-        return {"params": self.params, "speed": self.speed}
+        return {"params": self.params, "speed": self.speed, "stance_time_cap": self._t_cap}
 
     def __setstate__(self, d):
-        self.__init__(d["params"], d["speed"])
+        self.__init__(d["params"], d["speed"], d["stance_time_cap"])
 
     def energy(self, state, beta: float | None = None) -> float:
         """Energy at touchdown [J] with the hip at l0 sin(beta) (beta = π/2 if None)."""

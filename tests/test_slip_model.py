@@ -1,0 +1,193 @@
+"""SLIP model: accuracy against an independent scipy reference, conservation, scaling,
+failures and input validation (MODELS.md "SLIP")."""
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+from reference_slip import reference_apex_stride, reference_stance
+from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
+from slip_envs.models.base import FAILURES
+
+DEG = math.pi / 180.0
+
+HUMAN = SLIPParams(m=80.0, k=20_000.0, l0=1.0, g=9.81)
+# a small animal with the human's relative stiffness k l0 / (m g) ≈ 25.5, other units
+SMALL = SLIPParams(m=1.0, k=25.5 * 1.0 * 9.81 / 0.2, l0=0.2, g=9.81)
+
+
+def _random_cases(params: SLIPParams, n: int, seed: int):
+    """Apex states near running gaits, at the human's Froude number range."""
+    rng = np.random.default_rng(seed)
+    scale_v = math.sqrt(params.g * params.l0)
+    for _ in range(n):
+        beta = rng.uniform(62.0, 76.0) * DEG
+        y = params.l0 * rng.uniform(0.96, 1.10)
+        vx = scale_v * rng.uniform(1.0, 2.2)
+        yield np.array([y, vx]), beta
+
+
+@pytest.mark.parametrize("params", [HUMAN, SMALL], ids=["human", "small_animal"])
+def test_next_apex_matches_scipy_reference(params):
+    model = SLIP(params)
+    compared = 0
+    for state, beta in _random_cases(params, 40, seed=1):
+        s = model.stride(state, [beta])
+        ref = reference_apex_stride(state, beta, params.m, params.k, params.l0, params.g)
+        if ref is None:
+            assert s.failure is not None
+            continue
+        assert s.failure is None, (state, beta, s.failure)
+        np.testing.assert_allclose(s.state, ref[0], rtol=1e-9, atol=0)
+        assert s.t_stance == pytest.approx(ref[1], rel=1e-9)
+        assert s.t_flight == pytest.approx(ref[2], rel=1e-9)
+        compared += 1
+    assert compared >= 25
+
+
+def test_rough_ground_matches_reference():
+    model = SLIP(HUMAN)
+    state = np.array([1.0, 5.0])
+    for ground in (-0.05, 0.02, 0.04):
+        s = model.stride(state, [68 * DEG], ground=ground)
+        ref = reference_apex_stride(state, 68 * DEG, ground=ground)
+        # both measure the new apex from the new stance's ground (the foot's level)
+        np.testing.assert_allclose(s.state, ref[0], rtol=1e-9)
+        # absolute energy is conserved across the change of ground
+        e_abs = model.energy(s.state) + HUMAN.m * HUMAN.g * ground
+        assert e_abs == pytest.approx(model.energy(state), rel=1e-10)
+
+
+def test_touchdown_section_matches_reference():
+    speed = 5.1
+    model = SLIPTouchdown(HUMAN, speed=speed)
+    g, l0 = HUMAN.g, HUMAN.l0
+    for delta_deg, beta_deg in [(13.0, 68.0), (11.0, 70.0), (15.0, 66.0)]:
+        delta, beta = delta_deg * DEG, beta_deg * DEG
+        s = model.stride([delta], [beta])
+        st = reference_stance(beta, speed * math.cos(delta), -speed * math.sin(delta),
+                              HUMAN.m, HUMAN.k, l0, g)
+        t, x, y, vx, vy = st
+        apex = y + vy**2 / (2 * g)
+        if apex < l0 * math.sin(beta):  # the next flight never comes down to touchdown
+            assert s.failure == "no_touchdown"
+            continue
+        vy_td = math.sqrt(vy**2 + 2 * g * (y - l0 * math.sin(beta)))
+        assert s.state[0] == pytest.approx(math.atan2(vy_td, vx), rel=1e-9)
+        assert s.t_stance == pytest.approx(t, rel=1e-9)
+        # energy: the next touchdown happens at the same speed
+        assert math.hypot(vx, vy_td) == pytest.approx(speed, rel=1e-12)
+
+
+def test_energy_conserved_over_a_stride():
+    model = SLIP(HUMAN)
+    worst = 0.0
+    for state, beta in _random_cases(HUMAN, 40, seed=2):
+        s = model.stride(state, [beta])
+        if s.failure is None:
+            e0, e1 = model.energy(state), model.energy(s.state)
+            worst = max(worst, abs(e1 - e0) / e0)
+    assert worst < 1e-10
+
+
+def test_energy_conserved_along_recorded_trajectory():
+    model = SLIP(HUMAN)
+    s = model.stride([1.0, 5.0], [68 * DEG], record=True)
+    tr = s.trajectory
+    p = HUMAN
+    stance = tr.phase == 1
+    fx, _ = tr.foot
+    leg = np.hypot(tr["x"] - fx, tr["y"])
+    spring = np.where(stance, 0.5 * p.k * (leg - p.l0) ** 2, 0.0)
+    energy = 0.5 * p.m * (tr["vx"] ** 2 + tr["vy"] ** 2) + p.m * p.g * tr["y"] + spring
+    np.testing.assert_allclose(energy, model.energy([1.0, 5.0]), rtol=1e-10)
+    # legs at rest length at both events; the path starts and ends at the apexes
+    assert np.all(leg[stance] <= p.l0 * (1 + 1e-10))
+    assert tr["y"][0] == pytest.approx(1.0, rel=1e-12)
+    assert tr["y"][-1] == pytest.approx(s.state[0], rel=1e-12)
+    assert tr["x"][-1] - tr["x"][0] == pytest.approx(s.info["stride_length"], rel=1e-12)
+
+
+def test_dimensionless_map_is_invariant_under_consistent_scaling():
+    """Scaling m, l0, g (k following k l0/(m g)) leaves the dimensionless map unchanged."""
+    base = SLIP(HUMAN)
+    state = np.array([1.02, 5.0])
+    beta = 68 * DEG
+    s0 = base.stride(state, [beta])
+    for a_m, a_l, a_g in [(0.0125, 0.2, 1.0), (3.0, 2.5, 0.4), (1.0, 0.05, 1.62 / 9.81)]:
+        p = SLIPParams(m=HUMAN.m * a_m, k=HUMAN.k * a_m * a_g / a_l, l0=HUMAN.l0 * a_l,
+                       g=HUMAN.g * a_g)
+        v_scale = math.sqrt(a_l * a_g)
+        s1 = SLIP(p).stride(state * [a_l, v_scale], [beta])
+        np.testing.assert_allclose(s1.state / [a_l, v_scale], s0.state, rtol=1e-12)
+        assert s1.t_stance / math.sqrt(a_l / a_g) == pytest.approx(s0.t_stance, rel=1e-12)
+        assert s1.duty_factor == pytest.approx(s0.duty_factor, rel=1e-12)
+
+
+def _failure_cases():
+    human = SLIP(HUMAN)
+    return {
+        "no_touchdown": (human, [0.5, 5.0], 68 * DEG),  # apex below l0 sin(beta)
+        "fell": (SLIP(SLIPParams(k=500.0)), [1.0, 1.0], 80 * DEG),  # spring too soft
+        "reversed": (human, [0.95, 1.0], 50 * DEG),  # too slow to vault over the foot
+        "no_liftoff": (SLIP(HUMAN, stance_time_cap=0.05), [1.0, 5.0], 68 * DEG),
+        "no_flight": (human, [1.0, 5.0], 100 * DEG),  # foot behind the hip
+        "integration_failed": (human, [1.0, 1e308], 68 * DEG),  # overflow
+    }
+
+
+@pytest.mark.parametrize("reason", FAILURES)
+def test_every_failure_reason_is_reachable(reason):
+    model, state, beta = _failure_cases()[reason]
+    s = model.stride(state, [beta])
+    assert s.failure == reason
+    assert np.isnan(s.state).all()
+
+
+def test_failure_agrees_with_reference():
+    # reversing in stance (the reference sees the mass fall back: no liftoff with vy > 0)
+    assert reference_apex_stride([0.95, 1.0], 50 * DEG) is None
+    assert reference_apex_stride([0.5, 5.0], 68 * DEG) is None
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"m": -1.0}, {"m": 0.0}, {"k": float("nan")}, {"l0": float("inf")}, {"g": -9.81},
+    {"m": "80"},
+])
+def test_bad_parameters_raise(kwargs):
+    with pytest.raises(ValueError, match="must be"):
+        SLIPParams(**kwargs)
+
+
+@pytest.mark.parametrize("state,action,match", [
+    ([1.0, float("nan")], [1.2], "finite"),
+    ([1.0, 5.0, 0.0], [1.2], "shape"),
+    ([[1.0, 5.0]], [1.2], "shape"),
+    ([1.0, 5.0], [float("inf")], "finite"),
+    ([1.0, 5.0], [1.2, 0.1], "shape"),
+    ([1.0, 5.0], [-0.1], r"\(0, pi\)"),
+    ([1.0, 5.0], [3.5], r"\(0, pi\)"),
+])
+def test_bad_inputs_raise(state, action, match):
+    with pytest.raises(ValueError, match=match):
+        SLIP(HUMAN).stride(np.asarray(state), np.asarray(action))
+
+
+def test_bad_ground_and_speed_raise():
+    with pytest.raises(ValueError, match="ground"):
+        SLIP().stride([1.0, 5.0], [1.2], ground=float("nan"))
+    with pytest.raises(ValueError, match="speed"):
+        SLIPTouchdown(HUMAN, speed=-1.0)
+    with pytest.raises(ValueError, match="params"):
+        SLIP({"m": 80})
+
+
+def test_model_is_picklable_and_accepts_lists_and_floats():
+    model = pickle.loads(pickle.dumps(SLIP(HUMAN)))
+    a = model.stride(np.array([1.0, 5.0]), np.array([1.19]))
+    b = model.stride([1.0, 5.0], 1.19)
+    np.testing.assert_array_equal(a.state, b.state)
+    assert model.state_names == ("y", "vx") and model.action_names == ("beta",)
