@@ -54,10 +54,13 @@ class StrideEnv(gym.Env):
                                        np.asarray(action_high, np.float32), dtype=np.float32)
         self.observation_space = spaces.Box(np.asarray(obs_low, np.float32),
                                             np.asarray(obs_high, np.float32), dtype=np.float32)
-        self._a_low = self.action_space.low.astype(np.float64)
-        self._a_high = self.action_space.high.astype(np.float64)
-        self._o_low = self.observation_space.low.astype(np.float64)
-        self._o_high = self.observation_space.high.astype(np.float64)
+        # bounds as Python lists: per-element Python arithmetic beats numpy ufuncs on
+        # vectors this short, and env steps are on the RL hot path
+        self._a_shape = self.action_space.shape
+        self._a_bounds = list(zip(self.action_space.low.astype(np.float64).tolist(),
+                                  self.action_space.high.astype(np.float64).tolist()))
+        self._o_bounds = list(zip(self.observation_space.low.astype(np.float64).tolist(),
+                                  self.observation_space.high.astype(np.float64).tolist()))
         self.state: np.ndarray = np.zeros(len(model.state_names))
         self.ground: float = 0.0  # absolute height of the last stance's ground [m]
         self.last_stride: Stride | None = None
@@ -91,19 +94,31 @@ class StrideEnv(gym.Env):
         return self._obs(), {"state": self.state.copy(), "ground": 0.0}
 
     def _obs(self) -> np.ndarray:
-        return np.clip(self.state, self._o_low, self._o_high).astype(np.float32)
+        return np.array([lo if v < lo else hi if v > hi else v
+                         for v, (lo, hi) in zip(self.state.tolist(), self._o_bounds)],
+                        dtype=np.float32)
 
     def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != self._a_low.shape:
-            raise ValueError(
-                f"action must have shape {self._a_low.shape} "
-                f"({', '.join(self.model.action_names)}), got shape {np.shape(action)}"
-            )
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.clip(a, self._a_low, self._a_high)
-        return clipped, bool((clipped != a).any())
+        a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)
+        if a.shape != self._a_shape:
+            if a.size != len(self._a_bounds):
+                raise ValueError(
+                    f"action must have shape {self._a_shape} "
+                    f"({', '.join(self.model.action_names)}), got shape {np.shape(action)}"
+                )
+            a = a.reshape(self._a_shape)
+        values = a.tolist()
+        clipped = False
+        out = []
+        for v, (lo, hi) in zip(values, self._a_bounds):
+            if not math.isfinite(v):
+                raise ValueError(f"action must be finite, got {values}")
+            if v < lo:
+                v, clipped = lo, True
+            elif v > hi:
+                v, clipped = hi, True
+            out.append(v)
+        return np.array(out), clipped
 
     def step(self, action: Any):
         a, was_clipped = self._check_action(action)
@@ -116,7 +131,7 @@ class StrideEnv(gym.Env):
         failure = stride.failure
         if failure is None:
             new_state = stride.state
-            if (new_state < self._o_low).any() or (new_state > self._o_high).any():
+            if any(v < lo or v > hi for v, (lo, hi) in zip(new_state.tolist(), self._o_bounds)):
                 failure = OUT_OF_BOUNDS
             else:
                 failure = self._extra_failure(new_state)
