@@ -22,19 +22,21 @@ _EXPORTS = {
     "estimate_linear_map": "linearize", "policy_jacobian": "linearize",
     # fixed_points.py
     "find_fixed_point": "fixed_points", "find_fixed_points": "fixed_points",
-    "FixedPoint": "fixed_points",
+    "FixedPoint": "fixed_points", "locate_bifurcation": "fixed_points",
+    "Bifurcation": "fixed_points",
     # sweeps.py
     "stability_map": "sweeps", "StabilityMap": "sweeps",
     # robustness.py
     "basin_line": "robustness", "basin_grid": "robustness",
     "max_step_height": "robustness", "terrain_survival": "robustness",
     # dimensionless.py
-    "relative_stiffness": "dimensionless", "froude_number": "dimensionless",
-    "source_stiffness": "dimensionless", "source_gravity": "dimensionless",
-    "stiffness_from_relative": "dimensionless", "stiffness_from_source": "dimensionless",
-    "relative_to_source": "dimensionless", "source_to_relative": "dimensionless",
-    "source_si_params": "dimensionless", "speed_from_froude": "dimensionless",
-    "froude_from_source_gravity": "dimensionless", "source_gravity_from_froude": "dimensionless",
+    **{name: "dimensionless" for name in (
+        "relative_stiffness", "stiffness_from_relative", "froude_number", "speed_from_froude",
+        "source_stiffness", "stiffness_from_source", "source_gravity",
+        "speed_from_source_gravity", "relative_to_source", "source_to_relative",
+        "froude_from_source_gravity", "source_gravity_from_froude", "source_si_params",
+        "source_numbers", "apex_state_to_dimensionless", "apex_state_from_dimensionless",
+        "time_scale_relative", "time_scale_source")},
 }
 
 __all__ = sorted(_EXPORTS)
