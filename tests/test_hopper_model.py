@@ -1,0 +1,350 @@
+"""The hopper model (slip_envs.models.hopper) against an independent scipy reference,
+closed forms and the notes' §4.1 spring hopper."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from slip_envs.models.base import FAILURES, Model
+from slip_envs.models.hopper import Hopper, HopperParams
+
+RTOL = ATOL = 1e-12  # the scipy reference's tolerances
+
+
+# ---------------------------------------------------------------------------------
+# the independent reference: the full ODE (y, ẏ, θ, θ̇) with solve_ivp and events
+# ---------------------------------------------------------------------------------
+def _dx_of(p: HopperParams, u: float, th: float, om: float) -> float:
+    return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
+
+
+def reference_impulse(p: HopperParams, state, u: float) -> np.ndarray:
+    """Impulse mode: flight for T − α (F = 0), then F = f for α, integrated numerically."""
+    T = p.f * p.contact_time / (p.m * p.g)
+    th, om = state
+
+    def flight(t, q):
+        return [q[1], 0.0]
+
+    def stance(t, q):
+        return [q[1], -p.f * _dx_of(p, u, q[0], q[1]) / p.I]
+
+    s1 = solve_ivp(flight, (0.0, T - p.contact_time), [th, om], method="DOP853", rtol=RTOL,
+                   atol=ATOL)
+    s2 = solve_ivp(stance, (0.0, p.contact_time), s1.y[:, -1], method="DOP853", rtol=RTOL,
+                   atol=ATOL)
+    return s2.y[:, -1]
+
+
+def reference_spring(p: HopperParams, state, u: float, ground: float = 0.0):
+    """Spring mode: (y, ẏ, θ, θ̇) through flight, passive stance to ẏ = 0, actuated stance
+    to y = l0 + ground. Returns (next state, t_flight, t_stance) or (failure, ...)."""
+    th, om, v0 = state
+    k, b = p.m * p.omega_n ** 2, 2.0 * p.m * p.zeta * p.omega_n
+    y_td = p.l0 + ground
+
+    def force(q, f_on):
+        return k * (y_td - q[0]) - b * q[1] + f_on
+
+    def rhs(f_on, stance):
+        def fun(t, q):
+            F = force(q, f_on) if stance else 0.0
+            return [q[1], F / p.m - p.g, q[3], -F * _dx_of(p, u, q[2], q[3]) / p.I]
+        return fun
+
+    def ev_touch(t, q):
+        return q[0] - y_td
+    ev_touch.terminal, ev_touch.direction = True, -1
+
+    def ev_maxc(t, q):
+        return q[1]
+    ev_maxc.terminal, ev_maxc.direction = True, 1
+
+    def ev_lift(t, q):
+        return q[0] - y_td
+    ev_lift.terminal, ev_lift.direction = True, 1
+
+    q = [p.l0, v0, th, om]
+    s1 = solve_ivp(rhs(0.0, False), (0.0, 100.0), q, method="DOP853", rtol=RTOL, atol=ATOL,
+                   events=ev_touch)
+    if s1.status != 1:
+        return "no_touchdown", math.nan, math.nan
+    s2 = solve_ivp(rhs(0.0, True), (0.0, 10.0), s1.y_events[0][0], method="DOP853", rtol=RTOL,
+                   atol=ATOL, events=ev_maxc)
+    s3 = solve_ivp(rhs(p.f, True), (0.0, 10.0), s2.y_events[0][0], method="DOP853", rtol=RTOL,
+                   atol=ATOL, events=ev_lift)
+    if s3.status != 1:
+        return "no_liftoff", math.nan, math.nan
+    qf = s3.y_events[0][0]
+    return (np.array([qf[2], qf[3], qf[1]]), s1.t_events[0][0],
+            s2.t_events[0][0] + s3.t_events[0][0])
+
+
+# ---------------------------------------------------------------------------------
+# parameters
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs", [
+    {"m": -1.0}, {"m": math.nan}, {"I": 0.0}, {"g": math.inf}, {"contact_time": -0.1},
+    {"vertical": "springy"}, {"pitch_control": "pid"}, {"zeta": 1.0}, {"zeta": -0.1},
+    {"omega_n": 0.0}, {"l0": -1.0}, {"f": 9.81}, {"f": 5.0}, {"kp": math.nan},
+    {"kd": "1"}, {"m": True}, {"vertical": "spring", "f": -1.0},
+])
+def test_bad_params_raise(kwargs):
+    with pytest.raises(ValueError):
+        HopperParams(**kwargs)
+
+
+def test_params_defaults_and_from_period():
+    p = HopperParams()
+    assert p.vertical == "impulse" and p.m == 1.0 and p.I == 0.5
+    assert HopperParams(vertical="spring").omega_n == 30.0
+    assert HopperParams(vertical="spring").zeta == 0.15
+    q = HopperParams.from_period(0.3, 0.4)
+    assert q.contact_time == pytest.approx(0.12) and q.f == pytest.approx(9.81 / 0.4)
+    assert q.period == pytest.approx(0.3, rel=1e-14)
+    with pytest.raises(ValueError):
+        HopperParams.from_period(0.3, 1.0)
+    with pytest.raises(ValueError):
+        HopperParams.from_period(-1.0, 0.5)
+    with pytest.raises(dataclasses_frozen_error()):
+        p.m = 2.0  # type: ignore[misc]
+
+
+def dataclasses_frozen_error():
+    import dataclasses
+    return dataclasses.FrozenInstanceError
+
+
+def test_protocol_and_names():
+    for mode, names in (("impulse", ("theta", "theta_dot")),
+                        ("spring", ("theta", "theta_dot", "y_dot"))):
+        model = Hopper(HopperParams(vertical=mode))
+        assert isinstance(model, Model)
+        assert model.state_names == names and model.action_names == ("dx",)
+        assert model.conserves_energy is False
+
+
+# ---------------------------------------------------------------------------------
+# impulse mode
+# ---------------------------------------------------------------------------------
+def test_impulse_period_and_liftoff_speed():
+    p = HopperParams(m=2.0, f=60.0, contact_time=0.08)
+    model = Hopper(p)
+    T = 60.0 * 0.08 / (2.0 * 9.81)
+    assert model.period == pytest.approx(T, rel=1e-15)
+    s = model.stride([0.0, 0.0], [0.0])
+    assert s.t_stance == pytest.approx(0.08) and s.period == pytest.approx(T, rel=1e-14)
+    assert s.duty_factor == pytest.approx(2.0 * 9.81 / 60.0, rel=1e-13)
+    # ẏ at liftoff g(T − α)/2, and the stance impulse balances gravity over a period
+    assert model.liftoff_speed == pytest.approx(0.5 * 9.81 * (T - 0.08), rel=1e-14)
+    assert s.info["impulse"] == pytest.approx(p.m * p.g * T, rel=1e-14)
+
+
+def test_impulse_stride_matches_scipy_reference():
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        m, I = rng.uniform(0.5, 3.0), rng.uniform(0.1, 2.0)
+        p = HopperParams(m=m, I=I, f=m * 9.81 * rng.uniform(1.2, 4.0),
+                         contact_time=rng.uniform(0.05, 0.3))
+        x = rng.normal(0.0, 0.3, 2)
+        u = rng.normal(0.0, 0.1)
+        got = Hopper(p).stride(x, [u]).state
+        np.testing.assert_allclose(got, reference_impulse(p, x, u), rtol=1e-10, atol=1e-11)
+
+
+def test_impulse_continuous_stride_matches_scipy_reference():
+    rng = np.random.default_rng(2)
+    for kp, kd in ((0.8, 0.3), (2.0, 0.0), (0.0, 0.5), (-0.3, 0.2), (0.0, 0.0)):
+        p = HopperParams(f=rng.uniform(15.0, 40.0), contact_time=rng.uniform(0.05, 0.2),
+                         pitch_control="continuous", kp=kp, kd=kd)
+        x = rng.normal(0.0, 0.3, 2)
+        u = rng.normal(0.0, 0.05)
+        got = Hopper(p).stride(x, [u]).state
+        np.testing.assert_allclose(got, reference_impulse(p, x, u), rtol=1e-10, atol=1e-11)
+
+
+def test_impulse_rejects_uneven_ground_and_bad_inputs():
+    model = Hopper()
+    with pytest.raises(ValueError, match="flat"):
+        model.stride([0.0, 0.0], [0.0], ground=0.1)
+    for bad_state in ([0.0], [math.nan, 0.0], [0.0, math.inf], [[0.0, 0.0]], "ab"):
+        with pytest.raises(ValueError):
+            model.stride(bad_state, [0.0])
+    for bad_action in ([0.0, 1.0], [math.nan], np.array([np.inf])):
+        with pytest.raises(ValueError):
+            model.stride([0.0, 0.0], bad_action)
+    # lists, int arrays and scalars are accepted
+    a = model.stride([0.1, 0.2], 0.01).state
+    b = model.stride(np.array([0.1, 0.2]), np.array([0.01])).state
+    np.testing.assert_array_equal(a, b)
+
+
+# ---------------------------------------------------------------------------------
+# spring mode
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("f, state, u, ground", [
+    (10.0, (0.1, -0.4, 2.43), 0.02, 0.0),
+    (50.0, (-0.05, 0.3, 3.66), -0.01, 0.0),
+    (20.0, (0.0, 0.2, 1.5), 0.03, 0.05),
+    (8.0, (0.2, 0.0, 1.0), 0.0, -0.1),
+])
+def test_spring_stride_matches_scipy_reference(f, state, u, ground):
+    p = HopperParams(vertical="spring", f=f)
+    s = Hopper(p).stride(np.array(state), [u], ground=ground)
+    ref, t_f, t_s = reference_spring(p, state, u, ground)
+    assert s.failure is None
+    np.testing.assert_allclose(s.state, ref, rtol=1e-9, atol=1e-10)
+    assert s.t_flight == pytest.approx(t_f, rel=1e-10)
+    assert s.t_stance == pytest.approx(t_s, rel=1e-9)
+
+
+def test_spring_continuous_stride_matches_scipy_reference():
+    p = HopperParams(vertical="spring", f=20.0, pitch_control="continuous", kp=0.4, kd=0.05)
+    state = (0.1, -0.3, 1.4)
+    s = Hopper(p).stride(np.array(state), [0.01])
+    ref, _, t_s = reference_spring(p, state, 0.01)
+    np.testing.assert_allclose(s.state, ref, rtol=1e-8, atol=1e-9)
+    assert s.t_stance == pytest.approx(t_s, rel=1e-9)
+
+
+def test_spring_failures():
+    model = Hopper(HopperParams(vertical="spring", f=10.0))
+    assert model.stride([0.0, 0.0, 0.0], [0.0]).failure == "no_flight"
+    assert model.stride([0.0, 0.0, -1.0], [0.0]).failure == "no_flight"
+    s = model.stride([0.0, 0.0, 1.0], [0.0], ground=0.2)  # apex 0.051 m < 0.2 m
+    assert s.failure == "no_touchdown" and np.isnan(s.state).all()
+    weak = Hopper(HopperParams(vertical="spring", f=0.0))
+    s = weak.stride([0.0, 0.0, 0.5], [0.0])  # a passive leg rebounds from 1 m/s, not 0.5
+    assert s.failure == "no_liftoff" and np.isnan(s.state).all()
+    assert reference_spring(weak.params, (0.0, 0.0, 0.5), 0.0)[0] == "no_liftoff"
+    assert weak.stride([0.0, 0.0, 1.0], [0.0]).failure is None
+    assert isinstance(reference_spring(weak.params, (0.0, 0.0, 1.0), 0.0)[0], np.ndarray)
+    for s in (model.stride([0.0, 0.0, 0.0], [0.0]), weak.stride([0.0, 0.0, 0.5], [0.0])):
+        assert s.failure in FAILURES
+
+
+def test_spring_threshold_force_measured():
+    """No hopping below a force f*; measured by bisection on 'still hopping after 300
+    strides from the notes' drop (foot 0.3 m above ground)', compared with the closed
+    form f* = m g (1 − exp(−ζπ/√(1 − ζ²)))."""
+    from analysis.hopper_maps import spring_threshold_force
+
+    v_drop = math.sqrt(2 * 9.81 * 0.3)
+
+    def hops(f: float) -> bool:
+        model = Hopper(HopperParams(vertical="spring", f=f))
+        x = np.array([0.0, 0.0, v_drop])
+        for _ in range(300):
+            s = model.stride(x, [0.0])
+            if s.failure is not None:
+                return False
+            x = s.state
+        return True
+
+    lo, hi = 0.0, 10.0
+    assert not hops(lo) and hops(hi)
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if not hops(mid) else (lo, mid)
+    f_star = spring_threshold_force(HopperParams(vertical="spring"))
+    assert f_star == pytest.approx(3.7193, abs=1e-4)
+    # just above f* the cycle exists but its hop is tiny, so 300 strides from a drop
+    # resolve f* to a few percent
+    assert lo <= hi and abs(0.5 * (lo + hi) - f_star) < 0.05 * f_star
+    # well below: every starting speed dies out
+    for f in (1.0, 3.0, 3.6):
+        model = Hopper(HopperParams(vertical="spring", f=f))
+        for v0 in (0.1, 1.0, 3.0):
+            x = np.array([0.0, 0.0, v0])
+            for _ in range(100):
+                s = model.stride(x, [0.0])
+                if s.failure:
+                    break
+                x = s.state
+            assert s.failure == "no_liftoff", (f, v0)
+
+
+def test_spring_limit_cycle_notes_41():
+    """Notes §4.1 (m = 1, ω_n = 30, ξ = 0.15): a stable limit cycle that
+    analysis.find_fixed_point finds, longer than the damped natural period, growing
+    with f. Pitch held by the LQR policy so that no multiplier sits at 1 (with Δx = 0
+    the pitch drifts: a double multiplier 1)."""
+    from agents.hopper_baselines import lqr_pd
+    from analysis import find_fixed_point
+    from analysis.hopper_maps import spring_limit_cycle
+
+    periods = {}
+    for f in (10.0, 20.0, 50.0):
+        p = HopperParams(vertical="spring", f=f)
+        model = Hopper(p)
+        fp = find_fixed_point(model, [0.1, 0.0, 1.0], [0.0], policy=lqr_pd(p))
+        assert fp.converged, (f, fp.failure)
+        assert abs(fp.state[0]) < 1e-10 and abs(fp.state[1]) < 1e-10
+        assert fp.stable and np.max(np.abs(fp.multipliers)) < 1.0
+        # the vertical multiplier (pitch and height decouple at zero pitch) agrees with
+        # the scan + Brent search of analysis.hopper_maps
+        cycle = spring_limit_cycle(p)
+        assert fp.state[2] == pytest.approx(cycle.y_dot, rel=1e-10)
+        assert fp.jacobian[2, 2] == pytest.approx(cycle.multiplier, abs=1e-6)
+        assert 0.0 < cycle.multiplier < 1.0
+        s = model.stride(fp.state, [0.0])
+        periods[f] = s.period
+        # the fixed point is the state the simulation itself settles to
+        x = np.array([0.0, 0.0, 2.43])
+        for _ in range(200):
+            x = model.stride(x, [0.0]).state
+        assert x[2] == pytest.approx(fp.state[2], rel=1e-9)
+        assert s.period > p.damped_period
+    assert periods[10.0] < periods[20.0] < periods[50.0]
+    # the notes report ~0.27 s at 10 N and 0.859 s at 50 N (SCS simulation)
+    assert periods[10.0] == pytest.approx(0.2554, abs=5e-4)
+    assert periods[50.0] == pytest.approx(0.8429, abs=5e-4)
+    assert abs(periods[10.0] - 0.27) / 0.27 < 0.06
+    assert abs(periods[50.0] - 0.859) / 0.859 < 0.02
+
+
+# ---------------------------------------------------------------------------------
+# trajectories and energy
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs", [
+    {}, {"pitch_control": "continuous", "kp": 0.5, "kd": 0.2},
+    {"vertical": "spring", "f": 15.0},
+    {"vertical": "spring", "f": 15.0, "pitch_control": "continuous", "kp": 0.5, "kd": 0.2},
+])
+def test_record_trajectory(kwargs):
+    p = HopperParams(**kwargs)
+    model = Hopper(p)
+    x = np.array([0.05, 0.3, 1.2]) if p.vertical == "spring" else np.array([0.05, 0.3])
+    ground = 0.02 if p.vertical == "spring" else 0.0
+    s = model.stride(x, [0.01], record=True, ground=ground)
+    tr = s.trajectory
+    assert tr is not None
+    for col in ("x", "y", "theta", "theta_dot", "y_dot", "F", "dx"):
+        assert tr[col].shape == tr.t.shape and np.isfinite(tr[col]).all()
+    assert (tr["x"] == 0.0).all()
+    assert np.all(np.diff(tr.t) >= 0)
+    assert tr.events["touchdown"] == pytest.approx(s.t_flight)
+    assert tr.events["liftoff"] == pytest.approx(s.period)
+    if p.vertical == "spring":
+        assert tr.events["touchdown"] < tr.events["max_compression"] < tr.events["liftoff"]
+    assert tr.foot == (pytest.approx(tr["dx"][0]), ground)
+    # the end of the record is the new section state, the start is the old one
+    assert tr["theta"][-1] == pytest.approx(s.state[0], abs=1e-12)
+    assert tr["theta_dot"][-1] == pytest.approx(s.state[1], abs=1e-12)
+    assert tr["theta"][0] == x[0]
+    assert tr["y"][0] == pytest.approx(p.l0) and tr["y"][-1] == pytest.approx(p.l0 + ground)
+    # F is zero in flight, and its stance integral is the reported impulse
+    st = tr.phase == 1
+    assert (tr["F"][~st] == 0.0).all()
+    assert np.trapezoid(tr["F"][st], tr.t[st]) == pytest.approx(s.info["impulse"], rel=2e-3)
+
+
+def test_energy():
+    model = Hopper(HopperParams(m=2.0, I=0.4, vertical="spring", l0=0.8))
+    E = model.energy([0.1, 2.0, 3.0])
+    assert E == pytest.approx(0.5 * 2 * 9 + 0.5 * 0.4 * 4 + 2 * 9.81 * 0.8)
+    imp = Hopper()
+    assert imp.energy([0.0, 0.0]) == pytest.approx(0.5 * imp.liftoff_speed ** 2 + 9.81)
