@@ -485,10 +485,12 @@ class SLIPTouchdown(_SLIPBase):
         """One touchdown-to-touchdown stride on flat ground."""
         if ground != 0.0:
             raise ValueError("SLIPTouchdown is defined on flat ground only: ground must be 0")
-        s = as_vector(state, 1, "state", self.state_names)
+        s = state if (type(state) is np.ndarray and state.shape == (1,)) else as_vector(
+            state, 1, "state", self.state_names)
         beta = self._beta(action)
         p = self.params
-        r = _touchdown_stride(s[0], self.speed, beta, self._w2, p.l0, p.g, self._h, self._t_cap)
+        r = _touchdown_stride(float(s[0]), self.speed, beta, self._w2, self._l0, self._g,
+                              self._h, self._t_cap)
         code = r[0]
         if code < 0:
             _raise_input_error(code, s, action, ground, self.state_names)
