@@ -1,0 +1,195 @@
+"""slip_envs/Hopper-v0: the notes' vertical hopper with pitch control, one stride per step."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from slip_envs.envs.base import StrideEnv
+from slip_envs.models.base import Stride
+from slip_envs.models.hopper import VERTICAL_MODES, Hopper, HopperParams
+
+PITCH_LIMIT = "pitch_limit"  #: env-level failure: |theta| exceeded ``theta_limit``
+
+#: observation bounds: pitch [rad], pitch rate [rad/s], vertical liftoff speed [m/s]
+THETA_OBS_MAX = math.pi
+THETA_DOT_OBS_MAX = 50.0
+Y_DOT_OBS_MAX = 20.0
+#: notes §4.1: the spring hopper starts at rest with its foot 0.3 m above the ground [m]
+DROP_HEIGHT = 0.3
+
+
+def _real(name: str, value: Any, low: float = 0.0, strict: bool = False,
+          high: float = math.inf) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    ok = math.isfinite(v) and (v > low if strict else v >= low) and v < high
+    if not ok:
+        rel = ">" if strict else ">="
+        raise ValueError(f"{name} must be finite, {rel} {low} and < {high}, got {value!r}")
+    return v
+
+
+def _hopper_params(params: Any, vertical: str | None) -> HopperParams:
+    if vertical is not None and vertical not in VERTICAL_MODES:
+        raise ValueError(f"vertical must be one of {VERTICAL_MODES}, got {vertical!r}")
+    if params is None:
+        return HopperParams(vertical=vertical or "impulse")
+    if isinstance(params, HopperParams):
+        if vertical is not None and vertical != params.vertical:
+            raise ValueError(f"vertical={vertical!r} contradicts params.vertical="
+                             f"{params.vertical!r}")
+        return params
+    if isinstance(params, dict):
+        fields = dict(params)
+        if vertical is not None:
+            if fields.get("vertical", vertical) != vertical:
+                raise ValueError(f"vertical={vertical!r} contradicts params['vertical']="
+                                 f"{fields['vertical']!r}")
+            fields["vertical"] = vertical
+        try:
+            return HopperParams(**fields)
+        except TypeError as exc:
+            allowed = ", ".join(HopperParams.__dataclass_fields__)
+            raise ValueError(f"params: {exc}; allowed fields: {allowed}") from None
+    raise ValueError(f"params must be a HopperParams, a dict of its fields, or None; "
+                     f"got {type(params).__name__}")
+
+
+class HopperEnv(StrideEnv):
+    """
+    ## Description
+    The 2-DOF vertical hopper of the notes (§2, after Cham): a body of mass m and pitch
+    inertia I hops on a massless vertical leg. The leg force F(t) acts at the foot, a
+    horizontal distance Δx ahead of the centre of mass, so the stance pitches the
+    body: θ̈ = −F Δx / I (notes eq. 8). Each step is one stride from liftoff to
+    liftoff: flight, touchdown, stance, liftoff. The agent places the foot once per
+    stride, at liftoff, and must keep the pitch near zero. The vertical motion is
+    open loop: ``impulse`` (a constant force f for a contact time α, exactly periodic)
+    or ``spring`` (Cham's spring, damper and actuator; notes §4.1). Physics in SI
+    units; see MODELS.md ("Hopper") and :mod:`slip_envs.models.hopper`.
+
+    ## Action Space
+    ``Box(-dx_max, dx_max, (1,), float32)``: the foot placement Δx [m] ahead of the COM,
+    held through the next stance (default dx_max = 0.5 m). Out-of-range actions are
+    clipped (``info["action_clipped"]``); NaN, inf or a wrong shape raise ``ValueError``.
+    θ is positive when the body pitches forward, so Δx = kp θ + kd θ̇ with kp, kd > 0 is
+    corrective.
+
+    ## Observation Space
+    The liftoff section state, float32:
+
+    | Num | Observation | Min | Max | Unit |
+    |-----|-------------|-----|-----|------|
+    | 0 | θ: body pitch (clockwise, forward positive) | −π | π | rad |
+    | 1 | θ̇: pitch rate | −50 | 50 | rad/s |
+    | 2 | ẏ: vertical liftoff speed (``spring`` only) | 0 | 20 | m/s |
+
+    ## Rewards
+    ``exp(−(θ/σ_θ)²) − c (Δx/dx_max)²`` per completed stride, in [−c, 1]; σ_θ =
+    ``sigma_theta`` (default 0.1 rad), c = ``action_cost`` (default 0.05). 0 for a
+    failed stride.
+
+    ## Starting State
+    θ ~ U(−n, n) rad and θ̇ ~ U(−n, n) rad/s with n = ``reset_noise`` (default 0.1). In
+    ``spring`` mode ẏ = √(2 g h) with h = 0.3 m, the notes' drop (foot 0.3 m above the
+    ground, at rest), plus U(−n, n) m/s. ``reset(options={"state": [...]})`` starts from a
+    given section state.
+
+    ## Episode End
+    Terminated when |θ| > ``theta_limit`` (default 0.5 rad ≈ 29°; ``info["failure"] ==
+    "pitch_limit"``), when a stride fails (``no_liftoff``, ``no_touchdown``, ``no_flight``,
+    ``integration_failed``; spring mode) or when the state leaves the observation box
+    (``out_of_bounds``). Truncated after 200 strides (``max_episode_steps``).
+
+    ## Arguments
+    ``gym.make("slip_envs/Hopper-v0", vertical=None, params=None, theta_limit=0.5,
+    dx_max=0.5, reset_noise=0.1, kick_std=0.0, sigma_theta=0.1, action_cost=0.05,
+    render_mode=None)``
+
+    - ``vertical``: ``"impulse"`` (default) or ``"spring"``.
+    - ``params``: ``HopperParams`` or a dict of its fields (m, I, g, f, contact_time,
+      vertical, omega_n, zeta, l0, pitch_control, kp, kd). Defaults: m = 1 kg,
+      I = 0.5 kg m², f = 20 N, α = 0.1 s (T ≈ 0.204 s), ω_n = 30 rad/s, ξ = 0.15.
+      With ``pitch_control="continuous"`` the stance adds kp θ(t) + kd θ̇(t) to the
+      action (notes §2.3).
+    - ``kick_std``: standard deviation [rad/s] of a random pitch-rate kick added to θ̇
+      at the start of every stride, after the action is chosen (a disturbance the
+      agent does not see before acting; ``info["kick"]``).
+    - ``render_mode="rgb_array"``: ``render()`` draws the last stride.
+
+    ## Version History
+    - v0: initial release.
+    """
+
+    def __init__(self, vertical: str | None = None, params: HopperParams | dict | None = None,
+                 theta_limit: float = 0.5, dx_max: float = 0.5, reset_noise: float = 0.1,
+                 kick_std: float = 0.0, sigma_theta: float = 0.1, action_cost: float = 0.05,
+                 render_mode: str | None = None) -> None:
+        p = _hopper_params(params, vertical)
+        self.theta_limit = _real("theta_limit", theta_limit, 0.0, strict=True,
+                                 high=THETA_OBS_MAX)
+        self.dx_max = _real("dx_max", dx_max, 0.0, strict=True)
+        self.reset_noise = _real("reset_noise", reset_noise, 0.0, high=self.theta_limit)
+        self.kick_std = _real("kick_std", kick_std, 0.0)
+        self.sigma_theta = _real("sigma_theta", sigma_theta, 0.0, strict=True)
+        self.action_cost = _real("action_cost", action_cost, 0.0)
+        self._spring = p.vertical == "spring"
+        if self._spring:
+            self.y_dot0 = math.sqrt(2.0 * p.g * DROP_HEIGHT)
+            if self.reset_noise >= self.y_dot0:
+                raise ValueError(f"reset_noise must be < {self.y_dot0:.4g} m/s in spring mode, "
+                                 f"got {reset_noise!r}")
+            obs_low = np.array([-THETA_OBS_MAX, -THETA_DOT_OBS_MAX, 0.0])
+            obs_high = np.array([THETA_OBS_MAX, THETA_DOT_OBS_MAX, Y_DOT_OBS_MAX])
+        else:
+            obs_low = np.array([-THETA_OBS_MAX, -THETA_DOT_OBS_MAX])
+            obs_high = -obs_low
+        super().__init__(Hopper(p), action_low=np.array([-self.dx_max]),
+                         action_high=np.array([self.dx_max]), obs_low=obs_low,
+                         obs_high=obs_high, render_mode=render_mode)
+        self.last_kick = 0.0
+
+    # ---- StrideEnv hooks -----------------------------------------------------------
+    def _initial_state(self, options: dict[str, Any] | None) -> np.ndarray:
+        n_state = len(self.model.state_names)
+        if options and "state" in options:
+            s = np.asarray(options["state"], dtype=np.float64)
+            if s.shape != (n_state,) or not np.isfinite(s).all():
+                raise ValueError(f"options['state'] must be a finite "
+                                 f"({', '.join(self.model.state_names)}), got {s!r}")
+            return s
+        n = self.reset_noise
+        x = self.np_random.uniform(-n, n, size=n_state)
+        if self._spring:
+            x[2] += self.y_dot0
+        return x
+
+    def _reward(self, state: np.ndarray, action: np.ndarray, stride: Stride) -> float:
+        e = state[0] / self.sigma_theta
+        a = action[0] / self.dx_max
+        return math.exp(-e * e) - self.action_cost * a * a
+
+    def _extra_failure(self, state: np.ndarray) -> str | None:
+        return PITCH_LIMIT if abs(state[0]) > self.theta_limit else None
+
+    def _stride_info(self, stride: Stride) -> dict[str, Any]:
+        return {"kick": self.last_kick, "period": float(stride.period),
+                "theta": float(self.state[0]), "theta_dot": float(self.state[1])}
+
+    # ---- gymnasium API ---------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self.last_kick = 0.0
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action: Any):
+        self.last_kick = 0.0
+        if self.kick_std > 0.0:
+            self._check_action(action)  # reject bad actions before drawing the kick
+            self.last_kick = float(self.np_random.normal(0.0, self.kick_std))
+            self.state = self.state.copy()
+            self.state[1] += self.last_kick
+        return super().step(action)

@@ -1,0 +1,204 @@
+"""slip_envs/Hopper-v0: Gymnasium and SB3 checkers, determinism, pickling, reward,
+termination, options, bad inputs; the baselines through the env."""
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import slip_envs  # noqa: F401  (registers the ids)
+from agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
+from analysis import hopper_maps as hm
+from slip_envs.envs.hopper import PITCH_LIMIT, HopperEnv
+from slip_envs.models.hopper import Hopper, HopperParams
+
+ENV_ID = "slip_envs/Hopper-v0"
+ALLOWED_WARNING = "symmetric and normalized"  # SB3's advice; Δx in metres is documented
+
+CHECK_KWARGS = [{}, {"vertical": "spring"}, {"kick_std": 0.3},
+                {"params": {"pitch_control": "continuous", "kp": 0.5, "kd": 0.2}},
+                {"render_mode": "rgb_array", "vertical": "spring"}]
+CHECK_IDS = ["impulse", "spring", "kick", "continuous", "rgb_array"]
+
+
+def _bad_warnings(caught) -> list[str]:
+    return [str(w.message) for w in caught if ALLOWED_WARNING not in str(w.message)]
+
+
+@pytest.mark.parametrize("kwargs", CHECK_KWARGS, ids=CHECK_IDS)
+def test_gymnasium_and_sb3_checkers(kwargs):
+    env = gym.make(ENV_ID, **kwargs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(env.unwrapped, skip_render_check="render_mode" not in kwargs)
+        sb3_check_env(env, warn=True, skip_render_check="render_mode" not in kwargs)
+    assert _bad_warnings(caught) == []
+    env.close()
+
+
+def _rollout(env, policy, n=120, seed=None, reset=True):
+    out = []
+    if reset:
+        obs, info = env.reset(seed=seed)
+        out.append(obs.tobytes())
+    else:
+        obs = env.unwrapped._obs()
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(policy(obs))
+        out.append((obs.tobytes(), r, term, trunc, repr(sorted(info.items()))))
+        if term or trunc:
+            break
+    return out
+
+
+@pytest.mark.parametrize("vertical", ["impulse", "spring"])
+def test_seeded_determinism_with_kicks(vertical):
+    pol = lqr_pd(HopperParams(vertical=vertical))
+    kw = {"vertical": vertical, "kick_std": 0.2}
+    a = _rollout(gym.make(ENV_ID, **kw), pol, seed=3)
+    b = _rollout(gym.make(ENV_ID, **kw), pol, seed=3)
+    c = _rollout(gym.make(ENV_ID, **kw), pol, seed=4)
+    assert len(a) > 30 and a == b
+    assert a[0] != c[0] and a[1:] != c[1:]
+
+
+@pytest.mark.parametrize("clone", [lambda e: pickle.loads(pickle.dumps(e)), copy.deepcopy],
+                         ids=["pickle", "deepcopy"])
+def test_clone_mid_episode_continues_identically(clone):
+    env = gym.make(ENV_ID, vertical="spring", kick_std=0.2)
+    pol = lqr_pd(env.unwrapped.model.params)
+    env.reset(seed=9)
+    _rollout(env, pol, n=10, reset=False)
+    twin = clone(env)
+    assert _rollout(env, pol, reset=False) == _rollout(twin, pol, reset=False)
+
+
+def test_types_bounds_reward_and_info():
+    env = gym.make(ENV_ID, kick_std=0.5)
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    for space in (env.observation_space, env.action_space):
+        assert np.isfinite(space.low).all() and np.isfinite(space.high).all()
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        obs, r, term, trunc, info = env.step(rng.uniform(-0.5, 0.5, 1).astype(np.float32))
+        assert type(r) is float and -0.05 <= r <= 1.0
+        assert type(term) is bool and type(trunc) is bool and obs.dtype == np.float32
+        assert type(info["kick"]) is float and type(info["period"]) is float
+        if term or trunc:
+            obs, info = env.reset()
+    # reward is 1 at zero pitch with zero action, and decays with |θ|
+    e = HopperEnv()
+    e.reset(options={"state": [0.0, 0.0]})
+    assert e.step(np.zeros(1, np.float32))[1] == 1.0
+    e.reset(options={"state": [0.0, 0.5]})  # drifts to θ = T·0.5 ≈ 0.1 rad
+    r = e.step(np.zeros(1))[1]
+    T = Hopper().period
+    assert r == pytest.approx(math.exp(-(0.5 * T / 0.1) ** 2), rel=1e-6)
+
+
+def test_pitch_limit_termination():
+    env = HopperEnv(theta_limit=0.3)
+    env.reset(options={"state": [0.25, 1.0]})
+    obs, r, term, trunc, info = env.step(np.zeros(1))
+    assert term and info["failure"] == PITCH_LIMIT and abs(env.state[0]) > 0.3
+    # the physics itself (no env limit) would continue: the model has no pitch failure
+    assert Hopper().stride(env.state, np.zeros(1)).failure is None
+
+
+def test_model_failure_terminates_spring_env():
+    env = HopperEnv(params={"vertical": "spring", "f": 0.0})
+    env.reset(options={"state": [0.0, 0.0, 0.5]})
+    obs, r, term, trunc, info = env.step(np.zeros(1))
+    assert term and info["failure"] == "no_liftoff" and r == 0.0
+
+
+def test_spring_start_is_the_notes_drop():
+    env = HopperEnv(vertical="spring", reset_noise=0.0)
+    obs, _ = env.reset(seed=1)
+    assert obs[2] == pytest.approx(math.sqrt(2 * 9.81 * 0.3), rel=1e-6)
+    assert obs[0] == 0.0 and obs[1] == 0.0
+
+
+@pytest.mark.parametrize("vertical", ["impulse", "spring"])
+def test_baselines_hold_the_pitch(vertical):
+    params = HopperParams(vertical=vertical)
+    for pol in (deadbeat_pd(params), lqr_pd(params), PitchPD(*deadbeat_pd(params).K[0])):
+        env = gym.make(ENV_ID, vertical=vertical, reset_noise=0.05)
+        obs, _ = env.reset(seed=2)
+        total, steps = 0.0, 0
+        while True:
+            obs, r, term, trunc, info = env.step(pol.predict(obs)[0])
+            total, steps = total + r, steps + 1
+            if term or trunc:
+                break
+        assert trunc and not term and steps == 200 and total > 190.0
+    # and the unstable discrete P law loses the body
+    env = gym.make(ENV_ID, vertical=vertical)
+    obs, _ = env.reset(seed=2)
+    for _ in range(200):
+        obs, r, term, trunc, info = env.step(PitchPD(0.5, 0.0)(obs))
+        if term or trunc:
+            break
+    assert term and info["failure"] in (PITCH_LIMIT, "out_of_bounds")
+
+
+def test_pitch_pd_policy_interface():
+    pol = PitchPD(0.7, 0.2, low=-0.1, high=0.1)
+    assert pol([0.1, 0.1]) == pytest.approx([0.09])
+    assert pol([1.0, 0.0]) == pytest.approx([0.1])  # clipped
+    a, state = pol.predict(np.array([[0.1, 0.1], [0.0, 0.1]], np.float32))
+    assert a.shape == (2, 1) and a.dtype == np.float32 and state is None
+    np.testing.assert_array_equal(pol.jacobian(np.array([0.1, 0.1, 2.0])), [[0.7, 0.2, 0.0]])
+    np.testing.assert_array_equal(pol.jacobian(np.array([1.0, 0.0])), [[0.0, 0.0]])
+    with pytest.raises(ValueError):
+        PitchPD(math.nan, 0.0)
+    # deadbeat gains equal the analysis closed form
+    p = HopperParams()
+    assert (deadbeat_pd(p).kp, deadbeat_pd(p).kd) == pytest.approx(
+        hm.deadbeat_pd_gains(hm.setup_from_params(p)))
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"params": {"m": -1.0}}, {"params": {"mass": 1.0}}, {"params": {"f": 5.0}},
+    {"params": 3}, {"vertical": "pogo"}, {"vertical": "spring", "params": {"vertical": "impulse"}},
+    {"vertical": "impulse", "params": HopperParams(vertical="spring")},
+    {"theta_limit": -0.1}, {"theta_limit": 4.0}, {"dx_max": 0.0}, {"dx_max": math.inf},
+    {"reset_noise": -1.0}, {"kick_std": math.nan}, {"sigma_theta": 0.0}, {"action_cost": "x"},
+    {"render_mode": "human"},
+])
+def test_bad_kwargs_raise_value_error(kwargs):
+    with pytest.raises(ValueError):
+        HopperEnv(**kwargs)
+
+
+def test_bad_actions_and_options_raise_value_error():
+    env = HopperEnv(kick_std=0.1)
+    env.reset(seed=0)
+    for bad in (np.array([np.nan], np.float32), np.array([np.inf]), np.zeros(2), [[0.0, 1.0]]):
+        with pytest.raises(ValueError):
+            env.step(bad)
+    with pytest.raises(ValueError):
+        env.reset(options={"state": [0.0, 0.0, 1.0]})
+    obs, r, term, trunc, info = env.step(np.array([3.0]))  # clipped, not an error
+    assert info["action_clipped"] is True
+
+
+def test_gym_make_kwargs_and_params_object():
+    env = gym.make(ENV_ID, params=HopperParams(vertical="spring", f=30.0), theta_limit=0.4)
+    u = env.unwrapped
+    assert u.model.params.f == 30.0 and u.theta_limit == 0.4
+    assert env.observation_space.shape == (3,)
+    assert gym.make("slip_envs:slip_envs/Hopper-v0").observation_space.shape == (2,)
+    frame = gym.make(ENV_ID, render_mode="rgb_array")
+    frame.reset(seed=0)
+    frame.step(np.zeros(1))
+    img = frame.render()
+    assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
