@@ -79,9 +79,11 @@ from slip_envs.models.base import (
 VERTICAL_MODES = ("impulse", "spring")
 PITCH_CONTROLS = ("discrete", "continuous")
 
-#: liftoff Newton iteration: maximum iterations [-] and relative time tolerance [-]
+#: liftoff Newton iteration: maximum iterations [-], and the Newton step (relative to
+#: half a damped period) below which it stops after taking that step [-]: convergence
+#: is quadratic, so the remaining error is ~(1e-10)^2, below round-off
 NEWTON_MAX_ITER = 60
-NEWTON_RTOL = 1e-15
+NEWTON_RTOL = 1e-10
 #: matrix exponential: scale the matrix until its inf-norm is below this [-]
 EXPM_SCALE_NORM = 0.5
 #: matrix exponential: Taylor terms after scaling (error < 0.5**19/19! ~ 2e-23) [-]
@@ -264,13 +266,17 @@ def _spring_vertical(v0: float, ground: float, omega: float, zeta: float, g: flo
             lo = t
         else:
             hi = t
-        t_new = t - h / dh if dh > 0.0 else 0.5 * (lo + hi)
-        if not (lo < t_new < hi):
+        if dh > 0.0:
+            step = h / dh
+            if abs(step) <= NEWTON_RTOL * half:
+                t -= step
+                converged = True
+                break
+            t_new = t - step
+        else:
             t_new = 0.5 * (lo + hi)
-        if abs(t_new - t) <= NEWTON_RTOL * half:
-            t = t_new
-            converged = True
-            break
+        if not (lo < t_new < hi):  # Newton left the bracket: bisect
+            t_new = 0.5 * (lo + hi)
         t = t_new
     if not converged:
         return CODE_INTEGRATION_FAILED, t_f, v_td, t_c, z_c, nan, nan
@@ -443,7 +449,11 @@ class Hopper:
             self._b_th = self._mom / self._I  # dθ'/d(−Δx) [rad/m]
             self._b_om = self._imp / self._I  # dθ̇'/d(−Δx) [rad/(s m)]
             self._duty = alpha / self._T
-            self._energy = self._section_energy(self._v_lo)
+            self._energy = self._section_energy(self._v_lo)  # without the pitch term
+            self._half_I = 0.5 * self._I
+            self._info = {"impulse": self._imp, "impulse_moment": self._mom,
+                          "apex_height": self._l0 + 0.5 * self._v_lo ** 2 / self._g,
+                          "stride_length": 0.0}
 
     # ---- impulse-mode constants -----------------------------------------------
     @property
@@ -476,20 +486,24 @@ class Hopper:
         return float(self._section_energy(float(y_dot), float(x[1])))
 
     def _read(self, state: Any, action: Any) -> tuple[list[float], float]:
+        """Validate (state, action) cheaply: exact float64 arrays take a fast path."""
         n = self._n
         if type(state) is np.ndarray and state.shape == (n,) and state.dtype.char == _F64:
             x = state.tolist()
         else:
             x = as_vector(state, n, "state", self.state_names).tolist()
-        for v in x:
-            if not math.isfinite(v):
-                raise ValueError(f"state must be finite, got {x}")
         if type(action) is np.ndarray and action.shape == (1,) and action.dtype.char == _F64:
             u = action.item()
         else:
             u = float(as_vector(action, 1, "action", self.action_names)[0])
-        if not math.isfinite(u):
-            raise ValueError(f"action must be finite, got [{u}]")
+        total = sum(x) + u
+        if total - total != 0.0:  # NaN or +-inf somewhere (or a finite overflow: checked)
+            for v in x:
+                if not math.isfinite(v):
+                    raise ValueError(f"state must be finite, got {x}")
+            if not math.isfinite(u):
+                raise ValueError(f"action must be finite, got [{u}]")
+            # finite values whose sum overflows: accept
         return x, u
 
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
@@ -515,10 +529,7 @@ class Hopper:
             om1 = om - u * self._b_om
         if not (math.isfinite(th1) and math.isfinite(om1)):
             return failed(2, FAILURE_CODES[CODE_INTEGRATION_FAILED], {"dx": u})
-        info = {"dx": u, "energy": self._section_energy(self._v_lo, om1),
-                "impulse": self._imp, "impulse_moment": self._mom,
-                "apex_height": self._l0 + 0.5 * self._v_lo * self._v_lo / self._g,
-                "stride_length": 0.0}
+        info = {"dx": u, "energy": self._energy + self._half_I * om1 * om1, **self._info}
         out = Stride(np.array((th1, om1)), None, self._alpha, self._tf, info)
         if record:
             out.trajectory = self._record_impulse(th, om, u)
