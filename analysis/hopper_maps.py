@@ -526,6 +526,9 @@ def plot_region(region: StabilityRegion, path: str) -> None:
                        vmax=1.0, cmap="viridis")
         ax.set_title(f"{c.replace('_', ' ')}\nstable {100 * region.stable[c].mean():.1f}%",
                      fontsize=9)
+        if not region.stable[c].any():
+            ax.text(0.5, 0.5, f"no stable gains\n(min max|λ| = {np.nanmin(ma):.4g})",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=8)
         ax.set_xlabel("kp [m/rad]")
         ax.set_ylabel("kd [m s/rad]" + (" (unused)" if c.endswith("_p") else ""))
     if im is not None:

@@ -246,14 +246,14 @@ def test_spring_threshold_force_measured():
 
     lo, hi = 0.0, 10.0
     assert not hops(lo) and hops(hi)
-    for _ in range(14):
+    for _ in range(20):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if not hops(mid) else (lo, mid)
     f_star = spring_threshold_force(HopperParams(vertical="spring"))
     assert f_star == pytest.approx(3.7193, abs=1e-4)
-    # just above f* the cycle exists but its hop is tiny, so 300 strides from a drop
-    # resolve f* to a few percent
-    assert lo <= hi and abs(0.5 * (lo + hi) - f_star) < 0.05 * f_star
+    # just above f* the cycle exists (tiny hops, multiplier ~0.25) and attracts the drop;
+    # just below, the drop dies out: the bisection lands on f*
+    assert abs(0.5 * (lo + hi) - f_star) < 1e-4 * f_star
     # well below: every starting speed dies out
     for f in (1.0, 3.0, 3.6):
         model = Hopper(HopperParams(vertical="spring", f=f))

@@ -416,7 +416,7 @@ class Hopper:
     nonzero ground). ``Stride.info`` holds dx [m], energy [J] (at the new section),
     impulse = ∫F dt [N s], impulse_moment = ∫(t_s − τ)F dτ [N s^2], apex_height [m],
     stride_length (0: the hopper hops in place) and, in spring mode, t_max_compression
-    [s] and the compression z_c [m].
+    [s], the compression z_c [m] and liftoff_force [N].
     """
 
     conserves_energy = False
