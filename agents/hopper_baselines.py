@@ -98,3 +98,17 @@ def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
     _discrete_params(params)
     kp, kd = hm.lqr_gains(*hm.pitch_map_ab(params), Q=Q, R=R)
     return PitchPD(kp, kd, low=low, high=high, name="lqr_pd")
+
+
+def baselines(env: Any) -> dict[str, PitchPD]:
+    """The named hopper baselines for a Hopper-v0 env (``agents.baselines.baselines_for``):
+    deadbeat PD and LQR PD for its params, clipped to its action box Δx [m]. With
+    ``pitch_control="continuous"`` the stance law does the work and the only baseline
+    is the zero offset ("continuous_pd")."""
+    e = env.unwrapped
+    low, high = float(e.action_space.low[0]), float(e.action_space.high[0])
+    p = e.model.params
+    if p.pitch_control == "continuous":
+        return {"continuous_pd": PitchPD(0.0, 0.0, low=low, high=high, name="continuous_pd")}
+    return {"deadbeat_pd": deadbeat_pd(p, low=low, high=high),
+            "lqr_pd": lqr_pd(p, low=low, high=high)}

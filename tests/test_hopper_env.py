@@ -22,7 +22,7 @@ from slip_envs.models.hopper import Hopper, HopperParams
 ENV_ID = "slip_envs/Hopper-v0"
 ALLOWED_WARNING = "symmetric and normalized"  # SB3's advice; Δx in metres is documented
 
-CHECK_KWARGS = [{}, {"vertical": "spring"}, {"kick_std": 0.3},
+CHECK_KWARGS = [{}, {"vertical": "spring", "roughness": 0.03}, {"kick_std": 0.3},
                 {"params": {"pitch_control": "continuous", "kp": 0.5, "kd": 0.2}},
                 {"render_mode": "rgb_array", "vertical": "spring"}]
 CHECK_IDS = ["impulse", "spring", "kick", "continuous", "rgb_array"]
@@ -171,7 +171,8 @@ def test_pitch_pd_policy_interface():
     {"params": 3}, {"vertical": "pogo"}, {"vertical": "spring", "params": {"vertical": "impulse"}},
     {"vertical": "impulse", "params": HopperParams(vertical="spring")},
     {"theta_limit": -0.1}, {"theta_limit": 4.0}, {"dx_max": 0.0}, {"dx_max": math.inf},
-    {"reset_noise": -1.0}, {"kick_std": math.nan}, {"sigma_theta": 0.0}, {"action_cost": "x"},
+    {"reset_noise": -1.0}, {"kick_std": math.nan}, {"roughness": 0.05},
+    {"vertical": "spring", "roughness": -0.01}, {"sigma_theta": 0.0}, {"action_cost": "x"},
     {"render_mode": "human"},
 ])
 def test_bad_kwargs_raise_value_error(kwargs):
@@ -202,3 +203,36 @@ def test_gym_make_kwargs_and_params_object():
     frame.step(np.zeros(1))
     img = frame.render()
     assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
+
+
+def test_rough_terrain_spring_mode():
+    env = gym.make(ENV_ID, vertical="spring", roughness=0.04, reset_noise=0.0)
+    pol = lqr_pd(env.unwrapped.model.params)
+    obs, _ = env.reset(seed=4)
+    grounds = []
+    for _ in range(40):
+        obs, r, term, trunc, info = env.step(pol(obs))
+        if term:
+            break
+        grounds.append(info["ground"])
+    assert len(grounds) == 40 and max(map(abs, grounds)) <= 0.04 and len(set(grounds)) == 40
+    # the ground changes the hop: the liftoff speed differs from the flat-ground run
+    flat = gym.make(ENV_ID, vertical="spring", reset_noise=0.0)
+    obs_f, _ = flat.reset(seed=4)
+    for _ in range(5):
+        obs_f = flat.step(pol(obs_f))[0]
+    o = env.reset(seed=4)[0]
+    for _ in range(5):
+        o = env.step(pol(o))[0]
+    assert abs(o[2] - obs_f[2]) > 1e-4
+
+
+def test_baselines_for_registry():
+    from agents.baselines import baselines_for
+
+    env = gym.make(ENV_ID, vertical="spring")
+    pols = baselines_for(ENV_ID, env)
+    assert set(pols) == {"deadbeat_pd", "lqr_pd"}
+    assert pols["deadbeat_pd"].high[0] == pytest.approx(env.action_space.high[0])
+    cont = gym.make(ENV_ID, params={"pitch_control": "continuous", "kp": 0.5, "kd": 0.2})
+    assert set(baselines_for(ENV_ID, cont)) == {"continuous_pd"}

@@ -107,8 +107,8 @@ class HopperEnv(StrideEnv):
 
     ## Arguments
     ``gym.make("slip_envs/Hopper-v0", vertical=None, params=None, theta_limit=0.5,
-    dx_max=0.5, reset_noise=0.1, kick_std=0.0, sigma_theta=0.1, action_cost=0.05,
-    render_mode=None)``
+    dx_max=0.5, reset_noise=0.1, kick_std=0.0, roughness=0.0, sigma_theta=0.1,
+    action_cost=0.05, render_mode=None)``
 
     - ``vertical``: ``"impulse"`` (default) or ``"spring"``.
     - ``params``: ``HopperParams`` or a dict of its fields (m, I, g, f, contact_time,
@@ -119,6 +119,10 @@ class HopperEnv(StrideEnv):
     - ``kick_std``: standard deviation [rad/s] of a random pitch-rate kick added to θ̇
       at the start of every stride, after the action is chosen (a disturbance the
       agent does not see before acting; ``info["kick"]``).
+    - ``roughness`` (``spring`` mode only): each stance's ground height is drawn
+      independently from U(−roughness, roughness) [m] around the nominal level 0. The
+      ``impulse`` model is flat by construction (its vertical motion is exactly
+      periodic), so a nonzero roughness there raises ``ValueError``.
     - ``render_mode="rgb_array"``: ``render()`` draws the last stride.
 
     ## Version History
@@ -127,14 +131,18 @@ class HopperEnv(StrideEnv):
 
     def __init__(self, vertical: str | None = None, params: HopperParams | dict | None = None,
                  theta_limit: float = 0.5, dx_max: float = 0.5, reset_noise: float = 0.1,
-                 kick_std: float = 0.0, sigma_theta: float = 0.1, action_cost: float = 0.05,
-                 render_mode: str | None = None) -> None:
+                 kick_std: float = 0.0, roughness: float = 0.0, sigma_theta: float = 0.1,
+                 action_cost: float = 0.05, render_mode: str | None = None) -> None:
         p = _hopper_params(params, vertical)
         self.theta_limit = _real("theta_limit", theta_limit, 0.0, strict=True,
                                  high=THETA_OBS_MAX)
         self.dx_max = _real("dx_max", dx_max, 0.0, strict=True)
         self.reset_noise = _real("reset_noise", reset_noise, 0.0, high=self.theta_limit)
         self.kick_std = _real("kick_std", kick_std, 0.0)
+        self.roughness = _real("roughness", roughness, 0.0)
+        if self.roughness > 0.0 and p.vertical != "spring":
+            raise ValueError(f"roughness={roughness!r} needs vertical='spring': the 'impulse' "
+                             f"hopper is flat by construction (MODELS.md, Hopper)")
         self.sigma_theta = _real("sigma_theta", sigma_theta, 0.0, strict=True)
         self.action_cost = _real("action_cost", action_cost, 0.0)
         self._spring = p.vertical == "spring"
@@ -172,6 +180,11 @@ class HopperEnv(StrideEnv):
         e = state[0] / self.sigma_theta
         a = action[0] / self.dx_max
         return math.exp(-e * e) - self.action_cost * a * a
+
+    def _next_ground(self) -> float:
+        if self.roughness == 0.0:
+            return 0.0
+        return float(self.np_random.uniform(-self.roughness, self.roughness))
 
     def _extra_failure(self, state: np.ndarray) -> str | None:
         return PITCH_LIMIT if abs(state[0]) > self.theta_limit else None
