@@ -1,0 +1,434 @@
+"""Command line: ``python -m analysis {fixed-points, stability-map, robustness, ...}``.
+
+Each subcommand writes JSON and PNG files to ``--out`` and prints a short table.
+Subcommands from ``analysis.hopper_maps`` and ``analysis.slipper_study`` are added when
+those modules exist (each offers ``register_cli(subparsers)``).
+
+Examples::
+
+    python -m analysis fixed-points --beta 68
+    python -m analysis stability-map --n-k 40 --n-beta 40 --out runs/map
+    python -m analysis stability-map --sweep touchdown --g-tilde 0.2 --k-range 5 40
+    python -m analysis robustness --beta 68 --roughness 0.01 --seeds 20
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+EXTENSIONS = ("analysis.hopper_maps", "analysis.slipper_study")  #: modules adding subcommands
+DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
+DEFAULT_SPEED = 5.0  #: default apex speed defining the energy [m/s]
+COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the range end
+
+
+# --- argument types ----------------------------------------------------------------------
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def _positive(text: str) -> float:
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
+def _nonneg(text: str) -> float:
+    v = _finite(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def _angle_deg(text: str) -> float:
+    v = _finite(text)
+    if not 0 < v < 180:
+        raise argparse.ArgumentTypeError(f"touchdown angle must be in (0, 180) deg, got {text!r}")
+    return v
+
+
+def _check_range(parser: argparse.ArgumentParser, name: str, rng: Sequence[float]) -> None:
+    if not rng[0] < rng[1]:
+        parser.error(f"{name} must be LO HI with LO < HI, got {list(rng)}")
+
+
+# --- shared options ---------------------------------------------------------------------------
+def _add_slip_options(p: argparse.ArgumentParser, with_k: bool = True, note: str = "") -> None:
+    g = p.add_argument_group("SLIP parameters (SI units)" + note)
+    g.add_argument("--m", type=_positive, default=80.0, help="mass [kg] (default 80)")
+    if with_k:
+        g.add_argument("--k", type=_positive, default=20_000.0,
+                       help="leg stiffness [N/m] (default 20000)")
+    g.add_argument("--l0", type=_positive, default=1.0, help="leg rest length [m] (default 1)")
+    g.add_argument("--g", type=_positive, default=9.81, help="gravity [m/s^2] (default 9.81)")
+    e = p.add_argument_group("energy level (apex section)" + note)
+    e.add_argument("--apex-height", type=_positive, default=DEFAULT_APEX,
+                   help="apex height defining the energy E = m g y + m v^2/2 [m] (default 1)")
+    e.add_argument("--speed", type=_positive, default=DEFAULT_SPEED,
+                   help="apex speed defining the energy [m/s] (default 5)")
+    e.add_argument("--energy", type=_positive, default=None,
+                   help="total energy [J]; overrides --apex-height/--speed")
+
+
+def _slip(args):
+    from slip_envs.models.slip import SLIP, SLIPParams
+
+    return SLIP(SLIPParams(m=args.m, k=args.k, l0=args.l0, g=args.g))
+
+
+def _energy(args) -> float:
+    if args.energy is not None:
+        return args.energy
+    return args.m * args.g * args.apex_height + 0.5 * args.m * args.speed**2
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _write_json(path: Path, data: Any) -> None:
+    def default(o):
+        if isinstance(o, (np.floating, np.integer)):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, np.bool_):
+            return bool(o)
+        if isinstance(o, complex):
+            return [o.real, o.imag]
+        raise TypeError(type(o).__name__)
+    path.write_text(json.dumps(data, indent=1, default=default))
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    cells = [[str(h) for h in header]] + [[_fmt(v) for v in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (float, np.floating)):
+        return f"{v:.6g}"
+    return str(v)
+
+
+# --- fixed-points ---------------------------------------------------------------------------
+def _cmd_fixed_points(args) -> int:
+    from analysis import plots
+    from analysis.fixed_points import find_fixed_points
+
+    p = args._parser
+    beta = math.radians(args.beta)
+    out = _out_dir(args.out)
+    if args.section == "apex":
+        model = _slip(args)
+        E = _energy(args)
+        y_lo = args.l0 * math.sin(beta)
+        y_hi = E / (args.m * args.g)
+        if y_hi <= y_lo:
+            p.error(f"energy {E:.6g} J is below the touchdown height m g l0 sin(beta): "
+                    "no stride can start")
+        lo, hi = args.y_range if args.y_range else (y_lo + 1e-6, y_hi - 1e-3)
+        _check_range(p, "--y-range", (lo, hi))
+        ys = np.linspace(lo, hi, args.n_starts)
+        starts = np.column_stack([ys, np.full_like(ys, args.speed)])
+        fps = find_fixed_points(model, starts, [beta], energy=E, tol=args.tol)
+        coord, label = 0, "y [m]"
+        xs = np.linspace(lo, hi, 200)
+
+        def P(yv):
+            try:
+                x = model.state_from_energy(float(yv), E)
+            except ValueError:
+                return math.nan
+            s = model.stride(x, [beta])
+            return s.state[0] if s.failure is None else math.nan
+    else:
+        from slip_envs.models.slip import SLIPParams, SLIPTouchdown
+
+        model = SLIPTouchdown(SLIPParams(m=args.m, k=args.k, l0=args.l0, g=args.g),
+                              speed=args.speed)
+        E = None
+        lo, hi = args.delta_range
+        _check_range(p, "--delta-range", (lo, hi))
+        starts = np.linspace(lo, hi, args.n_starts).reshape(-1, 1)
+        fps = find_fixed_points(model, starts, [beta], tol=args.tol)
+        coord, label = 0, "delta [rad]"
+        xs = np.linspace(lo, hi, 200)
+
+        def P(d):
+            s = model.stride([float(d)], [beta])
+            return s.state[0] if s.failure is None else math.nan
+    Px = np.array([P(v) for v in xs])
+    stable_fp = [fp for fp in fps if fp.stable]
+    start = None
+    if stable_fp:
+        # cobweb from a start displaced towards the upper end of the range
+        start = stable_fp[0].state[coord] + COBWEB_OFFSET * (hi - stable_fp[0].state[coord])
+    fig = plots.plot_return_map(xs, Px, cobweb_start=start, cobweb_map=P,
+                                fixed_points=[fp.state[coord] for fp in fps],
+                                stable=[fp.stable for fp in fps], xlabel=label,
+                                ylabel=label.replace(" [", "' ["),
+                                title=f"SLIP {args.section} map, beta = {args.beta:g} deg",
+                                path=out / "return_map.png")
+    plots.close(fig)
+    mult = np.concatenate([fp.multipliers for fp in fps]) if fps else np.zeros(0, complex)
+    triv = np.concatenate([fp.trivial for fp in fps]) if fps else np.zeros(0, bool)
+    fig = plots.plot_multipliers(mult, triv, path=out / "multipliers.png",
+                                 title=f"multipliers, beta = {args.beta:g} deg")
+    plots.close(fig)
+    report = {"section": args.section, "beta_deg": args.beta, "energy": E,
+              "params": {"m": args.m, "k": args.k, "l0": args.l0, "g": args.g},
+              "speed": args.speed, "fixed_points": [fp.to_dict() for fp in fps]}
+    _write_json(out / "fixed_points.json", report)
+    names = model.state_names
+    rows = []
+    for fp in fps:
+        lam = fp.nontrivial[np.argmax(np.abs(fp.nontrivial))] if fp.nontrivial.size else 0
+        rows.append([*fp.state.round(9), f"{np.real(lam):.6g}" + (
+            f"{np.imag(lam):+.3g}i" if abs(np.imag(lam)) > 0 else ""), fp.max_abs, fp.stable,
+            fp.stride.get("duty_factor", math.nan), fp.residual])
+    print(f"{len(fps)} fixed point(s), beta = {args.beta:g} deg" +
+          (f", E = {E:.6g} J" if E is not None else f", touchdown speed {args.speed:g} m/s"))
+    if rows:
+        print(_table([*names, "lambda", "max|lambda|", "stable", "duty", "residual"], rows))
+    print(f"wrote {out / 'fixed_points.json'}, {out / 'return_map.png'}, {out / 'multipliers.png'}")
+    return 0
+
+
+# --- stability-map ------------------------------------------------------------------------
+def _cmd_stability_map(args) -> int:
+    from analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep, stability_map
+
+    p = args._parser
+    _check_range(p, "--beta-range", args.beta_range)
+    if args.sweep == "apex":
+        k_range = args.k_range or (5_000.0, 40_000.0)
+        spec = SLIPApexSweep(m=args.m, l0=args.l0, g=args.g, total_energy=_energy(args),
+                             n_scan=args.n_scan)
+    else:
+        k_range = args.k_range or (5.0, 40.0)
+        spec = SLIPTouchdownSweep(g_tilde=args.g_tilde, n_scan=args.n_scan)
+    _check_range(p, "--k-range", k_range)
+    if k_range[0] <= 0:
+        p.error(f"--k-range must be positive, got {list(k_range)}")
+    ks = np.linspace(k_range[0], k_range[1], args.n_k)
+    betas = np.deg2rad(np.linspace(args.beta_range[0], args.beta_range[1], args.n_beta))
+    sm = stability_map(spec, ks, betas, workers=args.workers, progress=not args.no_progress)
+    out = _out_dir(args.out)
+    files = sm.save(out / "stability_map")
+    title = ("SLIP apex map, E = %.6g J" % spec.total_energy if args.sweep == "apex"
+             else "SLIP touchdown map (source units), g~ = %g" % args.g_tilde)
+    fig = sm.plot(out / "stability_map.png", title=title)
+    from analysis.plots import close
+
+    close(fig)
+    s = sm.summary()
+    print(_table(["cells", "with gait", "stable", "fixed points", "strides", "wall [s]"],
+                 [[s["cells"], s["cells_with_gait"], s["cells_stable"], s["fixed_points"],
+                   s["strides"], round(s["wall_time_s"], 3)]]))
+    rows = []
+    for i, k in enumerate(ks):
+        st = np.where(sm.stable[i])[0]
+        if st.size:
+            rows.append([k, math.degrees(betas[st[0]]), math.degrees(betas[st[-1]]),
+                         float(np.nanmin(sm.max_abs[i]))])
+    if rows:
+        step = max(1, len(rows) // 10)
+        print(_table([spec.row_name, "beta lo [deg]", "beta hi [deg]", "min max|lambda|"],
+                     rows[::step]))
+    else:
+        print("no stable cell")
+    print(f"wrote {files['npz']}, {files['json']}, {out / 'stability_map.png'}")
+    return 0
+
+
+# --- robustness ---------------------------------------------------------------------------
+def _cmd_robustness(args) -> int:
+    from analysis import plots
+    from analysis.fixed_points import find_fixed_point
+    from analysis.robustness import basin_line, max_step_height, terrain_survival
+
+    p = args._parser
+    model = _slip(args)
+    E = _energy(args)
+    beta = math.radians(args.beta)
+    guess = args.state if args.state else (args.apex_height, args.speed)
+    fp = find_fixed_point(model, list(guess), [beta], energy=E)
+    if not fp.converged:
+        p.error(f"no periodic gait found at beta = {args.beta:g} deg from {list(guess)} "
+                f"({fp.failure}); try another --beta or --state")
+    out = _out_dir(args.out)
+    y_lo = args.l0 * math.sin(beta) + 1e-6
+    y_hi = E / (args.m * args.g) - 1e-3
+    ys = np.linspace(y_lo, y_hi, args.basin_n)
+    basin = basin_line(model, fp.state, ys, "y", action=[beta], energy=E,
+                       n_strides=args.max_strides, target=fp.state if fp.stable else None)
+    steps = max_step_height(model, fp.state, action=[beta], h_max=args.h_max)
+    terrain = terrain_survival(model, fp.state, action=[beta], roughness=args.roughness,
+                               seeds=args.seeds, max_strides=args.max_strides)
+    lo, hi = basin.interval(fp.state[0])
+    report = {"beta_deg": args.beta, "energy": E, "fixed_point": fp.to_dict(),
+              "basin_line": {**basin.to_dict(), "interval": [lo, hi]},
+              "max_step": {"up": steps.up, "down": steps.down, "up_failure": steps.up_failure,
+                           "down_failure": steps.down_failure, "resolution": steps.resolution,
+                           "n_after": steps.n_after},
+              "terrain": terrain.to_dict()}
+    _write_json(out / "robustness.json", report)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax[0].scatter(ys, basin.code, c=basin.code, cmap="RdYlGn", vmin=-1, vmax=1, s=12)
+    ax[0].axvline(fp.state[0], color="k", lw=0.8, ls="--", label="fixed point")
+    ax[0].set_yticks([-1, 0, 1], ["failed", "bounded", "converged"])
+    ax[0].set_xlabel("apex height y [m] (on the energy level)")
+    ax[0].set_title("basin of attraction along y")
+    ax[0].legend(fontsize=7)
+    ax[1].hist(terrain.strides, bins=min(20, max(terrain.strides.size, 1)), color="tab:blue")
+    ax[1].set_xlabel(f"strides survived (cap {terrain.max_strides})")
+    ax[1].set_title(f"rough terrain ±{args.roughness:g} m, {terrain.seeds.size} seeds")
+    fig.tight_layout()
+    fig.savefig(out / "robustness.png", dpi=plots.DPI)
+    plots.close(fig)
+    print(_table(["y*", "vx*", "max|lambda|", "stable", "basin y lo", "basin y hi", "step up [m]",
+                  "step down [m]", "terrain mean", "survived all"],
+                 [[fp.state[0], fp.state[1], fp.max_abs, fp.stable, lo, hi, steps.up,
+                   steps.down, terrain.mean, terrain.survived_all]]))
+    print(f"wrote {out / 'robustness.json'}, {out / 'robustness.png'}")
+    return 0
+
+
+# --- parser ---------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m analysis",
+        description="Return-map analysis of the running models: periodic gaits, their "
+                    "stability, stability maps and robustness. Each subcommand writes "
+                    "JSON and PNG files to --out.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    fp = sub.add_parser("fixed-points", help="every SLIP periodic gait at one touchdown angle",
+                        description="Find every fixed point of the SLIP return map at one "
+                                    "touchdown angle (single shooting from a grid of starts), "
+                                    "with multipliers and stability. Writes fixed_points.json, "
+                                    "return_map.png (with a cobweb) and multipliers.png.")
+    fp.add_argument("--beta", type=_angle_deg, default=68.0,
+                    help="touchdown angle from the ground [deg] (default 68)")
+    fp.add_argument("--section", choices=("apex", "touchdown"), default="apex",
+                    help="apex section on the energy level, or the touchdown section at "
+                         "touchdown speed --speed (default apex)")
+    fp.add_argument("--y-range", type=_positive, nargs=2, metavar=("LO", "HI"), default=None,
+                    help="apex heights of the starts [m] (default: every admissible height)")
+    fp.add_argument("--delta-range", type=_finite, nargs=2, metavar=("LO", "HI"),
+                    default=(0.01, 1.2), help="touchdown velocity angles of the starts [rad]")
+    fp.add_argument("--n-starts", type=_count, default=40, help="number of starts (default 40)")
+    fp.add_argument("--tol", type=_positive, default=1e-12,
+                    help="Newton tolerance on the scaled residual (default 1e-12)")
+    _add_slip_options(fp)
+    fp.add_argument("--out", default="runs/analysis/fixed_points", help="output directory")
+    fp.set_defaults(func=_cmd_fixed_points, _parser=fp)
+
+    sm = sub.add_parser("stability-map", help="stability map over (k, beta)",
+                        description="Sweep leg stiffness and touchdown angle, record every "
+                                    "fixed point, its stability and max|lambda|. 'apex': SLIP "
+                                    "k [N/m] x beta at fixed energy (Seyfarth's J-shaped region); "
+                                    "'touchdown': the source's k~ x beta at fixed g~ (m = l0 = 1, "
+                                    "touchdown speed 1). Writes stability_map.npz/.json/.png.")
+    sm.add_argument("--sweep", choices=("apex", "touchdown"), default="apex",
+                    help="which sweep (default apex)")
+    sm.add_argument("--k-range", type=_finite, nargs=2, metavar=("LO", "HI"), default=None,
+                    help="stiffness range: k [N/m] for apex (default 5000 40000), k~ for "
+                         "touchdown (default 5 40)")
+    sm.add_argument("--beta-range", type=_angle_deg, nargs=2, metavar=("LO", "HI"),
+                    default=(50.0, 80.0), help="touchdown angle range [deg] (default 50 80)")
+    sm.add_argument("--n-k", type=_count, default=50, help="stiffness grid points (default 50)")
+    sm.add_argument("--n-beta", type=_count, default=50, help="angle grid points (default 50)")
+    sm.add_argument("--n-scan", type=_count, default=24,
+                    help="starts scanned per cell to bracket fixed points (default 24)")
+    sm.add_argument("--g-tilde", type=_positive, default=0.2,
+                    help="dimensionless gravity g l0/v^2 for --sweep touchdown (default 0.2)")
+    sm.add_argument("--workers", type=_count, default=2,
+                    help="worker processes (default 2; 1 runs serially)")
+    sm.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    _add_slip_options(sm, with_k=False, note=", --sweep apex only")
+    sm.add_argument("--out", default="runs/analysis/stability_map", help="output directory")
+    sm.set_defaults(func=_cmd_stability_map, _parser=sm)
+
+    rb = sub.add_parser("robustness", help="basin, ground-step and rough-terrain robustness",
+                        description="For the SLIP periodic gait at a fixed touchdown angle: "
+                                    "the basin of attraction along the apex height on its "
+                                    "energy level, the largest single ground step up and down, "
+                                    "and strides survived on random terrain over seeds. Writes "
+                                    "robustness.json and robustness.png.")
+    rb.add_argument("--beta", type=_angle_deg, default=68.0,
+                    help="touchdown angle from the ground [deg] (default 68)")
+    rb.add_argument("--state", type=_positive, nargs=2, metavar=("Y", "VX"), default=None,
+                    help="initial guess of the periodic gait (y [m], vx [m/s])")
+    rb.add_argument("--basin-n", type=_count, default=60,
+                    help="apex heights in the basin line (default 60)")
+    rb.add_argument("--max-strides", type=_count, default=100,
+                    help="stride budget per run (default 100)")
+    rb.add_argument("--h-max", type=_positive, default=0.5,
+                    help="largest ground step probed [m] (default 0.5)")
+    rb.add_argument("--roughness", type=_nonneg, default=0.01,
+                    help="terrain: ground heights uniform in ±roughness [m] (default 0.01)")
+    rb.add_argument("--seeds", type=_count, default=20, help="terrain seeds (default 20)")
+    _add_slip_options(rb)
+    rb.add_argument("--out", default="runs/analysis/robustness", help="output directory")
+    rb.set_defaults(func=_cmd_robustness, _parser=rb)
+
+    for name in EXTENSIONS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue  # that module does not exist (yet)
+            raise
+        mod.register_cli(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` and run the subcommand; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        rc = args.func(args)
+    except ValueError as exc:
+        sub = getattr(args, "_parser", parser)
+        sub.error(str(exc))  # exits with status 2 and the usage line
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,415 @@
+"""Stability maps: every periodic gait over a grid of two parameters.
+
+For each cell (row value, column value) of the grid, :func:`stability_map` finds every
+fixed point of the return map (stable and unstable branches), its nontrivial
+multipliers and max |lambda|. Built-in sweeps (:class:`SweepSpec` subclasses):
+
+* :class:`SLIPApexSweep` — SLIP apex map, rows = leg stiffness k [N/m], columns =
+  touchdown angle beta [rad], at a fixed energy (Seyfarth et al. 2002: the J-shaped
+  stable region in the k-beta plane);
+* :class:`SLIPTouchdownSweep` — the source's sweep: SLIP on the touchdown section in
+  its dimensionless units (m = l0 = 1, touchdown speed 1), rows = k~, columns =
+  beta, at a fixed g~.
+
+Method in each cell. The fixed points are searched on a 1-D coordinate (the apex
+height on the energy level; the touchdown angle delta): the residual P(x) - x is
+evaluated on a grid of starts ("scan"), every sign change brackets a fixed point, and
+Newton (:func:`analysis.fixed_points.find_fixed_point`) refines it (towards a scaled
+residual of 1e-12; a point is kept if its residual is <= ``tol``, default ``SWEEP_TOL``). Continuation: the
+fixed points of the previous cell of the row are tried first, and a bracket already
+holding a found point is skipped.
+
+Parallelism. Rows are split in chunks, one task per chunk, through any
+``concurrent.futures.Executor`` (a Dask or Ray executor works unchanged); by default a
+``ProcessPoolExecutor`` with 2 workers. A tqdm bar counts rows.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from analysis.fixed_points import FixedPoint, find_fixed_point
+
+DEFAULT_WORKERS = 2  #: processes of the default executor
+TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhead)
+SAME_POINT_TOL = 1e-7  #: scaled distance under which two fixed points are one
+#: default Newton tolerance of sweeps (scaled residual). Looser than find_fixed_point's
+#: 1e-12 because the residual includes the coordinate eliminated on the energy level,
+#: which holds only as well as the stride conserves energy (~1e-9 relative for very
+#: soft legs, k l0/(m g) < 7, with the compiled SLIP stride).
+SWEEP_TOL = 1e-9
+NEWTON_TOL = 1e-12  #: Newton iterates towards this, and a fixed point is kept if <= SWEEP_TOL
+HEIGHT_MARGIN = 1e-6  #: margin above touchdown height / below the zero-speed apex [m]
+POINT_FIELDS = ("row", "col", "row_value", "col_value", "lambda_re", "lambda_im", "max_abs",
+                "stable", "residual", "duty_factor", "period")
+
+
+# --- what to sweep -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweepSpec:
+    """A two-parameter family of return maps. Subclass and implement the hooks.
+
+    Hooks: ``model(r, c)``, ``action(r, c)``, ``energy(r, c)`` (None: no level set),
+    ``scan_states(r, c)`` (N x n starts, ordered along ``scan_index``), ``scan_index``
+    (the coordinate whose residual is bracketed; None: Newton from every start).
+    Instances must be picklable (plain fields) to run in worker processes.
+    """
+
+    row_name: str = "row"
+    col_name: str = "col"
+    row_unit: str = ""
+    col_unit: str = ""
+    #: multiply column values by this for display (e.g. 180/pi for degrees)
+    col_display_scale: float = 1.0
+    col_display_unit: str = ""
+
+    scan_index: int | None = 0
+    n_scan: int = 24
+
+    def model(self, r: float, c: float) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def action(self, r: float, c: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def energy(self, r: float, c: float) -> float | None:
+        return None
+
+    def scan_states(self, r: float, c: float) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["kind"] = type(self).__name__
+        return d
+
+
+@dataclass(frozen=True)
+class SLIPApexSweep(SweepSpec):
+    """SLIP apex map: rows k [N/m], columns beta [rad], fixed energy [J] (m, l0, g fixed)."""
+
+    row_name: str = "k"
+    col_name: str = "beta"
+    row_unit: str = "N/m"
+    col_unit: str = "rad"
+    col_display_scale: float = 180.0 / math.pi
+    col_display_unit: str = "deg"
+    m: float = 80.0
+    l0: float = 1.0
+    g: float = 9.81
+    total_energy: float = 80.0 * 9.81 * 1.0 + 0.5 * 80.0 * 5.0**2  #: 1 m apex at 5 m/s [J]
+
+    def model(self, r, c):
+        from slip_envs.models.slip import SLIP, SLIPParams
+
+        return SLIP(SLIPParams(m=self.m, k=float(r), l0=self.l0, g=self.g))
+
+    def action(self, r, c):
+        return np.array([float(c)])
+
+    def energy(self, r, c):
+        return self.total_energy
+
+    def scan_states(self, r, c):
+        y_lo = self.l0 * math.sin(c) + HEIGHT_MARGIN
+        y_hi = self.total_energy / (self.m * self.g) - 1e3 * HEIGHT_MARGIN
+        if y_hi <= y_lo:
+            return np.zeros((0, 2))
+        y = np.linspace(y_lo, y_hi, self.n_scan)
+        vx = np.sqrt(np.maximum(2.0 * (self.total_energy / self.m - self.g * y), 0.0))
+        return np.column_stack([y, vx])
+
+
+@dataclass(frozen=True)
+class SLIPTouchdownSweep(SweepSpec):
+    """The source's sweep: touchdown section, dimensionless (m = l0 = 1, speed 1);
+    rows k~, columns beta [rad], fixed g~."""
+
+    row_name: str = "k_tilde"
+    col_name: str = "beta"
+    row_unit: str = "1"
+    col_unit: str = "rad"
+    col_display_scale: float = 180.0 / math.pi
+    col_display_unit: str = "deg"
+    g_tilde: float = 0.2
+    delta_max: float = 1.45  #: largest touchdown velocity angle scanned [rad]
+
+    def model(self, r, c):
+        from analysis.dimensionless import source_si_params
+        from slip_envs.models.slip import SLIPTouchdown
+
+        return SLIPTouchdown(source_si_params(float(r), self.g_tilde), speed=1.0)
+
+    def action(self, r, c):
+        return np.array([float(c)])
+
+    def scan_states(self, r, c):
+        return np.linspace(1e-3, self.delta_max, self.n_scan).reshape(-1, 1)
+
+
+# --- one cell -------------------------------------------------------------------------------
+def _same(a: FixedPoint, b: FixedPoint) -> bool:
+    va, vb = a.state, b.state
+    return float(np.max(np.abs(va - vb))) / max(1.0, float(np.max(np.abs(va)))) <= SAME_POINT_TOL
+
+
+def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
+    out = np.full(len(starts), np.nan)
+    for i, x in enumerate(starts):
+        s = model.stride(x, action)
+        if s.failure is None:
+            out[i] = s.state[idx] - x[idx]
+    return out
+
+
+def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray] = (),
+               counter: list[int] | None = None, tol: float = SWEEP_TOL) -> list[FixedPoint]:
+    """Every fixed point of the cell (r, c): continuation guesses, then scan brackets."""
+    model = spec.model(r, c)
+    if counter is not None:
+        orig = model.stride
+
+        def counted(*a, **k):
+            counter[0] += 1
+            return orig(*a, **k)
+        model.stride = counted  # instance attribute: type (and exact linearization) unchanged
+    u = spec.action(r, c)
+    E = spec.energy(r, c)
+    found: list[FixedPoint] = []
+
+    def solve(x0):
+        # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
+        fp = find_fixed_point(model, x0, u, energy=E, tol=min(tol, NEWTON_TOL))
+        if fp.residual <= tol and np.isfinite(fp.max_abs) and not any(_same(fp, q) for q in found):
+            fp.converged = True
+            fp.stable = bool(fp.max_abs < 1.0)
+            found.append(fp)
+
+    for x0 in guesses:
+        solve(np.asarray(x0, dtype=np.float64))
+    starts = spec.scan_states(r, c)
+    if len(starts):
+        if spec.scan_index is None:
+            for x0 in starts:
+                solve(x0)
+        else:
+            k = spec.scan_index
+            F = _residuals(model, starts, u, k)
+            for i in range(len(starts) - 1):
+                if not (np.isfinite(F[i]) and np.isfinite(F[i + 1])):
+                    continue
+                if F[i] == 0.0 or F[i] * F[i + 1] < 0.0:
+                    a, b = starts[i][k], starts[i + 1][k]
+                    if any(min(a, b) <= q.state[k] <= max(a, b) for q in found):
+                        continue
+                    # start at the secant root of the bracket
+                    w = F[i] / (F[i] - F[i + 1]) if F[i] != F[i + 1] else 0.5
+                    solve(starts[i] + w * (starts[i + 1] - starts[i]))
+    found.sort(key=lambda p: tuple(p.state))
+    return found
+
+
+def _point_record(i: int, j: int, r: float, c: float, fp: FixedPoint) -> dict[str, Any]:
+    lam = fp.nontrivial[np.argmax(np.abs(fp.nontrivial))] if fp.nontrivial.size else 0j
+    return {
+        "row": i, "col": j, "row_value": float(r), "col_value": float(c),
+        "state": fp.state.tolist(), "action": fp.action.tolist(),
+        "lambda_re": float(np.real(lam)), "lambda_im": float(np.imag(lam)),
+        "max_abs": float(fp.max_abs), "stable": bool(fp.stable), "residual": float(fp.residual),
+        "duty_factor": float(fp.stride.get("duty_factor", math.nan)),
+        "period": float(fp.stride.get("period", math.nan)),
+    }
+
+
+def _run_rows(spec: SweepSpec, rows: Sequence[tuple[int, float]], cols: np.ndarray,
+              continuation: bool, tol: float) -> tuple[list[dict[str, Any]], int, float]:
+    """Worker task: every cell of the given rows. Returns (points, strides, seconds)."""
+    t0 = time.perf_counter()
+    counter = [0]
+    points: list[dict[str, Any]] = []
+    first_of_prev_row: list[np.ndarray] = []
+    for i, r in rows:
+        prev: list[np.ndarray] = list(first_of_prev_row) if continuation else []
+        for j, c in enumerate(cols):
+            fps = solve_cell(spec, float(r), float(c), prev, counter, tol)
+            points.extend(_point_record(i, j, r, c, fp) for fp in fps)
+            prev = [fp.state for fp in fps] if continuation else []
+            if j == 0:
+                first_of_prev_row = [fp.state for fp in fps]
+    return points, counter[0], time.perf_counter() - t0
+
+
+# --- the map ---------------------------------------------------------------------------
+@dataclass
+class StabilityMap:
+    """Result of :func:`stability_map`.
+
+    Arrays are (n_rows, n_cols): ``n_fixed`` fixed points found, ``n_stable`` stable
+    ones, ``max_abs`` = max |lambda| of the most stable fixed point (NaN if none),
+    ``stable`` = some fixed point is stable. ``points`` lists every fixed point (dicts
+    with row/col indices, state, action, lambda, max_abs, stable, residual, duty
+    factor, period).
+    """
+
+    spec: dict[str, Any]
+    row_values: np.ndarray
+    col_values: np.ndarray
+    n_fixed: np.ndarray
+    n_stable: np.ndarray
+    max_abs: np.ndarray
+    stable: np.ndarray
+    points: list[dict[str, Any]]
+    strides: int = 0
+    wall_time: float = 0.0
+    cpu_time: float = 0.0
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def exists(self) -> np.ndarray:
+        return self.n_fixed > 0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "cells": int(self.n_fixed.size), "cells_with_gait": int(self.exists.sum()),
+            "cells_stable": int(self.stable.sum()), "fixed_points": len(self.points),
+            "strides": int(self.strides), "wall_time_s": float(self.wall_time),
+            "cpu_time_s": float(self.cpu_time),
+        }
+
+    def to_json_dict(self) -> dict[str, Any]:
+        return {"spec": self.spec, "row_values": self.row_values.tolist(),
+                "col_values": self.col_values.tolist(), "summary": self.summary(),
+                "meta": self.meta, "points": self.points}
+
+    def save(self, stem: str | Path) -> dict[str, Path]:
+        """Write ``stem.npz`` (arrays and the point table) and ``stem.json``."""
+        stem = Path(stem)
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        npz = stem.with_suffix(".npz")
+        table = {f"point_{k}": np.array([p[k] for p in self.points], dtype=float)
+                 for k in POINT_FIELDS}
+        np.savez(npz, row_values=self.row_values, col_values=self.col_values,
+                 n_fixed=self.n_fixed, n_stable=self.n_stable, max_abs=self.max_abs,
+                 stable=self.stable,
+                 point_state=np.array([p["state"] for p in self.points], dtype=float),
+                 point_action=np.array([p["action"] for p in self.points], dtype=float),
+                 **table)
+        js = stem.with_suffix(".json")
+        js.write_text(json.dumps(self.to_json_dict(), indent=1, default=_json_default))
+        return {"npz": npz, "json": js}
+
+    def plot(self, path: str | Path | None = None, ax: Any = None, title: str | None = None):
+        from analysis.plots import plot_stability_region
+
+        s = self.spec
+        row_label = f"{s.get('row_name', 'row')} [{s.get('row_unit', '')}]"
+        col_label = f"{s.get('col_name', 'col')} [{s.get('col_display_unit') or s.get('col_unit', '')}]"
+        return plot_stability_region(self.row_values, self.col_values, self.max_abs, self.stable,
+                                     self.exists, ax=ax, path=path, row_label=row_label,
+                                     col_label=col_label, title=title or "stability map",
+                                     col_scale=s.get("col_display_scale", 1.0))
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.bool_):
+        return bool(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequence[float], *,
+                  executor: Executor | None = None, workers: int = DEFAULT_WORKERS,
+                  chunk_rows: int | None = None, progress: bool = True,
+                  continuation: bool = True, tol: float = SWEEP_TOL) -> StabilityMap:
+    """Sweep a two-parameter family of return maps and record every fixed point.
+
+    Args:
+        spec: what to sweep (e.g. ``SLIPApexSweep(total_energy=...)``).
+        row_values, col_values: the grid (SI units of the spec's parameters).
+        executor: any ``concurrent.futures.Executor``; default: a
+            ``ProcessPoolExecutor(workers)`` created and shut down here. Pass
+            ``workers=1`` and no executor to run serially in this process.
+        chunk_rows: rows per task; default spreads the rows over
+            ``TASKS_PER_WORKER`` tasks per worker.
+        progress: show a tqdm bar (rows done).
+        continuation: seed each cell with the fixed points of its neighbour.
+        tol: Newton tolerance (scaled residual) of every fixed point (``SWEEP_TOL``).
+    """
+    rows = np.asarray(row_values, dtype=np.float64).reshape(-1)
+    cols = np.asarray(col_values, dtype=np.float64).reshape(-1)
+    if rows.size == 0 or cols.size == 0:
+        raise ValueError("row_values and col_values must be non-empty")
+    if not (np.isfinite(rows).all() and np.isfinite(cols).all()):
+        raise ValueError("row_values and col_values must be finite")
+    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    n_tasks_target = max(1, workers * TASKS_PER_WORKER)
+    if chunk_rows is None:
+        chunk_rows = max(1, math.ceil(rows.size / n_tasks_target))
+    if chunk_rows < 1:
+        raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
+    indexed = list(enumerate(rows.tolist()))
+    chunks = [indexed[i:i + chunk_rows] for i in range(0, len(indexed), chunk_rows)]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=rows.size, desc="stability map", unit="row")
+    t0 = time.perf_counter()
+    points: list[dict[str, Any]] = []
+    strides = 0
+    cpu = 0.0
+    own = None
+    try:
+        if executor is None and workers == 1:
+            for ch in chunks:
+                p, n, dt = _run_rows(spec, ch, cols, continuation, tol)
+                points += p
+                strides += n
+                cpu += dt
+                if bar is not None:
+                    bar.update(len(ch))
+        else:
+            if executor is None:
+                own = ProcessPoolExecutor(max_workers=workers)
+                executor = own
+            futures = {executor.submit(_run_rows, spec, ch, cols, continuation, tol): len(ch)
+                       for ch in chunks}
+            for fut in as_completed(futures):
+                p, n, dt = fut.result()
+                points += p
+                strides += n
+                cpu += dt
+                if bar is not None:
+                    bar.update(futures[fut])
+    finally:
+        if own is not None:
+            own.shutdown()
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    points.sort(key=lambda p: (p["row"], p["col"], p["state"]))
+    shape = (rows.size, cols.size)
+    n_fixed = np.zeros(shape, dtype=np.int64)
+    n_stable = np.zeros(shape, dtype=np.int64)
+    max_abs = np.full(shape, np.nan)
+    for p in points:
+        i, j = p["row"], p["col"]
+        n_fixed[i, j] += 1
+        n_stable[i, j] += p["stable"]
+        if not (p["max_abs"] >= max_abs[i, j]):  # NaN-aware min
+            max_abs[i, j] = p["max_abs"]
+    return StabilityMap(spec.describe(), rows, cols, n_fixed, n_stable, max_abs, n_stable > 0,
+                        points, strides, wall, cpu,
+                        {"chunk_rows": chunk_rows, "tasks": len(chunks), "workers": workers,
+                         "continuation": continuation, "tol": tol})

@@ -1,0 +1,117 @@
+"""CLI: help, clear errors, and JSON + PNG from every subcommand (tiny sizes)."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import analysis.__main__ as cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(argv):
+    return cli.main([str(a) for a in argv])
+
+
+def test_help_in_a_subprocess_lists_every_subcommand():
+    r = subprocess.run([sys.executable, "-m", "analysis", "--help"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0
+    for name in ("fixed-points", "stability-map", "robustness"):
+        assert name in r.stdout
+    if importlib.util.find_spec("analysis.hopper_maps") is not None:
+        assert "hopper-region" in r.stdout  # added by analysis.hopper_maps.register_cli
+
+
+@pytest.mark.parametrize("command", ["fixed-points", "stability-map", "robustness"])
+def test_subcommand_help_documents_every_option(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        run([command, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    parser = cli.build_parser()
+    sub = parser._subparsers._group_actions[0].choices[command]
+    for action in sub._actions:
+        if action.option_strings and action.dest != "help":
+            assert action.help, f"{command} {action.option_strings} has no help"
+            assert action.option_strings[0] in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fixed-points", "--beta", "200"], "touchdown angle must be in (0, 180)"),
+    (["fixed-points", "--n-starts", "0"], "integer >= 1"),
+    (["fixed-points", "--m", "-80"], "number > 0"),
+    (["fixed-points", "--energy", "10"], "below the touchdown height"),
+    (["stability-map", "--beta-range", "80", "50"], "LO < HI"),
+    (["stability-map", "--k-range", "abc", "5"], "expected a number"),
+    (["robustness", "--beta", "40"], "no periodic gait"),
+    (["robustness", "--roughness", "-1"], ">= 0"),
+    (["no-such-command"], "invalid choice"),
+])
+def test_bad_options_error_clearly(argv, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        run(argv + (["--out", tmp_path] if argv[0] != "no-such-command" else []))
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_fixed_points_writes_json_and_png(tmp_path, capsys):
+    assert run(["fixed-points", "--beta", "68", "--n-starts", "12", "--out", tmp_path]) == 0
+    data = json.loads((tmp_path / "fixed_points.json").read_text())
+    fps = data["fixed_points"]
+    assert len(fps) == 2 and sum(f["stable"] for f in fps) == 1
+    for png in ("return_map.png", "multipliers.png"):
+        assert (tmp_path / png).stat().st_size > 1000
+    out = capsys.readouterr().out
+    assert "2 fixed point(s)" in out and "max|lambda|" in out
+    assert run(["fixed-points", "--section", "touchdown", "--n-starts", "8",
+                "--out", tmp_path / "td"]) == 0
+    assert json.loads((tmp_path / "td" / "fixed_points.json").read_text())["fixed_points"]
+
+
+def test_stability_map_writes_files(tmp_path, capsys):
+    assert run(["stability-map", "--n-k", "3", "--n-beta", "4", "--k-range", "15000", "25000",
+                "--beta-range", "64", "70", "--workers", "1", "--no-progress",
+                "--out", tmp_path]) == 0
+    data = json.loads((tmp_path / "stability_map.json").read_text())
+    assert data["summary"]["cells"] == 12
+    assert (tmp_path / "stability_map.npz").exists()
+    assert (tmp_path / "stability_map.png").stat().st_size > 1000
+    assert "with gait" in capsys.readouterr().out
+    assert run(["stability-map", "--sweep", "touchdown", "--n-k", "2", "--n-beta", "3",
+                "--beta-range", "60", "70", "--workers", "1", "--no-progress",
+                "--out", tmp_path / "td"]) == 0
+    assert (tmp_path / "td" / "stability_map.png").exists()
+
+
+def test_robustness_writes_files(tmp_path, capsys):
+    assert run(["robustness", "--basin-n", "8", "--seeds", "3", "--max-strides", "20",
+                "--out", tmp_path]) == 0
+    data = json.loads((tmp_path / "robustness.json").read_text())
+    assert data["fixed_point"]["stable"]
+    assert len(data["terrain"]["strides"]) == 3
+    assert data["max_step"]["up"] > 0
+    assert (tmp_path / "robustness.png").stat().st_size > 1000
+    assert "step up" in capsys.readouterr().out
+
+
+def test_extension_modules(monkeypatch):
+    # a module that does not exist (yet) is skipped ...
+    monkeypatch.setattr(cli, "EXTENSIONS", ("analysis._no_such_module_xyz",))
+    cli.build_parser()
+    # ... but a broken import inside an existing one is not hidden
+    real = cli.importlib.import_module
+
+    def fake(name, *a, **k):
+        if name == "analysis._broken_ext":
+            raise ModuleNotFoundError("No module named 'missing_dep'", name="missing_dep")
+        return real(name, *a, **k)
+    monkeypatch.setattr(cli.importlib, "import_module", fake)
+    monkeypatch.setattr(cli, "EXTENSIONS", ("analysis._broken_ext",))
+    with pytest.raises(ModuleNotFoundError):
+        cli.build_parser()
