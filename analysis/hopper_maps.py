@@ -27,7 +27,6 @@ m = 1, I = 0.5 and f = (T/α) m g, and plots max |λ| where the map is stable:
 from __future__ import annotations
 
 import argparse
-import cmath
 import json
 import math
 import os
