@@ -158,7 +158,7 @@ def plot_basin(x_values: np.ndarray, y_values: np.ndarray, converged: np.ndarray
                fixed_point: Sequence[float] | None = None, ax: Any = None,
                path: str | Path | None = None, xlabel: str = "x", ylabel: str = "y",
                title: str = "basin of attraction"):
-    """Cells whose strides converge to the fixed point in colour; others white."""
+    """``converged[i, j]`` for (x_values[i], y_values[j]): converged cells in colour, others white."""
     fig, ax = _axes(ax)
     C = np.asarray(converged, float)
     ax.pcolormesh(np.asarray(x_values), np.asarray(y_values), C.T, cmap="Blues", vmin=0, vmax=1.3,

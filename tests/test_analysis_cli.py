@@ -115,3 +115,28 @@ def test_extension_modules(monkeypatch):
     monkeypatch.setattr(cli, "EXTENSIONS", ("analysis._broken_ext",))
     with pytest.raises(ModuleNotFoundError):
         cli.build_parser()
+
+
+def test_plot_helpers_write_pngs(tmp_path):
+    import numpy as np
+
+    from analysis import plots
+
+    figs = [
+        plots.plot_multipliers([0.5 + 0.2j, 0.5 - 0.2j, 1.0], [False, False, True],
+                               path=tmp_path / "m.png"),
+        plots.plot_return_map(np.linspace(0, 1, 20), np.linspace(0, 1, 20) ** 2,
+                              cobweb_start=0.9, cobweb_map=lambda x: x * x, fixed_points=[0, 1],
+                              stable=[True, False], path=tmp_path / "r.png"),
+        plots.plot_phase_portrait([np.random.default_rng(0).standard_normal((10, 2))],
+                                  path=tmp_path / "p.png"),
+        plots.plot_basin(np.arange(3), np.arange(4), np.ones((3, 4), bool), fixed_point=(1, 1),
+                         path=tmp_path / "b.png"),
+        plots.plot_stability_region(np.arange(3), np.arange(4), np.full((3, 4), 0.5),
+                                    np.eye(3, 4, dtype=bool), np.ones((3, 4), bool),
+                                    path=tmp_path / "s.png"),
+    ]
+    for f in figs:
+        plots.close(f)
+    for name in "mrpbs":
+        assert (tmp_path / f"{name}.png").stat().st_size > 1000

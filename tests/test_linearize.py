@@ -212,3 +212,25 @@ def test_slip_exact_energy_left_eigenvector():
         g_in = np.array([p.m * p.g, p.m * x[1]])
         g_out = np.array([p.m * p.g, p.m * P[1]])
         np.testing.assert_allclose(g_out @ J, g_in, rtol=1e-9)
+
+
+def test_estimate_linear_map_recovers_slip_jacobian_from_rollouts():
+    from analysis.fixed_points import find_fixed_point
+
+    m = SLIP(SLIPParams())
+    beta = np.array([np.deg2rad(68.0)])
+    fp = find_fixed_point(m, [1.0, 5.0], beta, energy=m.energy([1.0, 5.0]))
+    J = return_map_jacobian(m, fp.state, beta, method="exact")
+    rng = np.random.default_rng(5)
+    runs = []
+    for _ in range(6):
+        x = fp.state + 1e-5 * rng.standard_normal(2)
+        seq = [x]
+        for _ in range(5):
+            x = m.stride(x, beta).state
+            seq.append(x)
+        runs.append(np.array(seq))
+    est = estimate_linear_map(runs, fixed_point=fp.state)
+    np.testing.assert_allclose(est.A, J, atol=1e-3)
+    lam = np.sort(np.linalg.eigvals(est.A).real)
+    assert lam == pytest.approx(np.sort([fp.nontrivial[0].real, 1.0]), abs=1e-3)
