@@ -109,6 +109,8 @@ def test_params_defaults_and_from_period():
         HopperParams.from_period(0.3, 1.0)
     with pytest.raises(ValueError):
         HopperParams.from_period(-1.0, 0.5)
+    with pytest.raises(ValueError):
+        HopperParams.from_period(0.3, 0.4, vertical="spring")
     with pytest.raises(dataclasses_frozen_error()):
         p.m = 2.0  # type: ignore[misc]
 

@@ -181,6 +181,9 @@ class HopperParams:
             raise ValueError(f"period must be finite and > 0 s, got {period!r}")
         if not (isinstance(duty, (int, float)) and 0.0 < duty < 1.0):
             raise ValueError(f"duty must be in (0, 1), got {duty!r}")
+        if kwargs.pop("vertical", "impulse") != "impulse":
+            raise ValueError("from_period builds 'impulse' params (the period is set by f, "
+                             "alpha, m, g); spring-mode periods follow from the dynamics")
         m = float(kwargs.pop("m", cls.m))
         g = float(kwargs.pop("g", cls.g))
         return cls(m=m, g=g, f=m * g / duty, contact_time=duty * period,
