@@ -45,6 +45,7 @@ SAME_POINT_TOL = 1e-7  #: scaled distance under which two fixed points are one
 #: which holds only as well as the stride conserves energy (~1e-9 relative for very
 #: soft legs, k l0/(m g) < 7, with the compiled SLIP stride).
 SWEEP_TOL = 1e-9
+EDGE_BISECT = 12  #: bisection strides towards each edge of the stride's domain in a scan
 NEWTON_TOL = 1e-12  #: Newton iterates towards this, and a fixed point is kept if <= SWEEP_TOL
 HEIGHT_MARGIN = 1e-6  #: margin above touchdown height / below the zero-speed apex [m]
 POINT_FIELDS = ("row", "col", "row_value", "col_value", "lambda_re", "lambda_im", "max_abs",
@@ -85,6 +86,14 @@ class SweepSpec:
     def scan_states(self, r: float, c: float) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def scan_state(self, r: float, c: float, value: float, a: np.ndarray, b: np.ndarray
+                   ) -> np.ndarray:
+        """The state with scan coordinate ``value`` between scan states a and b
+        (default: linear interpolation)."""
+        k = self.scan_index
+        w = (value - a[k]) / (b[k] - a[k]) if b[k] != a[k] else 0.5
+        return a + w * (b - a)
+
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
         d["kind"] = type(self).__name__
@@ -123,8 +132,14 @@ class SLIPApexSweep(SweepSpec):
         if y_hi <= y_lo:
             return np.zeros((0, 2))
         y = np.linspace(y_lo, y_hi, self.n_scan)
-        vx = np.sqrt(np.maximum(2.0 * (self.total_energy / self.m - self.g * y), 0.0))
-        return np.column_stack([y, vx])
+        return np.column_stack([y, self._vx(y)])
+
+    def _vx(self, y):
+        return np.sqrt(np.maximum(2.0 * (self.total_energy / self.m - self.g * y), 0.0))
+
+    def scan_state(self, r, c, value, a, b):
+        """The apex state at height ``value`` on the energy level."""
+        return np.array([value, float(self._vx(value))])
 
 
 @dataclass(frozen=True)
@@ -169,6 +184,47 @@ def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> 
     return out
 
 
+def F_ok(v: float) -> bool:
+    return bool(np.isfinite(v))
+
+
+def _with_edges(model: Any, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k: int,
+                state_of: Any) -> tuple[list[np.ndarray], list[float]]:
+    """The scan with extra points next to each edge of the stride's domain.
+
+    Where a stride succeeds at one scan point and fails at the next, a fixed point can
+    hide between the last success and the edge. Bisection (``EDGE_BISECT`` strides) finds
+    the success closest to the edge, which is inserted into the scan.
+    """
+    pts = [starts[0]]
+    vals = [float(F[0])]
+    for i in range(len(starts) - 1):
+        ok_a, ok_b = F_ok(F[i]), F_ok(F[i + 1])
+        if ok_a != ok_b:
+            good, bad = (starts[i], starts[i + 1]) if ok_a else (starts[i + 1], starts[i])
+            f_good = float(F[i] if ok_a else F[i + 1])
+            for _ in range(EDGE_BISECT):
+                mid = state_of(0.5 * (good[k] + bad[k]), good, bad)
+                fm = _residuals(model, mid[None, :], u, k)[0]
+                if F_ok(fm):
+                    good, f_good = mid, float(fm)
+                else:
+                    bad = mid
+            if ok_a:
+                pts.append(good)
+                vals.append(f_good)
+                pts.append(bad)
+                vals.append(math.nan)
+            else:
+                pts.append(bad)
+                vals.append(math.nan)
+                pts.append(good)
+                vals.append(f_good)
+        pts.append(starts[i + 1])
+        vals.append(float(F[i + 1]))
+    return pts, vals
+
+
 def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray] = (),
                counter: list[int] | None = None, tol: float = SWEEP_TOL) -> list[FixedPoint]:
     """Every fixed point of the cell (r, c): continuation guesses, then scan brackets."""
@@ -202,16 +258,17 @@ def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray
         else:
             k = spec.scan_index
             F = _residuals(model, starts, u, k)
-            for i in range(len(starts) - 1):
-                if not (np.isfinite(F[i]) and np.isfinite(F[i + 1])):
-                    continue
-                if F[i] == 0.0 or F[i] * F[i + 1] < 0.0:
-                    a, b = starts[i][k], starts[i + 1][k]
+            pts, vals = _with_edges(model, starts, F, u, k,
+                                    lambda v, a, b: spec.scan_state(r, c, v, a, b))
+            for i in range(len(pts) - 1):
+                if F_ok(vals[i]) and F_ok(vals[i + 1]) and (
+                        vals[i] == 0.0 or vals[i] * vals[i + 1] < 0.0):
+                    a, b = pts[i][k], pts[i + 1][k]
                     if any(min(a, b) <= q.state[k] <= max(a, b) for q in found):
                         continue
                     # start at the secant root of the bracket
-                    w = F[i] / (F[i] - F[i + 1]) if F[i] != F[i + 1] else 0.5
-                    solve(starts[i] + w * (starts[i + 1] - starts[i]))
+                    w = vals[i] / (vals[i] - vals[i + 1]) if vals[i] != vals[i + 1] else 0.5
+                    solve(pts[i] + w * (pts[i + 1] - pts[i]))
     found.sort(key=lambda p: tuple(p.state))
     return found
 

@@ -61,6 +61,8 @@ class ReferenceSLIP:
         if r is None:
             return Stride(np.full(2, np.nan), "fell", math.nan, math.nan)
         st, t_st, period = r
+        if st[1] <= 0.0:  # MODELS.md "reversed"; the reference does not flag it itself
+            return Stride(np.full(2, np.nan), "reversed", t_st, math.nan)
         return Stride(np.asarray(st), None, t_st, period - t_st)
 
 
@@ -140,6 +142,23 @@ def main() -> None:
     if not same_exist:
         print("    fixed points per cell (compiled / reference):")
         print("    " + str(fast.n_fixed.tolist()) + " / " + str(ref.n_fixed.tolist()))
+        # why: the residual of the reference's fixed points under the compiled stride,
+        # and the compiled stride's energy error there (the sweep keeps residual <= 1e-9)
+        for p in ref.points:
+            i, j = p["row"], p["col"]
+            if fast.n_fixed[i, j] == ref.n_fixed[i, j]:
+                continue
+            mdl = fast_models[p["row_value"]]
+            x = np.asarray(p["state"])
+            st = mdl.stride(x, np.asarray(p["action"]))
+            if st.failure is not None:
+                print(f"    k={p['row_value']:.0f} beta={math.degrees(p['col_value']):.1f}: "
+                      f"compiled stride fails ({st.failure})")
+                continue
+            res = np.max(np.abs(st.state - x)) / max(1.0, np.max(np.abs(x)))
+            de = mdl.energy(st.state) / mdl.energy(x) - 1.0
+            print(f"    k={p['row_value']:.0f} N/m beta={math.degrees(p['col_value']):.1f} deg: "
+                  f"compiled residual {res:.1e}, compiled energy error {de:.1e}")
 
 
 if __name__ == "__main__":
