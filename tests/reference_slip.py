@@ -29,7 +29,8 @@ def _stance_polar(t, s, k_m, l0, g):
 
 def reference_stance(beta, vx, vy, m, k, l0, g, t_max=10.0):
     """Stance from touchdown with velocity (vx, vy); returns (t_stance, x, y, vx, vy)
-    at liftoff relative to the foot, or None if the leg never extends back."""
+    at liftoff relative to the foot, or None if the stance fails first (the horizontal
+    velocity reaches 0, the mass reaches the ground, or no liftoff within t_max)."""
     # polar: x = -l cos(th), y = l sin(th) =>
     # ldot = -vx cos(th) + vy sin(th); l thdot = vx sin(th) + vy cos(th)
     th0 = beta
@@ -41,9 +42,20 @@ def reference_stance(beta, vx, vy, m, k, l0, g, t_max=10.0):
     liftoff.terminal = True
     liftoff.direction = 1
 
+    def reversed_(t, s, *a):  # horizontal velocity -ldot cos(th) + l thdot sin(th)
+        return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
+    reversed_.terminal = True
+    reversed_.direction = -1
+
+    def fell(t, s, *a):  # height l sin(th) of the mass above the foot
+        return s[0] * math.sin(s[1])
+    fell.terminal = True
+    fell.direction = -1
+
     sol = solve_ivp(_stance_polar, (0.0, t_max), [l0, th0, ld0, thd0], method="DOP853",
-                    rtol=RTOL, atol=ATOL, events=liftoff, args=(k / m, l0, g))
-    if sol.t_events[0].size == 0:
+                    rtol=RTOL, atol=ATOL, events=(liftoff, reversed_, fell),
+                    args=(k / m, l0, g))
+    if sol.t_events[0].size == 0:  # reversed, fell, or no liftoff within t_max
         return None
     l, th, ld, thd = sol.y_events[0][0]
     t = sol.t_events[0][0]

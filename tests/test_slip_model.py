@@ -93,6 +93,34 @@ def test_energy_conserved_over_a_stride():
     assert worst < 1e-10
 
 
+@pytest.mark.parametrize("k", [3_000.0, 5_000.0, 8_000.0, 12_000.0, 80_000.0])
+def test_energy_conserved_for_soft_and_stiff_legs(k):
+    """Soft legs compress deep into the nonlinear range: accuracy must hold there too."""
+    params = SLIPParams(k=k)
+    model = SLIP(params)
+    rng = np.random.default_rng(3)
+    worst, done = 0.0, 0
+    for _ in range(200):
+        state = np.array([rng.uniform(0.95, 1.1), rng.uniform(3.0, 7.0)])
+        s = model.stride(state, [rng.uniform(45.0, 85.0) * DEG])
+        if s.failure is None:
+            done += 1
+            worst = max(worst, abs(model.energy(s.state) - model.energy(state)) / model.energy(state))
+    assert done >= 1
+    assert worst < 1e-10
+
+
+def test_failure_reasons_agree_with_reference_on_random_inputs():
+    model = SLIP(HUMAN)
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        state = np.array([rng.uniform(0.9, 1.1), rng.uniform(0.5, 7.0)])
+        beta = rng.uniform(45.0, 85.0) * DEG
+        s = model.stride(state, [beta])
+        ref = reference_apex_stride(state, beta)
+        assert (s.failure is None) == (ref is not None), (state, beta, s.failure)
+
+
 def test_energy_conserved_along_recorded_trajectory():
     model = SLIP(HUMAN)
     s = model.stride([1.0, 5.0], [68 * DEG], record=True)

@@ -49,7 +49,10 @@ from slip_envs.models.base import (
 )
 
 # --- integration settings ---------------------------------------------------------
-STEPS_PER_HALF_PERIOD = 6  #: macro steps per half period π·sqrt(m/k) of the leg spring
+STEPS_PER_HALF_PERIOD = 6  #: macro steps per half period π·sqrt(m/k) of the leg spring ...
+STIFF_REFERENCE = 25.0  #: ... for legs at least this stiff, k l0/(m g) [dimensionless];
+# softer legs compress deeper (~ l0 / (k l0/(m g))) into the nonlinear l0/|r| range,
+# so they get STEPS_PER_HALF_PERIOD·sqrt(STIFF_REFERENCE / (k l0/(m g))) steps
 STANCE_CAP_HALF_PERIODS = 40.0  #: stance time cap, in half periods: beyond it, no_liftoff
 EVENT_MAX_ITER = 40  #: Newton/bisection iterations for the liftoff time
 EVENT_TOL = 1e-15  #: relative tolerance on the leg length at liftoff
@@ -336,7 +339,8 @@ class _SLIPBase:
         self._l0 = params.l0
         self._g = params.g
         half_period = math.pi / params.omega
-        self._h = half_period / STEPS_PER_HALF_PERIOD
+        softness = max(1.0, math.sqrt(STIFF_REFERENCE / params.relative_stiffness))
+        self._h = half_period / math.ceil(STEPS_PER_HALF_PERIOD * softness)
         if stance_time_cap is None:
             stance_time_cap = STANCE_CAP_HALF_PERIODS * half_period
         if not (isinstance(stance_time_cap, (int, float)) and math.isfinite(stance_time_cap)
@@ -461,6 +465,9 @@ class SLIPTouchdown(_SLIPBase):
     """
 
     state_names = ("delta",)
+    #: the section fixes the touchdown speed, so the 1-D state has no energy direction
+    #: (no trivial multiplier): energy is a parameter of the section, not a state function
+    conserves_energy = False
 
     def __init__(self, params: SLIPParams | None = None, speed: float = 5.0,
                  stance_time_cap: float | None = None) -> None:
@@ -475,11 +482,11 @@ class SLIPTouchdown(_SLIPBase):
     def __setstate__(self, d):
         self.__init__(d["params"], d["speed"], d["stance_time_cap"])
 
-    def energy(self, state, beta: float | None = None) -> float:
-        """Energy at touchdown [J] with the hip at l0 sin(beta) (beta = π/2 if None)."""
+    def energy(self, state, beta: float) -> float:
+        """Energy [J] of the gait at touchdown, hip at l0 sin(beta) above the ground:
+        ½ m v² + m g l0 sin(beta). It depends on the action, not on the state δ."""
         p = self.params
-        b = math.pi / 2 if beta is None else beta
-        return 0.5 * p.m * self.speed**2 + p.m * p.g * p.l0 * math.sin(b)
+        return 0.5 * p.m * self.speed**2 + p.m * p.g * p.l0 * math.sin(float(beta))
 
     def stride(self, state, action, *, ground: float = 0.0, record: bool = False) -> Stride:
         """One touchdown-to-touchdown stride on flat ground."""
