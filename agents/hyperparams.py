@@ -1,0 +1,54 @@
+"""PPO hyperparameters per env id, in rl-zoo3's python config format.
+
+rl-zoo3 reads ``hyperparams`` from this module::
+
+    python -m rl_zoo3.train --algo ppo --env slip_envs/SLIP-v0 --gym-packages slip_envs \\
+        --conf-file agents.hyperparams
+
+Keys follow rl-zoo3: ``n_timesteps``, ``policy``, ``n_envs``, ``normalize`` (a string
+rl-zoo3 evaluates into VecNormalize keywords), ``env_wrapper`` (``{"module.Class":
+kwargs}``), ``policy_kwargs``; every other key is a ``stable_baselines3.PPO`` argument.
+:mod:`agents.ppo` and ``train.py`` read the same dict (``train.py --timesteps``
+overrides ``n_timesteps``).
+
+Choices common to all envs:
+- actions are rescaled to [-1, 1] (gymnasium ``RescaleAction``), so the Gaussian's
+  initial std exp(``log_std_init``) is a fraction of the half action range;
+  ``log_std_init = -1`` (std ≈ 0.37) keeps the first rollouts from falling at every
+  stride while still exploring the whole box;
+- observations are normalized (VecNormalize), rewards are not: every env's reward is
+  already O(1) per stride (SLIP's is in (0, 1]), and unnormalized rewards keep the
+  EvalCallback's returns and the learning curves in the env's own units;
+- one step is one stride and episodes last at most 200 strides, so γ = 0.99 (a
+  100-stride horizon) values survival over the whole episode;
+- ``n_timesteps`` is sized so that ``python train.py`` (all envs) stays under five
+  minutes on a 2-core machine at ~2,500 PPO steps/s.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+_RESCALE = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
+_NORMALIZE = "dict(norm_obs=True, norm_reward=False)"
+
+_COMMON: dict[str, Any] = {
+    "policy": "MlpPolicy",
+    "n_envs": 4,
+    "normalize": _NORMALIZE,
+    "env_wrapper": _RESCALE,
+    "n_steps": 512,
+    "batch_size": 128,
+    "n_epochs": 10,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "learning_rate": 3e-4,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+    "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0},
+}
+
+hyperparams: dict[str, dict[str, Any]] = {
+    "slip_envs/SLIP-v0": {**_COMMON, "n_timesteps": 80_000},
+    "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 60_000},
+    "slip_envs/SLIPPER-v0": {**_COMMON, "n_timesteps": 60_000},
+}

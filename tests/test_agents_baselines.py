@@ -1,0 +1,202 @@
+"""agents.baselines: FixedAngle, Deadbeat, LinearFeedback and the baseline registry.
+
+Independent checks: the deadbeat angle is verified with the scipy reference stride
+(tests/reference_slip.py), its fallback against a brute-force scan, its Jacobian
+against central differences of the policy; the LinearFeedback multipliers against
+eig(A + B K) from the open-loop Jacobians and its LQR gain against a Riccati
+*iteration* (not scipy's solver); the deadbeat gain against nilpotency.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import types
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import slip_envs  # noqa: F401
+from agents import baselines as B
+from agents.baselines import Deadbeat, FixedAngle, LinearFeedback, baselines_for, slip_gait
+from analysis import action_jacobian, find_fixed_point, return_map_jacobian
+from analysis.fixed_points import energy_gradient
+from reference_slip import reference_apex_stride
+from slip_envs.models import SLIP
+
+DEG = math.pi / 180.0  # one degree [rad]
+LOW, HIGH = 45 * DEG, 90 * DEG  # SLIP-v0's action box [rad]
+TARGET = np.array([1.0, 5.0])  # SLIP-v0's default target apex (y*, vx*) [m, m/s]
+MODEL = SLIP()
+
+
+def test_fixed_angle_is_constant_with_zero_jacobian():
+    p = FixedAngle(1.1)
+    for x in ([1.0, 5.0], [0.9, 6.0]):
+        assert p(np.array(x)).tolist() == [1.1]
+        assert np.array_equal(p.jacobian(np.array(x)), np.zeros((1, 2)))
+    act, state = p.predict(np.array([[1.0, 5.0], [1.1, 4.0]], dtype=np.float32))
+    assert act.shape == (2, 1) and act.dtype == np.float32 and state is None
+    with pytest.raises(ValueError, match="beta"):
+        FixedAngle(4.0)
+
+
+@pytest.mark.parametrize("x", [[1.0, 5.0], [1.05, 4.9], [0.95, 5.3], [1.2, 4.4]])
+def test_deadbeat_hits_the_target_in_one_stride(x):
+    """The next apex height equals the target, by the model and by the scipy reference."""
+    x = np.array(x)
+    db = Deadbeat(MODEL, 1.0, LOW, HIGH)
+    beta = float(db(x)[0])
+    assert db.last_status == "root" and LOW <= beta <= HIGH
+    assert MODEL.stride(x, np.array([beta])).state[0] == pytest.approx(1.0, abs=1e-10)
+    ref = reference_apex_stride(x, beta)
+    assert ref is not None
+    assert ref[0][0] == pytest.approx(1.0, abs=1e-8)
+
+
+def test_deadbeat_fallback_minimises_the_miss():
+    """Energy below m g y*: no β reaches y* = 1.6 m; the fallback's miss is the smallest
+    of a fine brute-force scan over the box."""
+    x = np.array([1.0, 3.0])
+    target = 1.6
+    assert MODEL.energy(x) < MODEL.params.m * MODEL.params.g * target
+    db = Deadbeat(MODEL, target, LOW, HIGH)
+    beta = float(db(x)[0])
+    assert db.last_status == "min_miss" and LOW <= beta <= HIGH
+    miss = abs(MODEL.stride(x, np.array([beta])).state[0] - target)
+    scan = []
+    for b in np.linspace(LOW, HIGH, 2001):
+        s = MODEL.stride(x, np.array([b]))
+        if s.failure is None:
+            scan.append(abs(s.state[0] - target))
+    assert miss <= min(scan) + 1e-9
+
+
+def test_deadbeat_with_no_possible_stride_returns_beta_ref():
+    """An apex of 0.5 m is below l0 sin β for every β in [45°, 90°]: no touchdown."""
+    db = Deadbeat(MODEL, 1.0, LOW, HIGH, beta_ref=66 * DEG)
+    assert float(db(np.array([0.5, 5.0]))[0]) == 66 * DEG
+    assert db.last_status == "no_stride"
+
+
+def test_deadbeat_jacobian_matches_central_differences():
+    db = Deadbeat(MODEL, 1.0, LOW, HIGH)
+    x = np.array([1.04, 4.9])
+    J = db.jacobian(x)
+    h = 1e-5
+    fd = np.array([(db(x + h * e)[0] - db(x - h * e)[0]) / (2 * h) for e in np.eye(2)])
+    np.testing.assert_allclose(J[0], fd, rtol=1e-5, atol=1e-7)
+
+
+def test_deadbeat_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="low < high"):
+        Deadbeat(MODEL, 1.0, HIGH, LOW)
+    with pytest.raises(ValueError, match="coordinate"):
+        Deadbeat(MODEL, 1.0, LOW, HIGH, coordinate="z")
+
+
+def _gait():
+    xs, beta = slip_gait(MODEL, TARGET, LOW, HIGH)
+    return xs, np.array([beta])
+
+
+def test_slip_gait_is_a_fixed_point_of_the_reference():
+    xs, u = _gait()
+    ref = reference_apex_stride(xs, float(u[0]))
+    np.testing.assert_allclose(ref[0], xs, atol=1e-8)
+
+
+@pytest.mark.parametrize("gain", ["lqr", "deadbeat"])
+def test_linear_feedback_multipliers_equal_eig_a_plus_bk(gain):
+    xs, u = _gait()
+    pol = LinearFeedback.design(MODEL, xs, u, [LOW], [HIGH], gain=gain)
+    # open-loop Jacobians, computed here, independently of the policy's own A, B
+    A = return_map_jacobian(MODEL, xs, u)
+    Bm = action_jacobian(MODEL, xs, u)
+    expected = np.sort_complex(np.linalg.eigvals(A + Bm @ pol.K))
+    fp = find_fixed_point(MODEL, xs, policy=pol, energy=MODEL.energy(xs))
+    assert fp.converged
+    np.testing.assert_allclose(fp.state, xs, atol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(fp.multipliers), expected, atol=1e-7)
+    Jcl = return_map_jacobian(MODEL, fp.state, policy=pol)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(Jcl)), expected, atol=1e-7)
+    # the energy multiplier stays at 1; the other is the designed one
+    assert np.min(np.abs(expected - 1.0)) < 1e-7
+    if gain == "deadbeat":
+        assert abs(fp.nontrivial[0]) < 1e-7
+    else:
+        assert 0.0 <= abs(fp.nontrivial[0]) < 1.0
+
+
+def test_linear_feedback_ignores_the_energy_direction():
+    """K ∇E = 0: an energy offset (which no β can correct) produces no action."""
+    xs, u = _gait()
+    pol = LinearFeedback.design(MODEL, xs, u, [LOW], [HIGH])
+    g = energy_gradient(MODEL, xs)
+    assert abs(float((pol.K @ g)[0])) < 1e-9 * float(np.linalg.norm(pol.K) * np.linalg.norm(g))
+
+
+def test_lqr_gain_matches_a_riccati_iteration():
+    """K_r from iterating P ← Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA to convergence."""
+    xs, u = _gait()
+    pol = LinearFeedback.design(MODEL, xs, u, [LOW], [HIGH])
+    T = pol.T
+    Ar, Br = T.T @ pol.A @ T, T.T @ pol.B
+    Q = np.diag(1.0 / (B.LQR_STATE_FRACTION * np.maximum(np.abs(xs), 1.0)) ** 2)
+    Qr = T.T @ Q @ T
+    R = np.array([[1.0 / (B.LQR_ACTION_FRACTION * (HIGH - LOW)) ** 2]])
+    P = Qr.copy()
+    for _ in range(5000):
+        G = np.linalg.solve(R + Br.T @ P @ Br, Br.T @ P @ Ar)
+        P = Qr + Ar.T @ P @ Ar - Ar.T @ P @ Br @ G
+    Kr = -np.linalg.solve(R + Br.T @ P @ Br, Br.T @ P @ Ar)
+    np.testing.assert_allclose(pol.K, Kr @ T.T, rtol=1e-8)
+
+
+def test_ackermann_deadbeat_gain_is_nilpotent():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 3))
+    Bm = rng.normal(size=(3, 1))
+    K = B._deadbeat_gain(A, Bm)
+    M = A + Bm @ K
+    np.testing.assert_allclose(np.linalg.matrix_power(M, 3), 0.0, atol=1e-8)
+
+
+def test_linear_feedback_clips_and_zeroes_its_jacobian_there():
+    xs, u = _gait()
+    pol = LinearFeedback.design(MODEL, xs, u, [LOW], [HIGH])
+    far = xs + 50.0 * pol.K[0] / np.linalg.norm(pol.K)  # drives β past the upper bound
+    assert float(pol(far)[0]) == HIGH
+    assert np.array_equal(pol.jacobian(far), np.zeros((1, 2)))
+
+
+def test_registry_slip_and_hopper():
+    env = gym.make("slip_envs/SLIP-v0")
+    b = baselines_for("slip_envs/SLIP-v0", env)
+    assert set(b) == {"fixed_angle", "deadbeat", "lqr"}
+    hop = gym.make("slip_envs/Hopper-v0")
+    hb = baselines_for("slip_envs/Hopper-v0", hop)
+    assert hb, "agents/hopper_baselines.py exists, so its baselines must be picked up"
+    obs, _ = hop.reset(seed=0)
+    for p in hb.values():
+        a = p(obs)
+        assert a.shape == (1,) and hop.action_space.contains(a.astype(np.float32))
+    with pytest.raises(ValueError, match="no baselines known"):
+        baselines_for("CartPole-v1", env)
+
+
+def test_registry_skips_a_missing_module_but_not_a_broken_one(monkeypatch):
+    env = gym.make("slip_envs/SLIP-v0")
+    monkeypatch.setitem(B.BASELINE_MODULES, "x/Missing-v0", "agents._no_such_baselines")
+    assert baselines_for("x/Missing-v0", env) == {}
+    # a module that exists but fails on *another* missing import must not be hidden
+    broken = types.ModuleType("agents._broken_baselines")
+
+    def _raise(env):  # pragma: no cover - called below
+        raise ModuleNotFoundError("No module named 'scipy_nope'", name="scipy_nope")
+
+    broken.baselines = _raise
+    monkeypatch.setitem(sys.modules, "agents._broken_baselines", broken)
+    monkeypatch.setitem(B.BASELINE_MODULES, "x/Broken-v0", "agents._broken_baselines")
+    with pytest.raises(ModuleNotFoundError):
+        baselines_for("x/Broken-v0", env)
