@@ -50,7 +50,7 @@ phi_dot_des)``, with the desired pitch rate [rad/s] of the P law for the coming 
 Failures (MODELS.md): ``no_touchdown`` (the hip is below ``l0 sin(beta)`` at the apex, so
 the foot would start below the ground; or the hip moves away from the foot at touchdown,
 so the leg never loads); ``fell`` (the body mass reaches the ground, in stance or in
-flight; theta leaves (0, pi); or l <= 0); ``reversed`` (COM horizontal velocity <= 0 in
+flight; theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed`` (COM horizontal velocity <= 0 in
 stance); ``no_liftoff`` (no liftoff within ``STANCE_CAP_PERIODS`` spring periods);
 ``no_flight`` (COM vertical velocity <= 0 at liftoff: no apex follows);
 ``integration_failed`` (non-finite numbers). In stance the checks run at every step.
@@ -98,6 +98,9 @@ DEFAULT_SPEED = math.sqrt(DEFAULT_G * DEFAULT_L0 / SOURCE_G_TILDE)
 
 # --- integrator and event settings --------------------------------------------------
 STEP_FRACTION = 0.2  #: step = STEP_FRACTION * (shortest stance time scale) [-]
+LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
+STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
+STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
 P_SCALE_FACTOR = 4.0  #: the P law's time scale (I + mu r_c^2)/K_phi counts this much [-]
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
 MAX_STANCE_STEPS = 20_000  #: hard cap on integrator steps per stance [-]
@@ -591,6 +594,12 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
     if record:
         nrec = _stance_record(rec, nrec, t_fA, y, x_foot, y_ground, r_c, rho_f)
     while steps < MAX_STANCE_STEPS and t < t_cap:
+        # keep the rotation and the leg shortening per step bounded if the rates grow far
+        # beyond their touchdown values (a collapsing leg): halve the step (this does not
+        # happen in ordinary strides)
+        while (max(abs(y[8]), abs(y[9])) * h > STEP_ROTATION_LIMIT
+               or -y[7] * h > STEP_SHORTENING_LIMIT * y[0]):
+            h *= 0.5
         stance_step(y, f, h, ynew, fnew, c0, kp, m_f, m_b, r_c, I, k, l0, g)
         steps += 1
         finite = True
@@ -642,7 +651,7 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
         # failures inside stance
         lq = ynew[0]
         thq = ynew[1]
-        if lq <= 0.0 or thq <= 0.0 or thq >= math.pi:
+        if lq <= LEG_COLLAPSE * l0 or thq <= 0.0 or thq >= math.pi:
             status = CODE_FELL
             break
         if lq * ynew[4] - r_c * ynew[5] <= 0.0:  # body height l sin(theta) - r_c cos(phi)
