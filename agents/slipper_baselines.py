@@ -1,0 +1,105 @@
+"""Analytic baselines for SLIPPER-v0 (the :class:`agents.policy.Policy` interface).
+
+SLIPPER's apex section has state x = (y_c, vx_c, phi, phi_dot) and action u = (beta,)
+or, in "p" mode with ``pitch_rate_action``, (beta, phi_dot_des) (MODELS.md "SLIPPER").
+
+* :class:`FixedAction` — the open-loop runner: the gait's action u* at every stride
+  (for a one-dimensional action, the fixed touchdown angle of Seyfarth et al. 2002).
+  The default env's gait is unstable open loop (its largest multiplier is ~1.09: the
+  speed drifts), so this baseline falls after some tens of strides.
+* LQR — :class:`agents.baselines.LinearFeedback` designed at the gait: u = u* +
+  K (x - x*) with A = dP/dx, B = dP/du from ``analysis.linearize`` and K from discrete
+  LQR (``scipy.linalg.solve_discrete_are``, Bryson's-rule weights). When the model
+  conserves energy (hip_mode "none") K is designed on the energy level set, where the
+  trivial multiplier 1 lives outside the reach of any feedback.
+
+:func:`slipper_gait` finds the periodic gait through the env's target apex (y*, vx*)
+by single shooting (``analysis.find_fixed_point``), with the actions free.
+:func:`baselines` builds both policies for an env (``agents.baselines.baselines_for``
+calls it for "slip_envs/SLIPPER-v0").
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from agents.baselines import LinearFeedback
+from agents.policy import Policy
+
+#: Newton tolerance of the gait (scaled residual, analysis.fixed_points) [-]
+GAIT_TOL = 1e-11
+#: default guess of the touchdown angle [rad] when the env has no nominal action
+BETA_GUESS = math.radians(66.0)
+
+
+class FixedAction(Policy):
+    """The same action at every stride (open loop); its Jacobian is zero."""
+
+    def __init__(self, action: Any, name: str = "fixed_angle") -> None:
+        a = np.atleast_1d(np.asarray(action, dtype=np.float64))
+        if a.ndim != 1 or not np.isfinite(a).all():
+            raise ValueError(f"action must be a finite vector, got {action!r}")
+        if not (0.0 < a[0] < math.pi):
+            raise ValueError(f"beta must be in (0, pi) rad, got {a[0]!r}")
+        self.u = a
+        self.name = name
+
+    def action(self, state: np.ndarray) -> np.ndarray:
+        return self.u.copy()
+
+    def jacobian(self, state: np.ndarray) -> np.ndarray:
+        return np.zeros((self.u.size, np.asarray(state).size))
+
+
+def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess: Any = None,
+                 tol: float = GAIT_TOL) -> tuple[np.ndarray, np.ndarray]:
+    """The periodic gait (x*, u*) of a SLIPPER apex model through the apex (y*, vx*).
+
+    Unknowns: (phi, phi_dot) and every action coordinate, with y_c = y* and vx_c = vx*
+    held. That is square for two actions (beta, phi_dot_des); with one action and energy
+    conserved the energy level of (y*, vx*) removes one equation; with one action and no
+    conservation only vx_c is held and y_c is solved for. Raises ValueError if Newton
+    does not converge.
+    """
+    from analysis.fixed_points import find_fixed_point
+
+    t = np.asarray(target, dtype=np.float64)
+    x0 = (np.array([t[0], t[1], 0.0, 0.0]) if state_guess is None
+          else np.asarray(state_guess, dtype=np.float64).copy())
+    x0[:2] = t
+    na = len(model.action_names)
+    u0 = np.zeros(na) if action_guess is None else np.asarray(action_guess, dtype=np.float64)
+    if action_guess is None:
+        u0[0] = BETA_GUESS
+    energy = None
+    if na >= 2:
+        fixed = ["y_c", "vx_c"]
+    elif model.conserves_energy:
+        fixed, energy = ["y_c"], float(model.energy(x0))
+    else:
+        fixed = ["vx_c"]
+    fp = find_fixed_point(model, x0, u0, energy=energy, free_action=True, fixed=fixed, tol=tol)
+    if not fp.converged:
+        raise ValueError(f"no periodic gait through the apex {t.tolist()} from the guess "
+                         f"{x0.tolist()}, {u0.tolist()}: {fp.failure}")
+    return fp.state, fp.action
+
+
+def baselines(env: Any) -> dict[str, Policy]:
+    """{"fixed_angle": FixedAction(u*), "lqr": LinearFeedback} at the env's target gait."""
+    e = env.unwrapped
+    low = e.action_space.low.astype(np.float64)
+    high = e.action_space.high.astype(np.float64)
+    nominal = getattr(e, "nominal_state", None)
+    guess = nominal() if callable(nominal) else None
+    from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
+
+    u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
+    xs, us = slipper_gait(e.model, e.target, guess, u_guess)
+    if (us < low).any() or (us > high).any():
+        raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
+                         f"[{low.tolist()}, {high.tolist()}]")
+    return {"fixed_angle": FixedAction(us),
+            "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr")}
