@@ -312,3 +312,34 @@ def test_names_flags_and_pickling():
     m2 = pickle.loads(pickle.dumps(m))
     assert np.array_equal(m2.stride(x, [BETA, -0.2]).state, m.stride(x, [BETA, -0.2]).state)
     assert SLIPPERParams().k == pytest.approx(9.0 * 60.0 * DEFAULT_SPEED ** 2)
+
+
+# --- the source's study (analysis/slipper_study.py) ------------------------------------------
+def test_source_study_gaits_are_exact_and_sections_differ_under_the_p_law(tmp_path):
+    from analysis.__main__ import main
+    from analysis.slipper_study import run_study
+
+    study = run_study([8.0])
+    row = study["rows"][0]
+    # SLIP: speed' = speed, so the full and reduced sections agree
+    (slip,) = row["slip"]
+    assert slip["full"]["max_abs"] == pytest.approx(slip["reduced"]["max_abs"])
+    # passive SLIPPER: the reduced fixed points are gaits (the speed comes back to 1)
+    assert row["slipper_passive"]
+    for g in row["slipper_passive"]:
+        assert g["residual_full"] <= 1e-10 and g["speed_mismatch"] <= 1e-10
+        assert sum(g["full"]["trivial"]) == 1
+    # P law: an exact gait at touchdown speed 1 (phi_dot_des solved) that the reduced
+    # section calls stable and the full section (speed free) does not
+    (gp,) = row["slipper_p"]
+    assert gp["residual_full"] <= 1e-10 and gp["state_full"][0] == 1.0
+    assert gp["duty_factor"] > 0.25
+    assert gp["reduced"]["max_abs"] < 1.0 < gp["full"]["max_abs"]
+    # with phi_dot_des = 0 the source's reduced-section points are not gaits
+    assert row["slipper_p_source_points"]
+    assert all(s["speed_mismatch"] > 1e-3 for s in row["slipper_p_source_points"])
+    # the CLI writes both files
+    assert main(["slipper-study", "--out", str(tmp_path), "--k-range", "8", "9",
+                 "--n-k", "1"]) == 0
+    assert (tmp_path / "slipper_study.json").exists()
+    assert (tmp_path / "slipper_study.png").stat().st_size > 0
