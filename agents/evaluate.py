@@ -37,12 +37,18 @@ import numpy as np
 
 import slip_envs  # noqa: F401  (registers the ids)
 
-#: keyword overrides that make each env's rough terrain. SLIP: every stance's ground
-#: height drawn from U(−5 cm, 5 cm), i.e. ±5 % of the leg length l0 = 1 m.
+#: keyword overrides that make each env's "rough" condition, of comparable severity:
+#: SLIP and SLIPPER draw every stance's ground height from U(−r, r), r ≈ 60 % of the
+#: default gait's flight clearance (apex hip height − touchdown hip height l0 sin β*):
+#: SLIP 8.3 cm → r = 5 cm, SLIPPER 5.3 cm → r = 3 cm. The Hopper has no terrain (its
+#: vertical motion is open loop): it gets a random pitch-rate kick of std 0.3 rad/s at
+#: every stride instead (the env's ``kick_std``, a disturbance the agent cannot see),
+#: a level picked from the baselines alone, before any PPO run, where they differ
+#: (deadbeat PD survives it, the LQR PD mostly not).
 ROUGH_TERRAIN: dict[str, dict[str, Any]] = {
     "slip_envs/SLIP-v0": {"roughness": 0.05},  # [m]
     "slip_envs/Hopper-v0": {"kick_std": 0.3},  # [rad/s]
-    "slip_envs/SLIPPER-v0": {"roughness": 0.05},  # [m]
+    "slip_envs/SLIPPER-v0": {"roughness": 0.03},  # [m]
 }
 #: relative distance to the fixed point that counts as converged [dimensionless]
 CONVERGENCE_TOL = 0.01

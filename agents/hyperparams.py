@@ -48,7 +48,9 @@ _COMMON: dict[str, Any] = {
 }
 
 hyperparams: dict[str, dict[str, Any]] = {
-    "slip_envs/SLIP-v0": {**_COMMON, "n_timesteps": 80_000},
-    "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 60_000},
+    # budgets: where the deterministic evaluation return of seed-0 runs levels off
+    # (SLIP ~130k strides, Hopper ~20k, SLIPPER ~30k), with some margin
+    "slip_envs/SLIP-v0": {**_COMMON, "n_timesteps": 150_000},
+    "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 40_000},
     "slip_envs/SLIPPER-v0": {**_COMMON, "n_timesteps": 60_000},
 }

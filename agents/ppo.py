@@ -307,6 +307,11 @@ def save_ppo(model: PPO, vec_normalize: VecNormalize | None, directory: str | os
     d.mkdir(parents=True, exist_ok=True)
     model.save(d / MODEL_FILE)
     if vec_normalize is not None:
+        # statistics unpickled without a venv (load_ppo) lack what VecNormalize's
+        # __getstate__ deletes; restore empty stand-ins so they can be saved again
+        for attr, default in (("venv", None), ("class_attributes", {}), ("returns", None)):
+            if attr not in vars(vec_normalize):
+                setattr(vec_normalize, attr, default)
         vec_normalize.save(str(d / VECNORM_FILE))
     (d / META_FILE).write_text(json.dumps(meta, indent=2, sort_keys=True))
     return d
