@@ -107,7 +107,7 @@ MAX_STANCE_STEPS = 20_000  #: hard cap on integrator steps per stance [-]
 NEWTON_MAX_ITER = 6  #: full-step Newton iterations on the liftoff step length [-]
 EVENT_HEUN_TOL = 1e-6  #: Newton corrections below this (in steps) end with a Heun step [-]
 EVENT_SCAN = 16  #: samples of the Hermite interpolant to bracket liftoff [-]
-EVENT_BISECT = 48  #: bisections of the Hermite interpolant [-]
+EVENT_BISECT = 30  #: bisections of the Hermite interpolant (Newton refines) [-]
 FLIGHT_ANGLE_STEP = 0.25  #: max pendulum rotation between flight scan points [rad]
 FLIGHT_SCAN_MIN = 16  #: min flight scan points when the body may touch the ground [-]
 MAX_FLIGHT_SCAN = 4096  #: cap on flight scan points [-]
@@ -555,12 +555,13 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
     thd = (vxf * sb + vyf * cb) / l0
     if not (ld < 0.0):
         return CODE_NO_TOUCHDOWN, nrec
-    y = np.empty(_NY)
-    ynew = np.empty(_NY)
-    f = np.empty(_NY)
-    fnew = np.empty(_NY)
-    y_pred = np.empty(_NY)
-    f_pred = np.empty(_NY)
+    work = np.empty((6, _NY))  # one allocation for the integrator's vectors
+    y = work[0]
+    ynew = work[1]
+    f = work[2]
+    fnew = work[3]
+    y_pred = work[4]
+    f_pred = work[5]
     y[0] = l0
     y[1] = beta
     y[2] = ph
@@ -760,6 +761,8 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
 # ------------------------------------------------------------------------------------
 def _vector(value: Any, size: int, what: str, names: tuple[str, ...]) -> np.ndarray:
     """float64 vector of length ``size`` or ValueError (finiteness: see _raise_bad)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
+        return value  # the hot path: nothing to convert
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (size,):
         if size == 1 and arr.ndim == 0:
@@ -812,10 +815,13 @@ class _SLIPPERBase:
     def _call(self, kmode: int, s: np.ndarray, action: Any, ground: float,
               record: bool) -> tuple[int, np.ndarray, np.ndarray]:
         a = _vector(action, self._na, "action", self.action_names)
-        try:
-            gr = float(ground)
-        except (TypeError, ValueError):
-            raise ValueError(f"ground must be a finite height [m], got {ground!r}") from None
+        if type(ground) is float:
+            gr = ground
+        else:
+            try:
+                gr = float(ground)
+            except (TypeError, ValueError):
+                raise ValueError(f"ground must be a finite height [m], got {ground!r}") from None
         out = np.empty(_N_OUT)
         rec = np.empty((MAX_RECORD, _N_REC)) if record else self._empty_rec
         code, nrec = _kernel(kmode, s, a, gr, self._cfg, bool(record), out, rec)
