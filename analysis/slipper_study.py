@@ -318,7 +318,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-# --- outputs ---------------------------------------------------------------------------------------
+# --- outputs -------------------------------------------------------------------------
 SERIES = (  # (model key, label, colour)
     ("slip", "SLIP (m = m_f + m_b)", "k"),
     ("slip_unit_mass", "SLIP (m = 1)", "0.6"),
@@ -401,11 +401,12 @@ def table(study: dict[str, Any]) -> str:
     for r in study["rows"]:
         for key, _, _ in SERIES:
             for g in r[key]:
+                flags = "/".join("yes" if g[sec]["stable"] else "no"
+                                 for sec in ("full", "reduced"))
                 lines.append(
                     f"{r['k_tilde']:6.2f} {key:<16} {g['duty_factor']:6.3f} "
                     f"{g['frequency']:7.4f} {g['full']['max_abs']:12.5f} "
-                    f"{g['reduced']['max_abs']:11.5f} "
-                    f"{('yes' if g['full']['stable'] else 'no') + '/' + ('yes' if g['reduced']['stable'] else 'no'):>10} "
+                    f"{g['reduced']['max_abs']:11.5f} {flags:>10} "
                     f"{g.get('phi_dot_des', float('nan')):11.5f}")
     return "\n".join(lines)
 

@@ -34,7 +34,11 @@ sys.path.insert(0, os.path.join(HERE, "..", "tests"))  # the scipy reference liv
 import gymnasium as gym  # noqa: E402
 
 import slip_envs  # noqa: E402,F401  (registers the ids)
-from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION, DEFAULT_GAIT_STATE, DEFAULT_PARAMS  # noqa: E402
+from slip_envs.envs.slipper import (  # noqa: E402
+    DEFAULT_GAIT_ACTION,
+    DEFAULT_GAIT_STATE,
+    DEFAULT_PARAMS,
+)
 from slip_envs.models import SLIPPER, SLIPPERParams, SLIPPERTouchdown  # noqa: E402
 from slip_envs.models import slipper as slipper_module  # noqa: E402
 from test_slipper_eom_generated import reference_stride, rel_diff  # noqa: E402
@@ -52,7 +56,8 @@ def make_inputs(model: SLIPPER, n: int, seed: int = SEED) -> list[tuple[np.ndarr
     u0 = np.asarray(DEFAULT_GAIT_ACTION)[: len(model.action_names)]
     out = []
     while len(out) < n:
-        x = x0 * (1 + rng.uniform(-0.05, 0.05, 4)) + np.array([0, 0, 0.05, 0.2]) * rng.uniform(-1, 1, 4)
+        x = (x0 * (1 + rng.uniform(-0.05, 0.05, 4))
+             + np.array([0, 0, 0.05, 0.2]) * rng.uniform(-1, 1, 4))
         u = u0 + np.array([0.03, 0.1])[: u0.size] * rng.uniform(-1, 1, u0.size)
         if model.stride(x, u).failure is None:
             out.append((x, u))

@@ -50,10 +50,13 @@ phi_dot_des)``, with the desired pitch rate [rad/s] of the P law for the coming 
 Failures (MODELS.md): ``no_touchdown`` (the hip is below ``l0 sin(beta)`` at the apex, so
 the foot would start below the ground; or the hip moves away from the foot at touchdown,
 so the leg never loads); ``fell`` (the body mass reaches the ground, in stance or in
-flight; theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed`` (COM horizontal velocity <= 0 in
-stance); ``no_liftoff`` (no liftoff within ``STANCE_CAP_PERIODS`` spring periods);
-``no_flight`` (COM vertical velocity <= 0 at liftoff: no apex follows);
-``integration_failed`` (non-finite numbers). In stance the checks run at every step.
+flight; theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed``
+(COM horizontal velocity <= 0 in stance); ``no_liftoff`` (no liftoff within
+``STANCE_CAP_PERIODS`` spring periods); ``no_flight`` (COM vertical velocity <= 0 at
+liftoff: no apex follows); ``integration_failed`` (non-finite numbers). In stance the
+checks run at every step. Should the rates grow far beyond their touchdown values (a
+collapsing leg), the step is halved to keep the rotation and the leg shortening per step
+bounded (``STEP_ROTATION_LIMIT``, ``STEP_SHORTENING_LIMIT``); ordinary strides never do.
 """
 from __future__ import annotations
 
