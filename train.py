@@ -508,7 +508,9 @@ def write_report(out: Path, seed: int, results: dict[str, dict[str, Any]],
             fails = ", ".join(f"{k}: {v}" for k, v in sorted(ev.rough.failures.items())) or "none"
             fails_n = ", ".join(f"{k}: {v}" for k, v in sorted(ev.nominal.failures.items())) or "none"
             mult = ", ".join(f"{z.real:.4f}{z.imag:+.4f}j" for z in ev.all_multipliers)
-            md.append(f"- **{name}**: failures nominal: {fails_n}; rough: {fails}; "
+            md.append(f"- **{name}**: strides survived nominal {ev.nominal.mean_strides:.1f}, "
+                      f"rough {ev.rough.mean_strides:.1f}; failures nominal: {fails_n}; "
+                      f"rough: {fails}; "
                       f"rough-terrain return {ev.rough.mean_return:.1f} ± "
                       f"{ev.rough.std_return:.1f}; all multipliers: {mult} "
                       f"(trivial: {[bool(t) for t in ev.trivial]}); "

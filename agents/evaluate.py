@@ -236,6 +236,11 @@ class PolicyEvaluation:
     def to_report(self) -> dict[str, Any]:
         """The policy's entry of ``report.json`` (schema in train.py's docstring)."""
         fp = self.fixed_point
+
+        def finite_list(v: Any) -> list[float]:
+            a = np.asarray(v, dtype=np.float64).reshape(-1)
+            return [float(x) for x in a] if np.isfinite(a).all() else []
+
         return {
             "kind": self.kind,
             "mean_return": self.nominal.mean_return,
@@ -243,11 +248,12 @@ class PolicyEvaluation:
             "survival_rate": self.nominal.survival_rate,
             "survival_rate_rough": self.rough.survival_rate,
             "fixed_point": {
-                "state": [float(v) for v in fp.state] if fp is not None else [],
-                "action": [float(v) for v in fp.action] if fp is not None else [],
+                "state": finite_list(fp.state) if fp is not None else [],
+                "action": finite_list(fp.action) if fp is not None else [],
                 "converged": bool(fp is not None and fp.converged),
             },
-            "multipliers": [[float(z.real), float(z.imag)] for z in self.multipliers],
+            "multipliers": [[float(z.real), float(z.imag)] for z in self.multipliers
+                            if np.isfinite(z)],
             "spectral_radius": _json_float(self.spectral_radius),
             "convergence_strides": self.convergence_strides,
             "timesteps": self.timesteps,
@@ -285,8 +291,8 @@ def evaluate_policy(policy: Any, env_id: str, *, n_episodes: int = 20, seed: int
         n = len(model.state_names)
         fp = closed_loop_fixed_point(policy, env)
         J = np.full((n, n), np.nan)
-        all_mult = np.full(n, np.nan, dtype=complex)
-        trivial = np.zeros(n, dtype=bool)
+        all_mult = np.zeros(0, dtype=complex)  # none known without a fixed point
+        trivial = np.zeros(0, dtype=bool)
         mult = all_mult.copy()
         rho = math.nan
         conv = None

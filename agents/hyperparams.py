@@ -48,9 +48,10 @@ _COMMON: dict[str, Any] = {
 }
 
 hyperparams: dict[str, dict[str, Any]] = {
-    # budgets: where the deterministic evaluation return of seed-0 runs levels off
-    # (SLIP ~130k strides, Hopper ~20k, SLIPPER ~30k), with some margin
+    # budgets: past where the deterministic evaluation return of seed-0 runs levels off
+    # (SLIP ~130k strides, Hopper ~20k, SLIPPER ~30k). The Hopper's return saturates
+    # long before its gait's multipliers settle (40k gave rho ~0.94, 60k ~0.64).
     "slip_envs/SLIP-v0": {**_COMMON, "n_timesteps": 150_000},
-    "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 40_000},
+    "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 60_000},
     "slip_envs/SLIPPER-v0": {**_COMMON, "n_timesteps": 60_000},
 }

@@ -329,9 +329,13 @@ def _find_files(path: Path) -> tuple[Path, Path | None, Path | None]:
         z = path.with_suffix(".zip")
     else:
         raise FileNotFoundError(f"no model at {path}")
-    # statistics beside the zip, or in rl-zoo3's <dir>/<env name>/vecnormalize.pkl
+    # statistics beside the zip, or in rl-zoo3's <dir>/<env name>/vecnormalize.pkl (also
+    # used for its best_model.zip: the only vecnormalize.pkl one level down)
     vn = next((p for p in (z.parent / VECNORM_FILE, z.parent / z.stem / VECNORM_FILE)
                if p.is_file()), None)
+    if vn is None:
+        below = sorted(z.parent.glob(f"*/{VECNORM_FILE}"))
+        vn = below[0] if len(below) == 1 else None
     meta = z.parent / META_FILE
     return z, vn, meta if meta.is_file() else None
 

@@ -24,6 +24,13 @@ POLICY_KEYS = {"kind", "mean_return", "std_return", "survival_rate", "survival_r
 FIGURES = ("learning_curve", "return_map", "multipliers", "phase_portrait")
 
 
+def _strict_json(path: Path) -> dict:
+    """Parse as standard JSON: NaN and Infinity are not JSON."""
+    def bad(token: str):
+        raise ValueError(f"{path} is not strict JSON: {token}")
+    return json.loads(path.read_text(), parse_constant=bad)
+
+
 def _check_report(report: dict, env_ids: list[str]) -> None:
     assert set(report) == {"created", "seed", "envs"}
     datetime.fromisoformat(report["created"])
@@ -68,7 +75,7 @@ def tiny_run(tmp_path_factory):
 def test_tiny_run_writes_a_valid_report(tiny_run):
     out, proc = tiny_run
     assert proc.returncode == 0, proc.stderr[-3000:]
-    report = json.loads((out / "report.json").read_text())
+    report = _strict_json(out / "report.json")
     _check_report(report, list(slip_envs.ENV_IDS))
     assert report["seed"] == 1
     assert "slip_envs/SLIP-v0" in report["envs"]
@@ -93,7 +100,7 @@ def test_evaluate_subcommand_reuses_the_model(tiny_run, tmp_path, capsys):
     rc = train.main(["evaluate", "--model", str(model), "--eval-episodes", "1",
                      "--out", str(tmp_path)])
     assert rc == 0
-    report = json.loads((tmp_path / "report.json").read_text())
+    report = _strict_json(tmp_path / "report.json")
     _check_report(report, ["slip_envs/SLIP-v0"])
     assert report["envs"]["slip_envs/SLIP-v0"]["policies"]["ppo"]["timesteps"] >= 512
     assert "== slip_envs/SLIP-v0 ==" in capsys.readouterr().out
