@@ -115,9 +115,9 @@ def run_episodes(policy: Any, env_id: str, seeds: list[int],
 
 # --- the closed-loop gait -------------------------------------------------------------------
 def nominal_state(env: gym.Env) -> np.ndarray:
-    """The env's nominal section state: ``nominal_state()`` or ``target`` if it has one
-    (SLIP: the target apex), else the noise-free mean of its resets is unknown and the
-    reset state of seed 0 is used."""
+    """The env's nominal section state: its ``nominal_state()`` if it has one (SLIPPER),
+    else its ``target`` if that is a full section state (SLIP: the target apex), else the
+    reset state of seed 0 (Hopper), from which Newton finds the gait."""
     e = env.unwrapped
     n = len(e.model.state_names)
     fn = getattr(e, "nominal_state", None)
