@@ -28,6 +28,47 @@ from slip_envs.models.base import Model, Stride
 OUT_OF_BOUNDS = "out_of_bounds"  #: env-level failure: the state left the observation Box
 
 
+def params_from(value: Any, cls: type, default: Any = None) -> Any:
+    """An env's ``params`` keyword: a params dataclass, a dict of its fields, or None
+    (``default`` if given, else ``cls()``). Anything else is a ValueError."""
+    if value is None:
+        return cls() if default is None else default
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, dict):
+        try:
+            return cls(**value)
+        except TypeError as exc:
+            allowed = ", ".join(cls.__dataclass_fields__)
+            raise ValueError(f"params: {exc}; allowed fields: {allowed}") from None
+    raise ValueError(f"params must be a {cls.__name__}, a dict of its fields, or None; "
+                     f"got {type(value).__name__}")
+
+
+def real_option(name: str, value: Any, low: float = 0.0, strict: bool = False,
+                high: float = math.inf) -> float:
+    """A real keyword option in [low, high) (or (low, high) if ``strict``), as a float."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not (math.isfinite(v) and (v > low if strict else v >= low) and v < high):
+        rel = ">" if strict else ">="
+        bound = "" if high == math.inf else f" and < {high:g}"
+        raise ValueError(f"{name} must be finite, {rel} {low:g}{bound}, got {value!r}")
+    return v
+
+
+def range_option(name: str, value: Any, low: float = -math.inf,
+                 high: float = math.inf) -> np.ndarray:
+    """A (low, high) keyword option with low_bound < low < high < high_bound."""
+    r = np.asarray(value, dtype=np.float64)
+    if r.shape != (2,) or not np.isfinite(r).all() or not (low < r[0] < r[1] < high):
+        raise ValueError(f"{name} must be (low, high) with {low:g} < low < high < {high:g}, "
+                         f"got {value!r}")
+    return r
+
+
 def _known(value: float) -> float | None:
     """A stride fact as a Python float, or None where the stride failed before it was known
     (None rather than NaN keeps infos comparable, e.g. by Gymnasium's checker)."""

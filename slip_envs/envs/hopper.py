@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv
+from slip_envs.envs.base import StrideEnv, params_from, real_option
 from slip_envs.models.base import Stride
 from slip_envs.models.hopper import VERTICAL_MODES, Hopper, HopperParams
 
@@ -18,19 +18,6 @@ THETA_DOT_OBS_MAX = 50.0
 Y_DOT_OBS_MAX = 20.0
 #: notes §4.1: the spring hopper starts at rest with its foot 0.3 m above the ground [m]
 DROP_HEIGHT = 0.3
-
-
-def _real(name: str, value: Any, low: float = 0.0, strict: bool = False,
-          high: float = math.inf) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    ok = math.isfinite(v) and (v > low if strict else v >= low) and v < high
-    if not ok:
-        rel = ">" if strict else ">="
-        raise ValueError(f"{name} must be finite, {rel} {low} and < {high}, got {value!r}")
-    return v
 
 
 def _hopper_params(params: Any, vertical: str | None) -> HopperParams:
@@ -50,13 +37,8 @@ def _hopper_params(params: Any, vertical: str | None) -> HopperParams:
                 raise ValueError(f"vertical={vertical!r} contradicts params['vertical']="
                                  f"{fields['vertical']!r}")
             fields["vertical"] = vertical
-        try:
-            return HopperParams(**fields)
-        except TypeError as exc:
-            allowed = ", ".join(HopperParams.__dataclass_fields__)
-            raise ValueError(f"params: {exc}; allowed fields: {allowed}") from None
-    raise ValueError(f"params must be a HopperParams, a dict of its fields, or None; "
-                     f"got {type(params).__name__}")
+        params = fields
+    return params_from(params, HopperParams)
 
 
 class HopperEnv(StrideEnv):
@@ -134,17 +116,17 @@ class HopperEnv(StrideEnv):
                  kick_std: float = 0.0, roughness: float = 0.0, sigma_theta: float = 0.1,
                  action_cost: float = 0.05, render_mode: str | None = None) -> None:
         p = _hopper_params(params, vertical)
-        self.theta_limit = _real("theta_limit", theta_limit, 0.0, strict=True,
+        self.theta_limit = real_option("theta_limit", theta_limit, 0.0, strict=True,
                                  high=THETA_OBS_MAX)
-        self.dx_max = _real("dx_max", dx_max, 0.0, strict=True)
-        self.reset_noise = _real("reset_noise", reset_noise, 0.0, high=self.theta_limit)
-        self.kick_std = _real("kick_std", kick_std, 0.0)
-        self.roughness = _real("roughness", roughness, 0.0)
+        self.dx_max = real_option("dx_max", dx_max, 0.0, strict=True)
+        self.reset_noise = real_option("reset_noise", reset_noise, 0.0, high=self.theta_limit)
+        self.kick_std = real_option("kick_std", kick_std, 0.0)
+        self.roughness = real_option("roughness", roughness, 0.0)
         if self.roughness > 0.0 and p.vertical != "spring":
             raise ValueError(f"roughness={roughness!r} needs vertical='spring': the 'impulse' "
                              f"hopper is flat by construction (MODELS.md, Hopper)")
-        self.sigma_theta = _real("sigma_theta", sigma_theta, 0.0, strict=True)
-        self.action_cost = _real("action_cost", action_cost, 0.0)
+        self.sigma_theta = real_option("sigma_theta", sigma_theta, 0.0, strict=True)
+        self.action_cost = real_option("action_cost", action_cost, 0.0)
         self._spring = p.vertical == "spring"
         if self._spring:
             self.y_dot0 = math.sqrt(2.0 * p.g * DROP_HEIGHT)

@@ -6,34 +6,11 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv
+from slip_envs.envs.base import StrideEnv, params_from, range_option, real_option
 from slip_envs.models.base import Stride
 from slip_envs.models.slip import SLIP, SLIPParams
 
 DEG = math.pi / 180.0  #: one degree [rad]
-
-
-def _params_from(value: Any, cls: type, what: str = "params"):
-    """Accept a params dataclass, a dict of its fields, or None (defaults)."""
-    if value is None:
-        return cls()
-    if isinstance(value, cls):
-        return value
-    if isinstance(value, dict):
-        try:
-            return cls(**value)
-        except TypeError as exc:
-            allowed = ", ".join(cls.__dataclass_fields__)
-            raise ValueError(f"{what}: {exc}; allowed fields: {allowed}") from None
-    raise ValueError(f"{what} must be a {cls.__name__}, a dict of its fields, or None; "
-                     f"got {type(value).__name__}")
-
-
-def _nonneg(name: str, value: Any) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0.0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return v
 
 
 class SLIPEnv(StrideEnv):
@@ -95,25 +72,18 @@ class SLIPEnv(StrideEnv):
                  roughness: float = 0.0, sigma_y: float = 0.05, sigma_v: float = 0.25,
                  beta_range: tuple[float, float] = (45 * DEG, 90 * DEG),
                  render_mode: str | None = None) -> None:
-        p = _params_from(params, SLIPParams)
+        p = params_from(params, SLIPParams)
         model = SLIP(p)
         t = np.asarray(target, dtype=np.float64)
         if t.shape != (2,) or not np.isfinite(t).all() or (t <= 0).any():
             raise ValueError(f"target must be a finite apex state (y > 0 m, vx > 0 m/s), "
                              f"got {target!r}")
-        b = np.asarray(beta_range, dtype=np.float64)
-        if b.shape != (2,) or not (0.0 < b[0] < b[1] < math.pi):
-            raise ValueError(f"beta_range must be (low, high) with 0 < low < high < pi rad, "
-                             f"got {beta_range!r}")
+        b = range_option("beta_range", beta_range, 0.0, math.pi)
         self.target = t
-        self.reset_noise = _nonneg("reset_noise", reset_noise)
-        if self.reset_noise >= 1.0:
-            raise ValueError(f"reset_noise is relative and must be < 1, got {reset_noise!r}")
-        self.roughness = _nonneg("roughness", roughness)
-        self.sigma_y = _nonneg("sigma_y", sigma_y)
-        self.sigma_v = _nonneg("sigma_v", sigma_v)
-        if self.sigma_y == 0 or self.sigma_v == 0:
-            raise ValueError("sigma_y and sigma_v must be > 0")
+        self.reset_noise = real_option("reset_noise", reset_noise, high=1.0)  # relative
+        self.roughness = real_option("roughness", roughness)
+        self.sigma_y = real_option("sigma_y", sigma_y, strict=True)
+        self.sigma_v = real_option("sigma_v", sigma_v, strict=True)
         obs_high = np.array([4.0 * p.l0, max(20.0, 4.0 * t[1])])
         super().__init__(model, action_low=b[:1], action_high=b[1:],
                          obs_low=np.zeros(2), obs_high=obs_high, render_mode=render_mode)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv
+from slip_envs.envs.base import StrideEnv, params_from, range_option, real_option
 from slip_envs.models.base import Stride
 from slip_envs.models.slipper import (
     DEFAULT_BODY_MASS,
@@ -39,41 +39,6 @@ OBS_HEIGHT_FACTOR = 3.0  #: observation bound on y_c, in leg lengths [-]
 OBS_MIN_SPEED_BOUND = 30.0  #: observation bound on vx_c at least this [m/s]
 OBS_SPEED_FACTOR = 4.0  #: ... and at least this times the target speed [-]
 OBS_PHI_DOT_BOUND = 25.0  #: observation bound on |phi_dot| [rad/s]
-
-
-def _params_from(value: Any) -> SLIPPERParams:
-    if value is None:
-        return DEFAULT_PARAMS
-    if isinstance(value, SLIPPERParams):
-        return value
-    if isinstance(value, dict):
-        try:
-            return SLIPPERParams(**value)
-        except TypeError as exc:
-            allowed = ", ".join(SLIPPERParams.__dataclass_fields__)
-            raise ValueError(f"params: {exc}; allowed fields: {allowed}") from None
-    raise ValueError("params must be a SLIPPERParams, a dict of its fields, or None; "
-                     f"got {type(value).__name__}")
-
-
-def _real(name: str, value: Any, positive: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0.0 or (positive and v == 0.0):
-        raise ValueError(f"{name} must be finite and {'> 0' if positive else '>= 0'}, "
-                         f"got {value!r}")
-    return v
-
-
-def _range(name: str, value: Any, low: float = -math.inf, high: float = math.inf
-           ) -> np.ndarray:
-    r = np.asarray(value, dtype=np.float64)
-    if r.shape != (2,) or not np.isfinite(r).all() or not (low < r[0] < r[1] < high):
-        raise ValueError(f"{name} must be (low, high) with {low:g} < low < high < {high:g}, "
-                         f"got {value!r}")
-    return r
 
 
 class SLIPPEREnv(StrideEnv):
@@ -161,25 +126,26 @@ class SLIPPEREnv(StrideEnv):
                  beta_range: tuple[float, float] = (45 * DEG, 90 * DEG),
                  phi_dot_des_range: tuple[float, float] = (-2.0, 2.0),
                  phi_limit: float = math.pi / 2, render_mode: str | None = None) -> None:
-        p = _params_from(params)
+        p = params_from(params, SLIPPERParams, DEFAULT_PARAMS)
         model = SLIPPER(p)
         t = np.asarray(target, dtype=np.float64)
         if t.shape != (2,) or not np.isfinite(t).all() or (t <= 0).any():
             raise ValueError("target must be a finite apex (y* > 0 m, vx* > 0 m/s), "
                              f"got {target!r}")
         self.target = t
-        self.reset_noise = _real("reset_noise", reset_noise)
+        self.reset_noise = real_option("reset_noise", reset_noise)
         if self.reset_noise >= 1.0:
             raise ValueError(f"reset_noise must be < 1, got {reset_noise!r}")
-        self.roughness = _real("roughness", roughness)
-        self.sigma = np.array([_real("sigma_y", sigma_y, True), _real("sigma_v", sigma_v, True),
-                               _real("sigma_phi", sigma_phi, True),
-                               _real("sigma_phi_dot", sigma_phi_dot, True)])
-        self.phi_limit = _real("phi_limit", phi_limit, True)
-        b = _range("beta_range", beta_range, 0.0, math.pi)
+        self.roughness = real_option("roughness", roughness)
+        self.sigma = np.array([real_option("sigma_y", sigma_y, strict=True),
+                               real_option("sigma_v", sigma_v, strict=True),
+                               real_option("sigma_phi", sigma_phi, strict=True),
+                               real_option("sigma_phi_dot", sigma_phi_dot, strict=True)])
+        self.phi_limit = real_option("phi_limit", phi_limit, strict=True)
+        b = range_option("beta_range", beta_range, 0.0, math.pi)
         low, high = [b[0]], [b[1]]
         if p.pitch_rate_action:
-            r = _range("phi_dot_des_range", phi_dot_des_range)
+            r = range_option("phi_dot_des_range", phi_dot_des_range)
             low.append(r[0])
             high.append(r[1])
         obs_high = np.array([OBS_HEIGHT_FACTOR * p.l0,
