@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 import slip_envs
+from analysis._cli import int_arg
 
 #: fraction of each env's default PPO budget used by --demo
 DEMO_FRACTION = 0.5
@@ -123,24 +124,8 @@ def _field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
-    if not 0 <= v < 2**31:
-        raise argparse.ArgumentTypeError(f"seed must be in [0, 2**31), got {v}")
-    return v
+_positive_int = int_arg(1, what="value")
+_seed = int_arg(0, 2**31 - 1, what="seed")
 
 
 def _env_id(allow_all: bool):

@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+from analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
+                           real_arg, write_json)
 
 EXTENSIONS = ("analysis.hopper_maps", "analysis.slipper_study")  #: modules adding subcommands
 DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
@@ -30,45 +32,7 @@ COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the r
 
 
 # --- argument types ----------------------------------------------------------------------
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return v
-
-
-def _positive(text: str) -> float:
-    v = _finite(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return v
-
-
-def _nonneg(text: str) -> float:
-    v = _finite(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return v
-
-
-def _angle_deg(text: str) -> float:
-    v = _finite(text)
-    if not 0 < v < 180:
-        raise argparse.ArgumentTypeError(f"touchdown angle must be in (0, 180) deg, got {text!r}")
-    return v
+_angle_deg = real_arg(0.0, 180.0, open_low=True, open_high=True, what="touchdown angle")
 
 
 def _check_range(parser: argparse.ArgumentParser, name: str, rng: Sequence[float]) -> None:
@@ -79,18 +43,18 @@ def _check_range(parser: argparse.ArgumentParser, name: str, rng: Sequence[float
 # --- shared options ---------------------------------------------------------------------------
 def _add_slip_options(p: argparse.ArgumentParser, with_k: bool = True, note: str = "") -> None:
     g = p.add_argument_group("SLIP parameters (SI units)" + note)
-    g.add_argument("--m", type=_positive, default=80.0, help="mass [kg] (default 80)")
+    g.add_argument("--m", type=positive_float, default=80.0, help="mass [kg] (default 80)")
     if with_k:
-        g.add_argument("--k", type=_positive, default=20_000.0,
+        g.add_argument("--k", type=positive_float, default=20_000.0,
                        help="leg stiffness [N/m] (default 20000)")
-    g.add_argument("--l0", type=_positive, default=1.0, help="leg rest length [m] (default 1)")
-    g.add_argument("--g", type=_positive, default=9.81, help="gravity [m/s^2] (default 9.81)")
+    g.add_argument("--l0", type=positive_float, default=1.0, help="leg rest length [m] (default 1)")
+    g.add_argument("--g", type=positive_float, default=9.81, help="gravity [m/s^2] (default 9.81)")
     e = p.add_argument_group("energy level (apex section)" + note)
-    e.add_argument("--apex-height", type=_positive, default=DEFAULT_APEX,
+    e.add_argument("--apex-height", type=positive_float, default=DEFAULT_APEX,
                    help="apex height defining the energy E = m g y + m v^2/2 [m] (default 1)")
-    e.add_argument("--speed", type=_positive, default=DEFAULT_SPEED,
+    e.add_argument("--speed", type=positive_float, default=DEFAULT_SPEED,
                    help="apex speed defining the energy [m/s] (default 5)")
-    e.add_argument("--energy", type=_positive, default=None,
+    e.add_argument("--energy", type=positive_float, default=None,
                    help="total energy [J]; overrides --apex-height/--speed")
 
 
@@ -110,20 +74,6 @@ def _out_dir(path: str) -> Path:
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
     return out
-
-
-def _write_json(path: Path, data: Any) -> None:
-    def default(o):
-        if isinstance(o, (np.floating, np.integer)):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.bool_):
-            return bool(o)
-        if isinstance(o, complex):
-            return [o.real, o.imag]
-        raise TypeError(type(o).__name__)
-    path.write_text(json.dumps(data, indent=1, default=default))
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -210,7 +160,7 @@ def _cmd_fixed_points(args) -> int:
     report = {"section": args.section, "beta_deg": args.beta, "energy": E,
               "params": {"m": args.m, "k": args.k, "l0": args.l0, "g": args.g},
               "speed": args.speed, "fixed_points": [fp.to_dict() for fp in fps]}
-    _write_json(out / "fixed_points.json", report)
+    write_json(out / "fixed_points.json", report)
     names = model.state_names
     rows = []
     for fp in fps:
@@ -304,7 +254,7 @@ def _cmd_robustness(args) -> int:
                            "down_failure": steps.down_failure, "resolution": steps.resolution,
                            "n_after": steps.n_after},
               "terrain": terrain.to_dict()}
-    _write_json(out / "robustness.json", report)
+    write_json(out / "robustness.json", report)
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
@@ -347,12 +297,12 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--section", choices=("apex", "touchdown"), default="apex",
                     help="apex section on the energy level, or the touchdown section at "
                          "touchdown speed --speed (default apex)")
-    fp.add_argument("--y-range", type=_positive, nargs=2, metavar=("LO", "HI"), default=None,
+    fp.add_argument("--y-range", type=positive_float, nargs=2, metavar=("LO", "HI"), default=None,
                     help="apex heights of the starts [m] (default: every admissible height)")
-    fp.add_argument("--delta-range", type=_finite, nargs=2, metavar=("LO", "HI"),
+    fp.add_argument("--delta-range", type=finite_float, nargs=2, metavar=("LO", "HI"),
                     default=(0.01, 1.2), help="touchdown velocity angles of the starts [rad]")
-    fp.add_argument("--n-starts", type=_count, default=40, help="number of starts (default 40)")
-    fp.add_argument("--tol", type=_positive, default=1e-12,
+    fp.add_argument("--n-starts", type=positive_int, default=40, help="number of starts (default 40)")
+    fp.add_argument("--tol", type=positive_float, default=1e-12,
                     help="Newton tolerance on the scaled residual (default 1e-12)")
     _add_slip_options(fp)
     fp.add_argument("--out", default="runs/analysis/fixed_points", help="output directory")
@@ -366,18 +316,18 @@ def build_parser() -> argparse.ArgumentParser:
                                     "touchdown speed 1). Writes stability_map.npz/.json/.png.")
     sm.add_argument("--sweep", choices=("apex", "touchdown"), default="apex",
                     help="which sweep (default apex)")
-    sm.add_argument("--k-range", type=_finite, nargs=2, metavar=("LO", "HI"), default=None,
+    sm.add_argument("--k-range", type=finite_float, nargs=2, metavar=("LO", "HI"), default=None,
                     help="stiffness range: k [N/m] for apex (default 5000 40000), k~ for "
                          "touchdown (default 5 40)")
     sm.add_argument("--beta-range", type=_angle_deg, nargs=2, metavar=("LO", "HI"),
                     default=(50.0, 80.0), help="touchdown angle range [deg] (default 50 80)")
-    sm.add_argument("--n-k", type=_count, default=50, help="stiffness grid points (default 50)")
-    sm.add_argument("--n-beta", type=_count, default=50, help="angle grid points (default 50)")
-    sm.add_argument("--n-scan", type=_count, default=24,
+    sm.add_argument("--n-k", type=positive_int, default=50, help="stiffness grid points (default 50)")
+    sm.add_argument("--n-beta", type=positive_int, default=50, help="angle grid points (default 50)")
+    sm.add_argument("--n-scan", type=positive_int, default=24,
                     help="starts scanned per cell to bracket fixed points (default 24)")
-    sm.add_argument("--g-tilde", type=_positive, default=0.2,
+    sm.add_argument("--g-tilde", type=positive_float, default=0.2,
                     help="dimensionless gravity g l0/v^2 for --sweep touchdown (default 0.2)")
-    sm.add_argument("--workers", type=_count, default=2,
+    sm.add_argument("--workers", type=positive_int, default=2,
                     help="worker processes (default 2; 1 runs serially)")
     sm.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     _add_slip_options(sm, with_k=False, note=", --sweep apex only")
@@ -392,17 +342,17 @@ def build_parser() -> argparse.ArgumentParser:
                                     "robustness.json and robustness.png.")
     rb.add_argument("--beta", type=_angle_deg, default=68.0,
                     help="touchdown angle from the ground [deg] (default 68)")
-    rb.add_argument("--state", type=_positive, nargs=2, metavar=("Y", "VX"), default=None,
+    rb.add_argument("--state", type=positive_float, nargs=2, metavar=("Y", "VX"), default=None,
                     help="initial guess of the periodic gait (y [m], vx [m/s])")
-    rb.add_argument("--basin-n", type=_count, default=60,
+    rb.add_argument("--basin-n", type=positive_int, default=60,
                     help="apex heights in the basin line (default 60)")
-    rb.add_argument("--max-strides", type=_count, default=100,
+    rb.add_argument("--max-strides", type=positive_int, default=100,
                     help="stride budget per run (default 100)")
-    rb.add_argument("--h-max", type=_positive, default=0.5,
+    rb.add_argument("--h-max", type=positive_float, default=0.5,
                     help="largest ground step probed [m] (default 0.5)")
-    rb.add_argument("--roughness", type=_nonneg, default=0.01,
+    rb.add_argument("--roughness", type=nonnegative_float, default=0.01,
                     help="terrain: ground heights uniform in ±roughness [m] (default 0.01)")
-    rb.add_argument("--seeds", type=_count, default=20, help="terrain seeds (default 20)")
+    rb.add_argument("--seeds", type=positive_int, default=20, help="terrain seeds (default 20)")
     _add_slip_options(rb)
     rb.add_argument("--out", default="runs/analysis/robustness", help="output directory")
     rb.set_defaults(func=_cmd_robustness, _parser=rb)

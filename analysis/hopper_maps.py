@@ -27,7 +27,6 @@ m = 1, I = 0.5 and f = (T/α) m g, and plots max |λ| where the map is stable:
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -35,6 +34,8 @@ from typing import Any, Sequence
 
 import numpy as np
 import scipy.linalg
+
+from analysis._cli import finite_float, int_arg, positive_float, real_arg, write_json
 
 #: gravitational acceleration used by the source's study [m/s^2]
 G_DEFAULT = 9.81
@@ -557,8 +558,7 @@ def save_region(region: StabilityRegion, out_dir: str, stem: str = "hopper_regio
             "n_kp": int(region.kp.size), "n_kd": int(region.kd.size),
             "marginal_tol": MARGINAL_TOL, "deadbeat_kp_kd": list(deadbeat_pd_gains(region.setup)),
             "summary": region.summary()}
-    with open(paths["json"], "w") as fh:
-        json.dump(meta, fh, indent=2)
+    write_json(paths["json"], meta, indent=2)
     plot_region(region, paths["png"])
     return paths
 
@@ -566,44 +566,8 @@ def save_region(region: StabilityRegion, out_dir: str, stem: str = "hopper_regio
 # ---------------------------------------------------------------------------------
 # CLI: python -m analysis hopper-region ...
 # ---------------------------------------------------------------------------------
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be finite and > 0, got {text!r}")
-    return v
-
-
-def _duty(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 < v < 1.0:
-        raise argparse.ArgumentTypeError(f"duty factor must be in (0, 1), got {text!r}")
-    return v
-
-
-def _finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return v
-
-
-def _grid_size(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if not 2 <= v <= 2000:
-        raise argparse.ArgumentTypeError(f"grid size must be in [2, 2000], got {text!r}")
-    return v
+_duty = real_arg(0.0, 1.0, open_low=True, open_high=True, what="duty factor")
+_grid_size = int_arg(2, 2000, what="grid size")
 
 
 def register_cli(subparsers: Any) -> argparse.ArgumentParser:
@@ -618,17 +582,17 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
                     "alpha/T, with f = (T/alpha) m g, compute max |lambda| of the pitch map "
                     "over a (kp, kd) grid for discrete P, discrete PD, continuous P and "
                     "continuous PD control. Writes PNG + .npz + .json to --out.")
-    p.add_argument("--period", type=_positive_float, default=0.3, help="hopping period T [s]")
+    p.add_argument("--period", type=positive_float, default=0.3, help="hopping period T [s]")
     p.add_argument("--duty", type=_duty, default=0.4, help="duty factor alpha/T in (0, 1)")
-    p.add_argument("--kp-range", type=_finite_float, nargs=2, default=(-0.5, 3.0),
+    p.add_argument("--kp-range", type=finite_float, nargs=2, default=(-0.5, 3.0),
                    metavar=("LO", "HI"), help="kp grid range [m/rad]")
-    p.add_argument("--kd-range", type=_finite_float, nargs=2, default=(-0.2, 1.0),
+    p.add_argument("--kd-range", type=finite_float, nargs=2, default=(-0.2, 1.0),
                    metavar=("LO", "HI"), help="kd grid range [m s/rad]")
     p.add_argument("--n", type=_grid_size, default=201, help="grid points per axis")
-    p.add_argument("--mass", type=_positive_float, default=M_SOURCE, help="body mass m [kg]")
-    p.add_argument("--inertia", type=_positive_float, default=I_SOURCE,
+    p.add_argument("--mass", type=positive_float, default=M_SOURCE, help="body mass m [kg]")
+    p.add_argument("--inertia", type=positive_float, default=I_SOURCE,
                    help="pitch inertia I [kg m^2]")
-    p.add_argument("--g", type=_positive_float, default=G_DEFAULT, help="gravity [m/s^2]")
+    p.add_argument("--g", type=positive_float, default=G_DEFAULT, help="gravity [m/s^2]")
     p.add_argument("--controls", nargs="+", choices=CONTROLS, default=list(CONTROLS),
                    help="control types to compute")
     p.add_argument("--method", choices=("expm", "closed"), default="expm",

@@ -49,6 +49,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from analysis._cli import jsonable
+
 # --- the source's configuration (MODELS.md "SLIPPER") --------------------------------------
 K_TILDE_RANGE = (7.0, 11.0)  #: k~ = k l0^2 / (m_b v^2) swept [-]
 N_K = 17  #: k~ grid points [-]
@@ -411,16 +413,6 @@ def table(study: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    raise TypeError(type(o).__name__)
-
-
 def _cmd(args: argparse.Namespace) -> int:
     lo, hi = args.k_range
     if not (0 < lo < hi):
@@ -429,7 +421,7 @@ def _cmd(args: argparse.Namespace) -> int:
                       g_tilde=args.g_tilde, gain_tilde=args.gain, duty_min=args.duty_min)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "slipper_study.json").write_text(json.dumps(study, indent=1, default=_json_default))
+    (out / "slipper_study.json").write_text(json.dumps(study, indent=1, default=jsonable))
     fig = plot_study(study, out / "slipper_study.png")
     import matplotlib.pyplot as plt
 

@@ -35,6 +35,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from analysis._cli import jsonable
+
 from analysis.fixed_points import FixedPoint, find_fixed_point
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
@@ -359,7 +361,7 @@ class StabilityMap:
                  point_action=np.array([p["action"] for p in self.points], dtype=float),
                  **table)
         js = stem.with_suffix(".json")
-        js.write_text(json.dumps(self.to_json_dict(), indent=1, default=_json_default))
+        js.write_text(json.dumps(self.to_json_dict(), indent=1, default=jsonable))
         return {"npz": npz, "json": js}
 
     def plot(self, path: str | Path | None = None, ax: Any = None, title: str | None = None):
@@ -372,16 +374,6 @@ class StabilityMap:
                                      self.exists, ax=ax, path=path, row_label=row_label,
                                      col_label=col_label, title=title or "stability map",
                                      col_scale=s.get("col_display_scale", 1.0))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequence[float], *,

@@ -45,10 +45,10 @@ def test_subcommand_help_documents_every_option(command, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["fixed-points", "--beta", "200"], "touchdown angle must be in (0, 180)"),
     (["fixed-points", "--n-starts", "0"], "integer >= 1"),
-    (["fixed-points", "--m", "-80"], "number > 0"),
+    (["fixed-points", "--m", "-80"], "must be finite and > 0"),
     (["fixed-points", "--energy", "10"], "below the touchdown height"),
     (["stability-map", "--beta-range", "80", "50"], "LO < HI"),
-    (["stability-map", "--k-range", "abc", "5"], "expected a number"),
+    (["stability-map", "--k-range", "abc", "5"], "must be a number"),
     (["robustness", "--beta", "40"], "no periodic gait"),
     (["robustness", "--roughness", "-1"], ">= 0"),
     (["no-such-command"], "invalid choice"),

@@ -108,11 +108,11 @@ def test_evaluate_subcommand_reuses_the_model(tiny_run, tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["--env", "Nope-v0"], "unknown env id"),
-    (["--timesteps", "0"], "must be >= 1"),
-    (["--timesteps", "many"], "positive integer"),
-    (["--eval-episodes", "-3"], "must be >= 1"),
-    (["--n-envs", "0"], "must be >= 1"),
-    (["--seed", "-1"], "seed must be in"),
+    (["--timesteps", "0"], "must be an integer >= 1"),
+    (["--timesteps", "many"], "must be an integer"),
+    (["--eval-episodes", "-3"], "must be an integer >= 1"),
+    (["--n-envs", "0"], "must be an integer >= 1"),
+    (["--seed", "-1"], "seed must be an integer in [0, 2147483647]"),
     (["--vec-env", "threads"], "invalid choice"),
     (["evaluate"], "--model"),
     (["evaluate", "--model", "x", "--env", "all"], "unknown env id"),
