@@ -69,6 +69,17 @@ def range_option(name: str, value: Any, low: float = -math.inf,
     return r
 
 
+def reject_unknown_options(env_cls: type, unknown: dict[str, Any]) -> None:
+    """ValueError naming keyword options an env does not have, and the ones it has."""
+    if unknown:
+        import inspect
+
+        allowed = [n for n in inspect.signature(env_cls.__init__).parameters
+                   if n not in ("self", "unknown")]
+        raise ValueError(f"{env_cls.__name__} got unknown option(s) {sorted(unknown)}; "
+                         f"allowed: {', '.join(allowed)}")
+
+
 def _known(value: float) -> float | None:
     """A stride fact as a Python float, or None where the stride failed before it was known
     (None rather than NaN keeps infos comparable, e.g. by Gymnasium's checker)."""

@@ -6,7 +6,12 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv, params_from, real_option
+from slip_envs.envs.base import (
+    StrideEnv,
+    params_from,
+    real_option,
+    reject_unknown_options,
+)
 from slip_envs.models.base import Stride
 from slip_envs.models.hopper import VERTICAL_MODES, Hopper, HopperParams
 
@@ -114,7 +119,9 @@ class HopperEnv(StrideEnv):
     def __init__(self, vertical: str | None = None, params: HopperParams | dict | None = None,
                  theta_limit: float = 0.5, dx_max: float = 0.5, reset_noise: float = 0.1,
                  kick_std: float = 0.0, roughness: float = 0.0, sigma_theta: float = 0.1,
-                 action_cost: float = 0.05, render_mode: str | None = None) -> None:
+                 action_cost: float = 0.05, render_mode: str | None = None,
+                 **unknown: Any) -> None:
+        reject_unknown_options(type(self), unknown)
         p = _hopper_params(params, vertical)
         self.theta_limit = real_option("theta_limit", theta_limit, 0.0, strict=True,
                                  high=THETA_OBS_MAX)

@@ -6,7 +6,13 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv, params_from, range_option, real_option
+from slip_envs.envs.base import (
+    StrideEnv,
+    params_from,
+    range_option,
+    real_option,
+    reject_unknown_options,
+)
 from slip_envs.models.base import Stride
 from slip_envs.models.slip import SLIP, SLIPParams
 
@@ -71,7 +77,9 @@ class SLIPEnv(StrideEnv):
                  target: tuple[float, float] = (1.0, 5.0), reset_noise: float = 0.05,
                  roughness: float = 0.0, sigma_y: float = 0.05, sigma_v: float = 0.25,
                  beta_range: tuple[float, float] = (45 * DEG, 90 * DEG),
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None,
+                 **unknown: Any) -> None:
+        reject_unknown_options(type(self), unknown)
         p = params_from(params, SLIPParams)
         model = SLIP(p)
         t = np.asarray(target, dtype=np.float64)

@@ -6,7 +6,13 @@ from typing import Any
 
 import numpy as np
 
-from slip_envs.envs.base import StrideEnv, params_from, range_option, real_option
+from slip_envs.envs.base import (
+    StrideEnv,
+    params_from,
+    range_option,
+    real_option,
+    reject_unknown_options,
+)
 from slip_envs.models.base import Stride
 from slip_envs.models.slipper import (
     DEFAULT_BODY_MASS,
@@ -125,7 +131,9 @@ class SLIPPEREnv(StrideEnv):
                  sigma_phi: float = 0.2, sigma_phi_dot: float = 1.0,
                  beta_range: tuple[float, float] = (45 * DEG, 90 * DEG),
                  phi_dot_des_range: tuple[float, float] = (-2.0, 2.0),
-                 phi_limit: float = math.pi / 2, render_mode: str | None = None) -> None:
+                 phi_limit: float = math.pi / 2, render_mode: str | None = None,
+                 **unknown: Any) -> None:
+        reject_unknown_options(type(self), unknown)
         p = params_from(params, SLIPPERParams, DEFAULT_PARAMS)
         model = SLIPPER(p)
         t = np.asarray(target, dtype=np.float64)
