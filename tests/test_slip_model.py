@@ -139,6 +139,28 @@ def test_energy_conserved_along_recorded_trajectory():
     assert tr["x"][-1] - tr["x"][0] == pytest.approx(s.info["stride_length"], rel=1e-12)
 
 
+@pytest.mark.parametrize("ground", [-0.04, 0.0, 0.03])
+def test_recorded_trajectory_is_continuous_and_conserves_energy_on_steps(ground):
+    """World-frame samples: the stance starts where the flight ends, the leg is l0 at
+    both events with the foot on the (raised or lowered) ground, energy is constant."""
+    p = HUMAN
+    model = SLIP(p)
+    s = model.stride([1.0, 5.0], [68 * DEG], ground=ground, record=True)
+    tr = s.trajectory
+    fx, fy = tr.foot
+    assert fy == ground
+    leg = np.hypot(tr["x"] - fx, tr["y"] - fy)
+    stance = tr.phase == 1
+    spring = np.where(stance, 0.5 * p.k * (leg - p.l0) ** 2, 0.0)
+    energy = 0.5 * p.m * (tr["vx"] ** 2 + tr["vy"] ** 2) + p.m * p.g * tr["y"] + spring
+    np.testing.assert_allclose(energy, model.energy([1.0, 5.0]), rtol=1e-10)
+    for name in ("touchdown", "liftoff"):
+        at = np.flatnonzero(tr.t == tr.events[name])
+        np.testing.assert_allclose(leg[at], p.l0, rtol=1e-10)
+        assert np.ptp(tr["y"][at]) < 1e-12  # flight and stance samples meet
+    assert tr["y"][-1] == pytest.approx(ground + s.state[0], rel=1e-12)
+
+
 def test_dimensionless_map_is_invariant_under_consistent_scaling():
     """Scaling m, l0, g (k following k l0/(m g)) leaves the dimensionless map unchanged."""
     base = SLIP(HUMAN)

@@ -362,10 +362,11 @@ class _SLIPBase:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params!r})"
 
-    def _trajectory(self, x_foot, x_td, y_td, vx_td, vy_td, t_stance, t_before,
-                    apex_before, lo, t_after) -> Trajectory:
-        """Dense samples: flight (before) → stance → flight (after). World frame,
-        foot at (x_foot, 0); positions of the mass in columns x, y."""
+    def _trajectory(self, x_foot, y_foot, x_td, y_td, vx_td, vy_td, t_stance, t_before,
+                    lo, t_after) -> Trajectory:
+        """Dense samples: flight (before) → stance → flight (after), in the world frame
+        with the foot at (x_foot, y_foot). ``x_td, y_td`` (touchdown) and ``lo`` (liftoff
+        x, y, vx, vy) are relative to the foot. Columns x, y, vx, vy of the mass."""
         p = self.params
         n = RECORD_SAMPLES
         g = p.g
@@ -374,7 +375,7 @@ class _SLIPBase:
         tb = np.linspace(0.0, t_before, n) if t_before > 0 else np.zeros(1)
         tau = tb - t_before  # time relative to touchdown (<= 0)
         xb = x_foot + x_td + vx_td * tau
-        yb = y_td + vy_td * tau - 0.5 * g * tau**2
+        yb = y_foot + y_td + vy_td * tau - 0.5 * g * tau**2
         ts.append(tb)
         qs.append(np.column_stack([xb, yb, np.full_like(tb, vx_td), vy_td - g * tau]))
         phase.append(np.zeros_like(tb))
@@ -382,20 +383,24 @@ class _SLIPBase:
             st = _stance_samples(x_td, y_td, vx_td, vy_td, t_stance, n, self._w2, p.l0, g)
             st = st.copy()
             st[:, 0] += x_foot
+            st[:, 1] += y_foot
             ts.append(t_before + np.linspace(0.0, t_stance, n + 1))
             qs.append(st)
             phase.append(np.ones(n + 1))
         x_lo, y_lo, vx_lo, vy_lo = lo
         ta = np.linspace(0.0, t_after, n)
         ts.append(t_before + t_stance + ta)
-        qs.append(np.column_stack([x_foot + x_lo + vx_lo * ta, y_lo + vy_lo * ta - 0.5 * g * ta**2,
+        qs.append(np.column_stack([x_foot + x_lo + vx_lo * ta,
+                                   y_foot + y_lo + vy_lo * ta - 0.5 * g * ta**2,
                                    np.full_like(ta, vx_lo), vy_lo - g * ta]))
         phase.append(np.zeros_like(ta))
-        return Trajectory(t=np.concatenate(ts), q=np.concatenate(qs),
+        traj = Trajectory(t=np.concatenate(ts), q=np.concatenate(qs),
                           names=("x", "y", "vx", "vy"), phase=np.concatenate(phase),
-                          foot=(float(x_foot), 0.0),
+                          foot=(float(x_foot), float(y_foot)),
                           events={"touchdown": float(t_before),
                                   "liftoff": float(t_before + t_stance)})
+        traj.ground = float(y_foot)
+        return traj
 
 
 class SLIP(_SLIPBase):
@@ -448,11 +453,9 @@ class SLIP(_SLIPBase):
         if record:
             sb, cb = math.sin(beta), math.cos(beta)
             traj = self._trajectory(
-                x_foot=state[1] * r[7] + p.l0 * cb, x_td=-p.l0 * cb, y_td=ground + p.l0 * sb,
-                vx_td=state[1], vy_td=-p.g * r[7], t_stance=r[3], t_before=r[7],
-                apex_before=state, lo=(r[8], ground + r[9], r[10], r[11]),
-                t_after=r[4] - r[7])
-            traj.ground = float(ground)
+                x_foot=state[1] * r[7] + p.l0 * cb, y_foot=ground, x_td=-p.l0 * cb,
+                y_td=p.l0 * sb, vx_td=state[1], vy_td=-p.g * r[7], t_stance=r[3],
+                t_before=r[7], lo=r[8:12], t_after=r[4] - r[7])
         return Stride(new, None, r[3], r[4], info, traj)
 
 
@@ -510,8 +513,7 @@ class SLIPTouchdown(_SLIPBase):
         if record:
             sb, cb = math.sin(beta), math.cos(beta)
             traj = self._trajectory(
-                x_foot=p.l0 * cb, x_td=-p.l0 * cb, y_td=p.l0 * sb,
+                x_foot=p.l0 * cb, y_foot=0.0, x_td=-p.l0 * cb, y_td=p.l0 * sb,
                 vx_td=self.speed * math.cos(s[0]), vy_td=-self.speed * math.sin(s[0]),
-                t_stance=r[2], t_before=0.0, apex_before=None, lo=(r[5], r[6], r[7], r[8]),
-                t_after=r[3])
+                t_stance=r[2], t_before=0.0, lo=r[5:9], t_after=r[3])
         return Stride(np.array([r[1]]), None, r[2], r[3], info, traj)
