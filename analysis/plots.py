@@ -132,6 +132,13 @@ def plot_stability_region(row_values: np.ndarray, col_values: np.ndarray, max_ab
                       shading="nearest")
     mesh = ax.pcolormesh(cv, rv, A, cmap="viridis", vmin=0.0, vmax=1.0, shading="nearest")
     fig.colorbar(mesh, ax=ax, label="max |λ| (stable)")
+    from matplotlib.patches import Patch
+
+    handles = [Patch(facecolor=mesh.cmap(0.35), label="stable gait (colour: max |λ|)")]
+    if exists is not None:
+        handles.append(Patch(facecolor="0.7", label="periodic gaits, all unstable"))
+    handles.append(Patch(facecolor="white", edgecolor="0.5", label="no periodic gait"))
+    ax.legend(handles=handles, fontsize=7, loc="lower right", framealpha=0.9)
     ax.set_xlabel(col_label)
     ax.set_ylabel(row_label)
     ax.set_title(title)
