@@ -7,7 +7,9 @@ source's configuration at human scale with the P law on the pitch rate, ~7 m/s),
 strides that succeed in both implementations:
 
 - median µs per stride of ``SLIPPER.stride`` (numba warmed up first; each input timed over
-  a loop of calls with ``time.perf_counter_ns``), and of the raw compiled kernel;
+  a loop of calls with ``time.perf_counter_ns``), and of the raw compiled kernel; the
+  median number of stance integrator steps (order-12 GBS steps, the liftoff iterations
+  included);
 - the same for the scipy reference (``solve_ivp`` DOP853, rtol = atol = 1e-12, on the
   lambdified sympy equations: tests/test_slipper_eom_generated.py), with fewer
   repetitions; their ratio and the largest relative difference of the next apex;
@@ -91,7 +93,10 @@ def bench_model(name: str, model: SLIPPER, n: int) -> float:
                                      REF_REPS))
     diff = max(rel_diff(model.stride(x, u).state, reference_stride(p, x, u)["state"])
                for x, u in ref_inputs)
-    print(f"{name:<34} {med:9.2f} {kmed:9.2f} {rmed:11.1f} {rmed / med:8.0f}x {diff:10.1e}")
+    steps = statistics.median(model.stride(x, u).info["raw"][slipper_module._O_STEPS]
+                              for x, u in inputs)
+    print(f"{name:<34} {med:9.2f} {kmed:9.2f} {steps:5.0f} {rmed:11.1f} {rmed / med:8.0f}x "
+          f"{diff:10.1e}")
     return med
 
 
@@ -126,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inputs", type=int, default=100, help="inputs per model (default 100)")
     ap.add_argument("--env-steps", type=int, default=50_000, help="env steps (default 50000)")
     args = ap.parse_args(argv)
-    print(f"{'model':<34} {'stride µs':>9} {'kernel µs':>9} {'scipy ref µs':>11} "
+    print(f"{'model':<34} {'stride µs':>9} {'kernel µs':>9} {'steps':>5} {'scipy ref µs':>11} "
           f"{'ratio':>9} {'max rel':>10}")
     med = bench_model("SLIPPER-v0 default (P law, 2 actions)", SLIPPER(DEFAULT_PARAMS),
                       args.inputs)

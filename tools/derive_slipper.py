@@ -147,14 +147,17 @@ mass matrix (``stance_accel_sc`` does the same from sin/cos of the angles);
 ``stance_energy`` is the total mechanical energy T + V [J] with the foot at height 0.
 ``stance_field`` is the first-order vector field on (l, theta, phi, cos theta, sin theta,
 cos phi, sin phi, l_dot, theta_dot, phi_dot) and ``stance_step`` one fixed step of the
-8th-order Dormand-Prince tableau (DOP853's 12 stages, Hairer, Norsett & Wanner, Solving
-ODEs I, II.5; coefficients from scipy), unrolled.
+Gragg-Bulirsch-Stoer extrapolation scheme of ``_integrators`` (modified midpoint rule,
+Aitken-Neville in h^2; Hairer, Norsett & Wanner, Solving ODEs I, II.9) on that field,
+unrolled over the components.
 """
 from __future__ import annotations
 
 from math import cos, sin
 
 from numba import njit
+
+from slip_envs.models._integrators import NEVILLE, STEP_SEQUENCE
 '''
 
 
@@ -189,12 +192,12 @@ def _trig_symbols(eom: SlipperEOM, exprs: list[sp.Expr]) -> list[sp.Expr]:
 
 def _emit_function(name: str, args: tuple[str, ...], exprs: list[sp.Expr],
                    out_names: list[str], doc: str, tail: list[str], returns: str,
-                   preamble: list[str]) -> str:
+                   preamble: list[str], decorator: str = "@njit(cache=True)") -> str:
     """Generate one numba function: preamble, cse'd assignments, ``tail``, return."""
     symbols = sp.numbered_symbols("x")
     replacements, reduced = sp.cse(exprs, symbols=symbols, optimizations="basic",
                                    order="canonical")
-    lines = ["", "", "@njit(cache=True)", f"def {name}({', '.join(args)}):  # pragma: no cover",
+    lines = ["", "", decorator, f"def {name}({', '.join(args)}):  # pragma: no cover",
              f'    """{doc}"""']
     lines.extend(f"    {line}" for line in preamble)
     for sym, expr in replacements:
@@ -206,6 +209,10 @@ def _emit_function(name: str, args: tuple[str, ...], exprs: list[sp.Expr],
     return "\n".join(lines) + "\n"
 
 
+#: The field and the accelerations are inlined into their callers at numba's IR level:
+#: the GBS step evaluates the field dozens of times, and calls cost a quarter of its time.
+_INLINE = '@njit(cache=True, inline="always")'
+
 #: Names of the integrator state: the angles' cosines and sines ride along, so that a
 #: field evaluation needs no transcendental call.
 FIELD_STATE = ("l", "theta", "phi", "c_th", "s_th", "c_ph", "s_ph", "l_dot", "theta_dot",
@@ -216,7 +223,7 @@ def _emit_field() -> str:
     """The stance vector field on FIELD_STATE, hip torque tau = c0 - kp * phi_dot."""
     z = [f"z{i}" for i in range(len(FIELD_STATE))]
     return "\n".join([
-        "", "", "@njit(cache=True)",
+        "", "", _INLINE,
         f"def stance_field({', '.join(z)}, c0, kp, m_f, m_b, r_c, I, k, l0, g):"
         "  # pragma: no cover",
         '    """d/dt of (l, theta, phi, cos theta, sin theta, cos phi, sin phi, l_dot,',
@@ -227,46 +234,59 @@ def _emit_field() -> str:
     ]) + "\n"
 
 
-def _dop853_tableau() -> tuple[list[list[float]], list[float]]:
-    """The 12-stage, 8th-order Dormand-Prince tableau (Hairer, Norsett & Wanner)."""
-    from scipy.integrate._ivp import dop853_coefficients as dop
-
-    n = dop.N_STAGES
-    a = [[float(dop.A[i, j]) for j in range(n)] for i in range(n)]
-    b = [float(v) for v in dop.B[:n]]
-    return a, b
-
-
 def _emit_step() -> str:
-    """A fully unrolled fixed step of the DOP853 tableau on the stance field."""
-    a, b = _dop853_tableau()
-    n = len(b)
+    """One fixed Gragg-Bulirsch-Stoer step on the stance field.
+
+    The scheme of ``slip_envs/models/_integrators.py`` (Hairer, Norsett & Wanner, Solving
+    ODEs I, II.9): for each member n_j = STEP_SEQUENCE[j] of the step sequence, the
+    modified midpoint rule with n_j substeps of h / n_j (the first substep, an Euler step,
+    uses the given f(y), shared by all members; no smoothing step), then Aitken-Neville
+    extrapolation in h^2 with the coefficients NEVILLE[j, k]. The stages and the
+    extrapolation table are unrolled over the state's components into scalars (no array
+    allocation); the substeps are a loop. The template uses nothing of the field but its
+    name and size. The generated code names STEP_SEQUENCE and NEVILLE, imported from
+    ``_integrators``: it contains no coefficients of its own.
+    """
+    from slip_envs.models._integrators import N_STAGES, STEP_SEQUENCE
+
     ny = len(FIELD_STATE)
+    comps = range(ny)
+    args = "c0, kp, m_f, m_b, r_c, I, k, l0, g"
+    evals = sum(int(n) - 1 for n in STEP_SEQUENCE) + 1  # f(y) is given; + f(out)
     lines = ["", "", "@njit(cache=True)",
-             "def stance_step(y, f, h, out, f_out, c0, kp, m_f, m_b, r_c, I, k, l0, g):"
-             "  # pragma: no cover",
-             '    """One fixed step of length h of the 8th-order Dormand-Prince (DOP853) tableau.',
+             f"def stance_step(y, f, h, out, f_out, {args}):  # pragma: no cover",
+             '    """One fixed Gragg-Bulirsch-Stoer step of length h (order 2 N_STAGES).',
              "",
-             "    y, out: integrator states (see stance_field); f = f(y) on entry; on exit",
-             "    f_out = f(out), which is the next step's f. 13 field evaluations.",
+             "    Modified midpoint rule with n_j = STEP_SEQUENCE[j] substeps for each member",
+             "    of the step sequence, Aitken-Neville extrapolation in h^2 (NEVILLE, see",
+             "    _integrators; Hairer, Norsett & Wanner, Solving ODEs I, II.9).",
+             "    y, out: integrator states (see stance_field); f = f(y) on entry, shared by",
+             "    all members; on exit f_out = f(out), which is the next step's f.",
+             f"    {evals} field evaluations (N_STAGES = {N_STAGES}).",
              '    """']
-    lines += [f"    y{i} = y[{i}]" for i in range(ny)]
-    lines += [f"    k0_{i} = f[{i}]" for i in range(ny)]
-    for st in range(1, n):
-        terms = [(j, a[st][j]) for j in range(st) if a[st][j] != 0.0]
-        for i in range(ny):
-            comb = " + ".join(f"{c!r} * k{j}_{i}" for j, c in terms)
-            lines.append(f"    z{i} = y{i} + h * ({comb})")
-        ks = ", ".join(f"k{st}_{i}" for i in range(ny))
-        zs = ", ".join(f"z{i}" for i in range(ny))
-        lines.append(f"    {ks} = stance_field({zs}, c0, kp, m_f, m_b, r_c, I, k, l0, g)")
-    bterms = [(j, c) for j, c in enumerate(b) if c != 0.0]
-    for i in range(ny):
-        comb = " + ".join(f"{c!r} * k{j}_{i}" for j, c in bterms)
-        lines.append(f"    out[{i}] = y{i} + h * ({comb})")
-    outs = ", ".join(f"out[{i}]" for i in range(ny))
-    lines.append(f"    fo = stance_field({outs}, c0, kp, m_f, m_b, r_c, I, k, l0, g)")
-    lines += [f"    f_out[{i}] = fo[{i}]" for i in range(ny)]
+    lines += [f"    y{i} = y[{i}]" for i in comps]
+    lines += [f"    f{i} = f[{i}]" for i in comps]
+    prev = ", ".join(f"u{i}" for i in comps)
+    cur = ", ".join(f"v{i}" for i in comps)
+    for j in range(N_STAGES):
+        lines.append(f"    # member {j}: STEP_SEQUENCE[{j}] midpoint substeps")
+        lines.append(f"    hs = h / STEP_SEQUENCE[{j}]")
+        lines.append("    h2 = 2.0 * hs")
+        lines.append(f"    {prev} = {', '.join(f'y{i}' for i in comps)}")
+        lines += [f"    v{i} = y{i} + hs * f{i}" for i in comps]
+        lines.append(f"    for _ in range(STEP_SEQUENCE[{j}] - 1):")
+        lines.append(f"        {', '.join(f'd{i}' for i in comps)} = stance_field({cur}, {args})")
+        lines += [f"        u{i}, v{i} = v{i}, u{i} + h2 * d{i}" for i in comps]
+        lines += [f"    t{j}_0_{i} = v{i}" for i in comps]
+        for kk in range(1, j + 1):
+            lines.append(f"    c = NEVILLE[{j}, {kk}]")
+            lines += [f"    t{j}_{kk}_{i} = t{j}_{kk - 1}_{i} + (t{j}_{kk - 1}_{i} - "
+                      f"t{j - 1}_{kk - 1}_{i}) * c" for i in comps]
+    last = N_STAGES - 1
+    lines += [f"    out[{i}] = t{last}_{last}_{i}" for i in comps]
+    outs = ", ".join(f"t{last}_{last}_{i}" for i in comps)
+    lines.append(f"    fo = stance_field({outs}, {args})")
+    lines += [f"    f_out[{i}] = fo[{i}]" for i in comps]
     return "\n".join(lines) + "\n"
 
 
@@ -304,7 +324,7 @@ def render(eom: SlipperEOM | None = None) -> str:
         "    The integrator carries (cos, sin) of both angles as state, so that an evaluation\n"
         "    needs no transcendental function. Returns (l_dd [m/s^2], theta_dd, phi_dd\n"
         "    [rad/s^2]).\n    ",
-        cramer, "l_dd, theta_dd, phi_dd", _DIFF_PREAMBLE)
+        cramer, "l_dd, theta_dd, phi_dd", _DIFF_PREAMBLE, decorator=_INLINE)
     wrapper = (
         "\n\n@njit(cache=True)\n"
         f"def stance_accel({', '.join(args)}):  # pragma: no cover\n"

@@ -26,13 +26,18 @@ Phases (MODELS.md "SLIPPER"):
   rate, ``tau = -hip_gain (phi_dot - phi_dot_des)``.
 * **Liftoff**: ``l = l0`` while extending.
 
-Integrator: the 8th-order Dormand-Prince tableau (the 12 stages of DOP853, Hairer,
-Nørsett & Wanner, *Solving ODEs I*, II.5) used with a *fixed* step, tied to the stance
-time scales (the spring, ``sqrt((m_f + m_b)/k)``; the rotation rates at touchdown; and
-the P law's ``(I + mu r_c^2)/hip_gain``). The liftoff step is located on the quintic
-Hermite interpolant of ``l`` and finished by Newton's method on the step length with the
-integrator itself. A fixed step makes the stride a smooth function of the state (good for
-finite-difference Jacobians and Newton) and fast: one compiled kernel per stride.
+Integrator: fixed-step Gragg–Bulirsch–Stoer extrapolation of order 12, as for SLIP
+(``_integrators``: the modified midpoint rule with the step sequence 2, 4, …, 12 and
+Aitken–Neville extrapolation in h²; Hairer, Nørsett & Wanner, *Solving ODEs I*, §II.9),
+generated for the stance field as ``_slipper_eom.stance_step``. The step is
+``STEP_FRACTION`` times the shortest stance time scale: the spring,
+``sqrt((m_f + m_b)/k)``; the rotation rates at touchdown; the P law's relaxation
+``(I + mu r_c^2)/hip_gain`` (times ``P_SCALE_FACTOR``, a guard for stiff gains); and the
+hip torque's ``sqrt((I + mu r_c^2)/|tau|)`` at touchdown. The liftoff step is located
+on the quintic Hermite interpolant of ``l`` and finished by Newton's method on the step
+length with the integrator itself. A fixed step makes the stride a smooth function of
+the state (good for finite-difference Jacobians and Newton) and fast: one compiled
+kernel per stride.
 
 Sections:
 
@@ -100,11 +105,21 @@ DEFAULT_G = 9.81  #: gravity [m/s^2]
 DEFAULT_SPEED = math.sqrt(DEFAULT_G * DEFAULT_L0 / SOURCE_G_TILDE)
 
 # --- integrator and event settings --------------------------------------------------
-STEP_FRACTION = 0.2  #: step = STEP_FRACTION * (shortest stance time scale) [-]
+#: step = STEP_FRACTION * (shortest stance time scale) [-]. With the order-12 GBS step,
+#: 0.25 keeps the tests' strides within 5e-11 (relative) of the fine-step limit and
+#: SLIPPER-v0's gait within 4e-13, at ~10 steps per stance (the former fixed 8th-order
+#: Dormand-Prince step reached 7e-10 and 4e-12 at 0.2, with ~18 steps)
+STEP_FRACTION = 0.25
 LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
 STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
 STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
-P_SCALE_FACTOR = 4.0  #: the P law's time scale (I + mu r_c^2)/K_phi counts this much [-]
+#: the P law's relaxation time (I + mu r_c^2)/K_phi counts this much [-]: a guard for
+#: stiff gains (the midpoint substeps must not outrun the relaxation by much)
+P_SCALE_FACTOR = 8.0
+#: the hip torque's time scale sqrt((I + mu r_c^2)/|tau|) at touchdown (from rest the
+#: pendulum turns 1/2 rad in it) counts this much [-]: a strongly driven pendulum needs
+#: shorter steps, a P law near its desired rate does not
+TORQUE_SCALE_FACTOR = 1.0
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
 MAX_STANCE_STEPS = 20_000  #: hard cap on integrator steps per stance [-]
 NEWTON_MAX_ITER = 6  #: full-step Newton iterations on the liftoff step length [-]
@@ -585,10 +600,16 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
     rate = max(abs(thd), abs(phd))
     if rate * scale > 1.0:
         scale = 1.0 / rate
+    i_pitch = I + m_f * m_b / M * r_c * r_c  # pitch inertia about the COM [kg m^2]
     if kp > 0.0:  # the P law relaxes phi_dot at the rate ~ kp / (I + mu r_c^2)
-        t_p = P_SCALE_FACTOR * (I + m_f * m_b / M * r_c * r_c) / kp
+        t_p = P_SCALE_FACTOR * i_pitch / kp
         if t_p < scale:
             scale = t_p
+    tau_td = abs(c0 - kp * phd)  # hip torque at touchdown [N m]
+    if tau_td > 0.0:
+        t_tau = TORQUE_SCALE_FACTOR * math.sqrt(i_pitch / tau_td)
+        if t_tau < scale:
+            scale = t_tau
     h = cfg[_C_STEP] * scale
     t_cap = STANCE_CAP_PERIODS * 2.0 * math.pi * t_spring
     t = 0.0
