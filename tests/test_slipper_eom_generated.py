@@ -4,7 +4,7 @@
   same text (the file is generated, not edited by hand).
 * The generated (cse'd, Cramer's rule, sin/cos-state) accelerations and energy agree
   with the sympy expressions of the derivation, lambdified and solved with numpy.
-* The compiled stride (fixed-step 8th-order kernel, Hermite/Newton liftoff, analytic
+* The compiled stride (fixed-step order-12 Gragg–Bulirsch–Stoer kernel, Hermite/Newton liftoff, analytic
   flight) matches an independent reference: scipy ``solve_ivp(DOP853, rtol = atol =
   1e-12)`` on the lambdified M(q) q'' = f(q, q', tau), with scipy's event location for
   touchdown, liftoff and the apex, and the COM <-> point-mass conversions written out

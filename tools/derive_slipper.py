@@ -352,6 +352,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if same else 1
     OUTPUT.write_text(text)
     print(f"wrote {OUTPUT}")
+    # numba keys a cached kernel on its own file only: the SLIPPER stride kernels in
+    # slipper.py would keep the old compiled equations. Drop the stale cache entries.
+    cache = OUTPUT.parent / "__pycache__"
+    stale = (list(cache.glob("slipper.*.nb[ic]")) + list(cache.glob("_slipper_eom.*.nb[ic]"))
+             if cache.is_dir() else [])
+    for path in stale:
+        path.unlink()
+    if stale:
+        print(f"removed {len(stale)} stale numba cache files from {cache}")
     return 0
 
 
