@@ -241,3 +241,60 @@ def test_model_is_picklable_and_accepts_lists_and_floats():
     b = model.stride([1.0, 5.0], 1.19)
     np.testing.assert_array_equal(a.state, b.state)
     assert model.state_names == ("y", "vx") and model.action_names == ("beta",)
+
+
+def _reference_failure(state, beta, p=HUMAN):
+    """The failure name of the scipy reference: the *first* stance event decides."""
+    from scipy.integrate import solve_ivp
+
+    from reference_slip import _stance_polar
+
+    y0, vx0 = state
+    if y0 < p.l0 * math.sin(beta):
+        return "no_touchdown"
+    vy = -math.sqrt(2.0 * p.g * (y0 - p.l0 * math.sin(beta)))
+    ld0 = -vx0 * math.cos(beta) + vy * math.sin(beta)
+    thd0 = (vx0 * math.sin(beta) + vy * math.cos(beta)) / p.l0
+
+    def liftoff(t, s, *a):
+        return s[0] - p.l0
+
+    def reversed_(t, s, *a):
+        return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
+
+    def fell(t, s, *a):
+        return s[0] * math.sin(s[1])
+
+    events = (liftoff, reversed_, fell)
+    for ev, direction in zip(events, (1, -1, -1)):
+        ev.terminal, ev.direction = True, direction
+    sol = solve_ivp(_stance_polar, (0.0, 10.0), [p.l0, beta, ld0, thd0], method="DOP853",
+                    rtol=1e-12, atol=1e-12, events=events, args=(p.k / p.m, p.l0, p.g))
+    first = min((sol.t_events[i][0], name) for i, name in
+                enumerate(("liftoff", "reversed", "fell")) if sol.t_events[i].size)[1]
+    if first != "liftoff":
+        return first
+    l, th, ld, thd = sol.y_events[0][0]
+    return "no_flight" if ld * math.sin(th) + l * thd * math.cos(th) <= 0.0 else None
+
+
+@pytest.mark.parametrize("state,beta_deg,reason", [
+    # foot behind the hip: the leg lifts off descending inside a step whose end, past
+    # liftoff, lies below the foot (must not be reported as fell)
+    ([1.8113787000437964, 0.9524524749551166], 139.20802804815128, "no_flight"),
+    ([1.6638184657406998, 1.5122921818163055], 151.93047452321161, "no_flight"),
+    ([1.7335707545909300, 1.7835333764778114], 141.39506352446642, "no_flight"),
+    # a flat leg: the mass reverses, then reaches the ground, both inside one step
+    ([1.1211143028374588, 2.2334114790642210], 21.694198194106978, "reversed"),
+    ([1.4190302330952282, 4.9645294490769650], 23.428384427717640, "reversed"),
+])
+def test_failure_name_is_the_first_event_of_the_stance(state, beta_deg, reason):
+    beta = beta_deg * DEG
+    assert _reference_failure(state, beta) == reason
+    assert SLIP(HUMAN).stride(state, [beta]).failure == reason
+
+
+@pytest.mark.parametrize("ground", ["0.1", None, [0.1], np.array([0.1]), object()])
+def test_ground_of_a_wrong_type_is_a_value_error(ground):
+    with pytest.raises(ValueError, match="ground"):
+        SLIP(HUMAN).stride([1.0, 5.0], [1.2], ground=ground)

@@ -178,11 +178,26 @@ def _stance(x, y, vx, vy, w2, l0, g, h_macro, t_cap):
         if not (math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nvx)
                 and math.isfinite(nvy)):
             return CODE_INTEGRATION_FAILED, t, x, y, vx, vy
-        if ny <= 0.0:
-            return CODE_FELL, t + h_macro, nx, ny, nvx, nvy
-        if nvx <= 0.0:
-            return CODE_REVERSED, t + h_macro, nx, ny, nvx, nvy
-        if nx * nx + ny * ny >= l0 * l0:
+        # liftoff first: past it the step's end is no longer the mass's motion, so a
+        # failure is judged at the liftoff state (below), not there
+        if nx * nx + ny * ny < l0 * l0:
+            if ny <= 0.0 or nvx <= 0.0:
+                if ny <= 0.0 and nvx <= 0.0:
+                    # both inside this step: the reason is the one that happened first
+                    lo = 0.0
+                    hi = h_macro
+                    for _it in range(EVENT_MAX_ITER):
+                        mid = 0.5 * (lo + hi)
+                        mx, my, mvx, mvy = _gbs_step(x, y, vx, vy, mid, w2, l0, g, table)
+                        if my <= 0.0 or mvx <= 0.0:
+                            hi = mid
+                            nx, ny, nvx, nvy = mx, my, mvx, mvy
+                        else:
+                            lo = mid
+                if ny <= 0.0:
+                    return CODE_FELL, t + h_macro, nx, ny, nvx, nvy
+                return CODE_REVERSED, t + h_macro, nx, ny, nvx, nvy
+        else:
             # liftoff inside (t, t + h_macro]: safeguarded Newton on the step length
             lo = 0.0
             hi = h_macro
@@ -223,6 +238,10 @@ def _stance(x, y, vx, vy, w2, l0, g, h_macro, t_cap):
             if not (math.isfinite(ex) and math.isfinite(ey) and math.isfinite(evx)
                     and math.isfinite(evy) and math.isfinite(hstep)):
                 return CODE_INTEGRATION_FAILED, t, x, y, vx, vy
+            if ey <= 0.0:
+                return CODE_FELL, t + hstep, ex, ey, evx, evy
+            if evx <= 0.0:
+                return CODE_REVERSED, t + hstep, ex, ey, evx, evy
             return CODE_OK, t + hstep, ex, ey, evx, evy
         x, y, vx, vy = nx, ny, nvx, nvy
         t += h_macro
@@ -307,6 +326,13 @@ def _stance_samples(x, y, vx, vy, t_stance, n, w2, l0, g):
         x, y, vx, vy = _gbs_step(x, y, vx, vy, h, w2, l0, g, table)
         out[i + 1, 0], out[i + 1, 1], out[i + 1, 2], out[i + 1, 3] = x, y, vx, vy
     return out
+
+
+def _ground(ground) -> float:
+    """``ground`` as a float, or ValueError (finiteness is checked in the kernel)."""
+    if isinstance(ground, (int, float, np.integer, np.floating)) and not isinstance(ground, bool):
+        return float(ground)
+    raise ValueError(f"ground must be a finite height [m], got {ground!r}")
 
 
 def _raise_input_error(code: int, state, action, ground, names) -> None:
@@ -436,6 +462,8 @@ class SLIP(_SLIPBase):
             beta = float(action[0])
         else:
             beta = self._beta(action)
+        if type(ground) is not float:
+            ground = _ground(ground)
         y0, vx0 = state.tolist()
         r = _apex_stride(y0, vx0, beta, ground, self._w2, self._l0, self._g, self._h,
                          self._t_cap)
