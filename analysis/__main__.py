@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
-                           real_arg, write_json)
+                           touchdown_angle_deg, write_json)
 
 EXTENSIONS = ("analysis.hopper_maps", "analysis.slipper_study")  #: modules adding subcommands
 DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
@@ -32,7 +32,7 @@ COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the r
 
 
 # --- argument types ----------------------------------------------------------------------
-_angle_deg = real_arg(0.0, 180.0, open_low=True, open_high=True, what="touchdown angle")
+_angle_deg = touchdown_angle_deg
 
 
 def _check_range(parser: argparse.ArgumentParser, name: str, rng: Sequence[float]) -> None:
@@ -377,6 +377,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         sub = getattr(args, "_parser", parser)
         sub.error(str(exc))  # exits with status 2 and the usage line
+    except OSError as exc:  # e.g. --out names an existing file or an unwritable place
+        sub = getattr(args, "_parser", parser)
+        sub.error(f"cannot write the output (--out {getattr(args, 'out', '?')}): {exc}")
     return int(rc or 0)
 
 

@@ -71,6 +71,8 @@ finite_float = real_arg(what="value")
 positive_float = real_arg(0.0, open_low=True, what="value")
 nonnegative_float = real_arg(0.0, what="value")
 positive_int = int_arg(1, what="value")
+#: a touchdown angle from the ground [deg], strictly between 0 and 180
+touchdown_angle_deg = real_arg(0.0, 180.0, open_low=True, open_high=True, what="touchdown angle")
 
 
 def jsonable(o: Any) -> Any:

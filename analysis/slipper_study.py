@@ -49,7 +49,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from analysis._cli import jsonable
+from analysis._cli import (jsonable, nonnegative_float, positive_float, positive_int, real_arg,
+                           touchdown_angle_deg)
 
 # --- the source's configuration (MODELS.md "SLIPPER") --------------------------------------
 K_TILDE_RANGE = (7.0, 11.0)  #: k~ = k l0^2 / (m_b v^2) swept [-]
@@ -436,6 +437,9 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+_duty_min = real_arg(0.0, 1.0, open_high=True, what="duty factor")
+
+
 def register_cli(subparsers: Any) -> None:
     """Add ``slipper-study`` to ``python -m analysis``."""
     p = subparsers.add_parser(
@@ -446,15 +450,15 @@ def register_cli(subparsers: Any) -> None:
                     "source's reduced one (speed held at 1), duty factor, running "
                     "frequency. Writes slipper_study.json and slipper_study.png.")
     p.add_argument("--out", default="runs/analysis/slipper_study", help="output directory")
-    p.add_argument("--k-range", type=float, nargs=2, metavar=("LO", "HI"),
+    p.add_argument("--k-range", type=positive_float, nargs=2, metavar=("LO", "HI"),
                    default=K_TILDE_RANGE, help="k~ range (default 7 11)")
-    p.add_argument("--n-k", type=int, default=N_K, help=f"k~ grid points (default {N_K})")
-    p.add_argument("--beta", type=float, default=BETA_DEG,
+    p.add_argument("--n-k", type=positive_int, default=N_K, help=f"k~ grid points (default {N_K})")
+    p.add_argument("--beta", type=touchdown_angle_deg, default=BETA_DEG,
                    help=f"touchdown angle from the ground [deg] (default {BETA_DEG:g})")
-    p.add_argument("--g-tilde", type=float, default=G_TILDE,
+    p.add_argument("--g-tilde", type=positive_float, default=G_TILDE,
                    help=f"g l0 / v^2 (default {G_TILDE:g})")
-    p.add_argument("--gain", type=float, default=GAIN_TILDE,
+    p.add_argument("--gain", type=nonnegative_float, default=GAIN_TILDE,
                    help=f"P gain K / (m_b l0 v) (default {GAIN_TILDE:g})")
-    p.add_argument("--duty-min", type=float, default=DUTY_MIN,
+    p.add_argument("--duty-min", type=_duty_min, default=DUTY_MIN,
                    help=f"report gaits with a larger duty factor (default {DUTY_MIN:g})")
     p.set_defaults(func=_cmd, _parser=p)

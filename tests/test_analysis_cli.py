@@ -140,3 +140,40 @@ def test_plot_helpers_write_pngs(tmp_path):
         plots.close(f)
     for name in "mrpbs":
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("argv", [
+    ["fixed-points", "--n-starts", "4"],
+    ["stability-map", "--n-k", "1", "--n-beta", "1", "--workers", "1", "--no-progress"],
+    ["robustness", "--basin-n", "2", "--seeds", "1", "--max-strides", "2"],
+    ["hopper-region", "--n", "3"],
+    ["slipper-study", "--n-k", "1", "--k-range", "8", "9"],
+])
+def test_out_that_is_a_file_errors_clearly(argv, capsys, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    if argv[0] in ("hopper-region", "slipper-study") and importlib.util.find_spec(
+            f"analysis.{'hopper_maps' if argv[0] == 'hopper-region' else 'slipper_study'}") is None:
+        pytest.skip("extension module not present")
+    with pytest.raises(SystemExit) as e:
+        run(argv + ["--out", blocker])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "a_file" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--beta", "200"], "touchdown angle must be in (0, 180)"),
+    (["--n-k", "0"], "integer >= 1"),
+    (["--g-tilde", "nan"], "must be finite and > 0"),
+    (["--k-range", "7", "inf"], "must be finite and > 0"),
+    (["--gain", "-1"], ">= 0"),
+    (["--duty-min", "2"], "in [0, 1)"),
+])
+def test_slipper_study_bad_options_error_clearly(argv, message, capsys, tmp_path):
+    if importlib.util.find_spec("analysis.slipper_study") is None:
+        pytest.skip("analysis.slipper_study not present")
+    with pytest.raises(SystemExit) as e:
+        run(["slipper-study", *argv, "--out", tmp_path])
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
