@@ -245,6 +245,27 @@ def test_failures_are_data(params, state, beta, reason):
     assert np.isnan(s.state).all() and s.state.shape == (4,)
 
 
+def test_reversing_in_the_liftoff_step_is_reversed():
+    """A strong constant hip torque brakes the COM to a backward liftoff inside the last
+    stance step. The scipy reference (tests/test_slipper_eom_generated.py) lifts off
+    with vx_c < 0 too: the stride reversed and must not come back as a completed stride
+    with a backward apex."""
+    from test_slipper_eom_generated import reference_stance, stance_to_com, com_to_stance
+    from test_slipper_eom_generated import reference_flight_to_touchdown
+
+    p = SLIPPERParams(hip_mode="constant", hip_torque=200.0)
+    state = [0.9962937261198188, 6.087981846302542, 0.31841055214307, -8.802820647240281]
+    beta = 0.6389099162743357
+    _, z_td = reference_flight_to_touchdown(p, [0.0, state[0], state[1], 0.0, state[2],
+                                                state[3]], beta, 0.0)
+    x_foot, y_td = com_to_stance(p, z_td, beta, 0.0)
+    _, y_lo = reference_stance(p, y_td, p.hip_torque, 0.0)
+    assert stance_to_com(p, y_lo, x_foot, 0.0)[2] < 0.0  # COM vx at liftoff
+    s = SLIPPER(p).stride(state, [beta])
+    assert s.failure == "reversed"
+    assert np.isnan(s.state).all()
+
+
 def test_random_strides_fail_only_with_named_reasons():
     rng = np.random.default_rng(1)
     seen = set()
@@ -256,6 +277,7 @@ def test_random_strides_fail_only_with_named_reasons():
             assert s.failure is None or s.failure in FAILURES
             assert s.failure != "integration_failed"
             assert np.isfinite(s.state).all() == (s.failure is None)
+            assert s.failure is not None or s.state[1] > 0.0  # completed strides go forward
             seen.add(s.failure)
     assert {None, "no_touchdown", "fell"} <= seen
 

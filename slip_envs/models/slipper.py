@@ -725,6 +725,8 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
     out[_O_LO_COM + 1] = yc
     out[_O_LO_COM + 2] = vxc
     out[_O_LO_COM + 3] = vyc
+    if vxc <= 0.0:  # reversed inside the liftoff step (the step checks miss it)
+        return CODE_REVERSED, nrec
     if not (vyc > 0.0):
         return CODE_NO_FLIGHT, nrec
     # ---------------- flight to the apex ---------------------------------------------
