@@ -236,3 +236,31 @@ def test_baselines_for_registry():
     assert pols["deadbeat_pd"].high[0] == pytest.approx(env.action_space.high[0])
     cont = gym.make(ENV_ID, params={"pitch_control": "continuous", "kp": 0.5, "kd": 0.2})
     assert set(baselines_for(ENV_ID, cont)) == {"continuous_pd"}
+
+
+def test_failed_stride_leaves_unknown_facts_none():
+    """envs/base.py: stride facts a failure left unknown are None (not NaN), period too."""
+    env = HopperEnv(params={"vertical": "spring", "f": 0.0})
+    env.reset(options={"state": [0.0, 0.0, 0.5]})
+    info = env.step(np.zeros(1))[4]
+    assert info["failure"] == "no_liftoff"
+    assert info["t_stance"] is None and info["period"] is None
+
+
+def test_rough_terrain_energy_is_in_the_absolute_frame():
+    """As SLIP-v0 and SLIPPER-v0: info["energy"] counts heights from the nominal level 0,
+    so at liftoff (COM at l0 above the stance's ground) it is
+    ½ m ẏ² + ½ I θ̇² + m g (ground + l0)."""
+    env = HopperEnv(vertical="spring", roughness=0.04, reset_noise=0.0)
+    p = env.model.params
+    env.reset(seed=3)
+    seen = 0
+    for _ in range(10):
+        obs, r, term, trunc, info = env.step(np.zeros(1))
+        if term:
+            break
+        th, om, yd = env.state
+        expected = 0.5 * p.m * yd**2 + 0.5 * p.I * om**2 + p.m * p.g * (info["ground"] + p.l0)
+        assert info["energy"] == pytest.approx(expected, rel=1e-12)
+        seen += info["ground"] != 0.0
+    assert seen >= 5

@@ -8,6 +8,7 @@ import numpy as np
 
 from slip_envs.envs.base import (
     StrideEnv,
+    _known,
     params_from,
     real_option,
     reject_unknown_options,
@@ -107,8 +108,8 @@ class HopperEnv(StrideEnv):
       at the start of every stride, after the action is chosen (a disturbance the
       agent does not see before acting; ``info["kick"]``).
     - ``roughness`` (``spring`` mode only): each stance's ground height is drawn
-      independently from U(−roughness, roughness) [m] around the nominal level 0. The
-      ``impulse`` model is flat by construction (its vertical motion is exactly
+      independently from U(−roughness, roughness) [m] around the nominal level 0
+      (``info["energy"]`` counts heights from that level). The ``impulse`` model is flat by construction (its vertical motion is exactly
       periodic), so a nonzero roughness there raises ``ValueError``.
     - ``render_mode="rgb_array"``: ``render()`` draws the last stride.
 
@@ -179,8 +180,14 @@ class HopperEnv(StrideEnv):
         return PITCH_LIMIT if abs(state[0]) > self.theta_limit else None
 
     def _stride_info(self, stride: Stride) -> dict[str, Any]:
-        return {"kick": self.last_kick, "period": float(stride.period),
+        info = {"kick": self.last_kick, "period": _known(stride.period),
                 "theta": float(self.state[0]), "theta_dot": float(self.state[1])}
+        if stride.failure is None:
+            # energy relative to the nominal ground level 0 (the model's is relative to
+            # the new stance's ground), as in SLIP-v0 and SLIPPER-v0
+            p = self.model.params
+            info["energy"] = float(stride.info["energy"] + p.m * p.g * self.ground)
+        return info
 
     # ---- gymnasium API ---------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
