@@ -518,6 +518,17 @@ def _out_dir(arg: str | None, suffix: str = "") -> Path:
     return Path("runs") / (datetime.now().strftime("%Y%m%d-%H%M%S") + suffix)
 
 
+def _make_out(out: Path) -> bool:
+    """Create the output directory; False (with a message on stderr) if that fails."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # e.g. --out names an existing file
+        print(f"error: cannot create the output directory (--out {out}): {exc}",
+              file=sys.stderr)
+        return False
+    return True
+
+
 def run_env(env_id: str, args: Args, out: Path) -> dict[str, Any]:
     """Train, evaluate, print and draw one env. Raises if the env cannot be built."""
     import gymnasium as gym
@@ -562,7 +573,8 @@ def main_train(args: Args) -> int:
     if args.demo and args.eval_episodes == Args.eval_episodes:
         args.eval_episodes = DEMO_EVAL_EPISODES
     out = _out_dir(args.out, "-demo" if args.demo else "")
-    out.mkdir(parents=True, exist_ok=True)
+    if not _make_out(out):
+        return 2
     env_ids = list(slip_envs.ENV_IDS) if args.env == "all" else [args.env]
     t0 = time.perf_counter()
     results, skipped, failed = {}, {}, {}
@@ -604,7 +616,8 @@ def main_evaluate(args: EvaluateArgs) -> int:
               file=sys.stderr)
         return 2
     out = _out_dir(args.out, "-evaluate")
-    out.mkdir(parents=True, exist_ok=True)
+    if not _make_out(out):
+        return 2
     t0 = time.perf_counter()
     env = gym.make(env_id)
     policies = {**baselines_for(env_id, env), "ppo": pol}

@@ -148,3 +148,16 @@ def test_short_env_names_are_accepted():
     assert train.parse_args(["--env", "SLIP-v0"]).env == "slip_envs/SLIP-v0"
     args = train.parse_args(["evaluate", "--model", "m"])
     assert isinstance(args, train.EvaluateArgs) and args.model == "m"
+
+
+@pytest.mark.parametrize("sub", [[], ["evaluate", "--model", "MODEL"]])
+def test_out_that_is_a_file_fails_cleanly(sub, tiny_run, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    model = tiny_run[0] / "SLIP-v0" / "ppo" / "final"
+    argv = [str(model) if a == "MODEL" else a for a in sub]
+    rc = train.main(argv + ["--out", str(blocker)] + ([] if sub else [
+        "--env", "SLIP-v0", "--timesteps", "8", "--eval-episodes", "1", "--no-progress-bar"]))
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "a_file" in err
