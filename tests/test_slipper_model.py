@@ -365,3 +365,21 @@ def test_source_study_gaits_are_exact_and_sections_differ_under_the_p_law(tmp_pa
                  "--n-k", "1"]) == 0
     assert (tmp_path / "slipper_study.json").exists()
     assert (tmp_path / "slipper_study.png").stat().st_size > 0
+
+
+def test_touchdown_section_needs_a_descending_hip():
+    """Touchdown is the hip reaching l0 sin(beta) while descending (MODELS.md), as for
+    SLIPTouchdown: a section state whose hip rises has no touchdown there (the hip came
+    from below the touchdown height, with the foot below the ground)."""
+    p = SLIPPERParams.source()
+    model = SLIPPERTouchdown(p, speed=1.0)
+    rho_f = p.m_b * p.r_c / p.total_mass
+    # COM and hip rising (phi_dot = 0): no touchdown
+    assert model.stride([-0.2, 0.0, 0.0], [BETA]).failure == "no_touchdown"
+    from slip_envs.models import SLIPTouchdown  # the SLIP twin agrees
+    assert SLIPTouchdown(SLIPParams(m=1.0, k=9.0, l0=1.0, g=0.2), speed=1.0).stride(
+        [-0.2], [BETA]).failure == "no_touchdown"
+    # COM rising, but the swinging body makes the hip descend: a valid touchdown
+    delta, phi, phi_dot = -0.1, 0.5, 2.0
+    assert math.sin(-delta) - rho_f * phi_dot * math.sin(phi) < 0.0  # hip vy
+    assert model.stride([delta, phi, phi_dot], [BETA]).failure != "no_touchdown"

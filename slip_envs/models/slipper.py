@@ -54,7 +54,7 @@ phi_dot_des)``, with the desired pitch rate [rad/s] of the P law for the coming 
 
 Failures (MODELS.md): ``no_touchdown`` (the hip is below ``l0 sin(beta)`` at the apex, so
 the foot would start below the ground; or the hip moves away from the foot at touchdown,
-so the leg never loads); ``fell`` (the body mass reaches the ground, in stance or in
+so the leg never loads; or a touchdown-section state has the hip rising); ``fell`` (the body mass reaches the ground, in stance or in
 flight; theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed``
 (COM horizontal velocity <= 0 in stance); ``no_liftoff`` (no liftoff within
 ``STANCE_CAP_PERIODS`` spring periods); ``no_flight`` (COM vertical velocity <= 0 at
@@ -572,6 +572,8 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
     ld = -vxf * cb + vyf * sb
     thd = (vxf * sb + vyf * cb) / l0
     if not (ld < 0.0):
+        return CODE_NO_TOUCHDOWN, nrec
+    if mode == 1 and vyf > 0.0:  # a given touchdown state whose hip rises: not a touchdown
         return CODE_NO_TOUCHDOWN, nrec
     work = np.empty((6, _NY))  # one allocation for the integrator's vectors
     y = work[0]
