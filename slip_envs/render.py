@@ -39,7 +39,9 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
         return
     x, y = traj["x"], traj["y"]
     fx, fy = traj.foot
-    gy = getattr(traj, "ground", ground)
+    # the stance ground in the trajectory's frame (the foot stands on it); ``ground``
+    # (the env's absolute height) is in another frame on uneven terrain
+    gy = getattr(traj, "ground", fy)
     ax.plot([x.min() - 0.5 * l0, x.max() + 0.5 * l0], [gy, gy], color="0.3", lw=2)
     ax.plot(x, y, color="tab:blue", lw=1.5, label="hip / COM path")
     for name, colour in (("touchdown", "tab:green"), ("liftoff", "tab:red")):

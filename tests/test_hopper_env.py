@@ -264,3 +264,26 @@ def test_rough_terrain_energy_is_in_the_absolute_frame():
         assert info["energy"] == pytest.approx(expected, rel=1e-12)
         seen += info["ground"] != 0.0
     assert seen >= 5
+
+
+def test_render_draws_the_ground_under_the_foot_on_rough_terrain():
+    """The ground line of the frame is at the stance foot's height in the trajectory's
+    frame (the last stance's ground), not at the env's absolute ground height."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from slip_envs.render import draw_stride
+
+    env = HopperEnv(vertical="spring", roughness=0.04, reset_noise=0.0,
+                    render_mode="rgb_array")
+    env.reset(seed=3)
+    for _ in range(3):
+        env.step(np.zeros(1))
+    stride = env.last_stride
+    assert env.ground != 0.0 and stride.trajectory is not None
+    ax = Figure().add_subplot(1, 1, 1)
+    draw_stride(ax, stride, env.model, env.ground)
+    ground_line = ax.get_lines()[0]
+    np.testing.assert_allclose(ground_line.get_ydata(), stride.trajectory.foot[1])
