@@ -383,3 +383,9 @@ def test_touchdown_section_needs_a_descending_hip():
     delta, phi, phi_dot = -0.1, 0.5, 2.0
     assert math.sin(-delta) - rho_f * phi_dot * math.sin(phi) < 0.0  # hip vy
     assert model.stride([delta, phi, phi_dot], [BETA]).failure != "no_touchdown"
+
+
+def test_bad_touchdown_state_message_shows_the_given_state():
+    with pytest.raises(ValueError, match=r"\(delta, phi, phi_dot\) must be finite, got "
+                                         r"\[0\.1, nan, 0\.0\]"):
+        SLIPPERTouchdown(SOURCE, speed=1.0).stride([0.1, math.nan, 0.0], [BETA])

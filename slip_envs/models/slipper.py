@@ -859,8 +859,9 @@ class _SLIPPERBase:
 
     def _raise_bad(self, code: int, s: np.ndarray, a: np.ndarray, ground: float) -> None:
         if code == _BAD_STATE:
+            given = s.tolist()[-len(self.state_names):]  # without a held section speed
             raise ValueError(f"state ({', '.join(self.state_names)}) must be finite, "
-                             f"got {s.tolist()}")
+                             f"got {given}")
         if code == _BAD_ACTION:
             raise ValueError(f"action ({', '.join(self.action_names)}) must be finite, "
                              f"got {a.tolist()}")
