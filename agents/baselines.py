@@ -258,14 +258,6 @@ class LinearFeedback(LinearPolicy):
         pol.A, pol.B, pol.T, pol.gain = A, B, T, gain
         return pol
 
-    def jacobian(self, state: np.ndarray) -> np.ndarray:
-        """K, or zero rows where the action box clips."""
-        K = self.K.copy()
-        raw = self.u_star + self.K @ (np.asarray(state, dtype=np.float64) - self.x_star)
-        clipped = (raw < self.low) | (raw > self.high)
-        K[clipped] = 0.0
-        return K
-
 
 def _deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """K with every eigenvalue of A + B K at 0 (B square: −B⁻¹A; one input: Ackermann)."""

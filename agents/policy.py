@@ -55,7 +55,7 @@ class FunctionPolicy(Policy):
 class LinearPolicy(Policy):
     """u = u* + K (x − x*), clipped to [low, high] if bounds are given.
 
-    Its exact Jacobian is K (where no bound is active).
+    Its exact Jacobian is K, with zero rows for the action components a bound clips.
     """
 
     def __init__(self, x_star: Any, u_star: Any, K: Any, low: Any = None, high: Any = None,
@@ -78,4 +78,11 @@ class LinearPolicy(Policy):
         return u
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
-        return self.K.copy()
+        """dπ/dx: K, or zero rows where the action box clips."""
+        K = self.K.copy()
+        if self.low is not None or self.high is not None:
+            raw = self.u_star + self.K @ (np.asarray(state, dtype=np.float64) - self.x_star)
+            lo = -np.inf if self.low is None else self.low
+            hi = np.inf if self.high is None else self.high
+            K[(raw < lo) | (raw > hi)] = 0.0
+        return K
