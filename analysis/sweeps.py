@@ -246,7 +246,9 @@ def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray
         # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
         fp = find_fixed_point(model, x0, u, energy=E, tol=min(tol, NEWTON_TOL))
         if fp.residual <= tol and np.isfinite(fp.max_abs) and not any(_same(fp, q) for q in found):
+            # accepted at the sweep's tolerance: converged by that standard, no failure
             fp.converged = True
+            fp.failure = None
             fp.stable = bool(fp.max_abs < 1.0)
             found.append(fp)
 
