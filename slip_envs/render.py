@@ -12,6 +12,7 @@ import numpy as np
 
 FIG_SIZE_IN = (6.4, 3.2)  #: figure size [inch]
 DPI = 100  #: dots per inch -> 640 x 320 pixel frames
+BODY_HALF_LENGTH = 0.25  #: half length of the hopper's drawn body bar [leg lengths]
 
 
 def _figure():
@@ -54,6 +55,13 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
         if "x_b" in traj.names:
             ax.plot([x[i], traj["x_b"][i]], [y[i], traj["y_b"][i]], color="0.5", lw=1)
             ax.plot(traj["x_b"][i], traj["y_b"][i], "o", color="tab:purple", ms=9)
+        elif "theta" in traj.names:
+            # the hopper's body: a bar through the COM, pitched by theta (positive =
+            # pitched forward, i.e. clockwise)
+            th = traj["theta"][i]
+            dx, dy = BODY_HALF_LENGTH * l0 * math.cos(th), -BODY_HALF_LENGTH * l0 * math.sin(th)
+            ax.plot([x[i] - dx, x[i] + dx], [y[i] - dy, y[i] + dy], color="tab:purple", lw=4,
+                    solid_capstyle="round", label=f"body at {name} (θ = {th:+.3f} rad)")
     if "x_b" in traj.names:
         ax.plot(traj["x_b"], traj["y_b"], color="tab:purple", lw=1, ls="--", label="body path")
     ax.plot(fx, fy, "^", color="k", ms=8)
