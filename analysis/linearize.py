@@ -139,6 +139,15 @@ def _check_method(method: str) -> None:
         raise ValueError(f"method must be 'auto', 'fd' or 'exact', got {method!r}")
 
 
+def _exact_method(model: Any, method: str):
+    """The model's exact linearization for ``method`` ("auto", "exact"), or None for FD."""
+    _check_method(method)
+    exact = _exact_for(model) if method in ("auto", "exact") else None
+    if method == "exact" and exact is None:
+        raise ValueError(f"no exact linearization for {type(model).__name__}; use method='fd'")
+    return exact
+
+
 def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
               step: float | Sequence[float] | None = None, method: str = "auto",
               need_action: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
@@ -146,15 +155,11 @@ def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
 
     ``method``: "fd", "exact" (raises ValueError if the model has none) or "auto".
     """
-    _check_method(method)
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_for(model) if method in ("auto", "exact") else None
-    if method == "exact" and exact is None:
-        raise ValueError(f"no exact linearization for {type(model).__name__}; use method='fd'")
+    exact = _exact_method(model, method)
     if exact is not None:
-        P, Jx, Ju = exact(model, x, u, ground)
-        return P, Jx, Ju
+        return exact(model, x, u, ground)
     P = stride_map(model, x, u, ground)
     Jx = fd_jacobian(lambda z: stride_map(model, z, u, ground), x, step, f0=P)
     Ju = None
@@ -199,12 +204,9 @@ def return_map_jacobian(model: Any, state: Any, action: Any = None, policy: Any 
 def action_jacobian(model: Any, state: Any, action: Any, step: float | Sequence[float] | None = None,
                     method: str = "auto", *, ground: float = 0.0) -> np.ndarray:
     """dP/du at (x, u) (n_state x n_action), by central differences or exactly."""
-    _check_method(method)
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_for(model) if method in ("auto", "exact") else None
-    if method == "exact" and exact is None:
-        raise ValueError(f"no exact linearization for {type(model).__name__}; use method='fd'")
+    exact = _exact_method(model, method)
     if exact is not None:
         return exact(model, x, u, ground)[2]
     P = stride_map(model, x, u, ground)
