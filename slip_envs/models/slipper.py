@@ -471,6 +471,24 @@ def _body_hits_ground(y0, vy, ph0, phd, dur, g, rho_b):  # pragma: no cover
 
 
 @njit(cache=True)
+def _fall_to_touchdown(ya, ph, phd, h_td, rho_f, rho_b, g):  # pragma: no cover
+    """From a COM apex at height ``ya`` above the next ground to touchdown (hip at
+    ``h_td``): (code, fall time). NO_TOUCHDOWN if the hip starts below touchdown height,
+    FELL if the body reaches the ground first."""
+    f0 = ya + rho_f * math.cos(ph) - h_td
+    if not (f0 > 0.0):
+        return CODE_NO_TOUCHDOWN, 0.0
+    t = _touchdown_time(f0, g, rho_f, ph, phd)
+    if t < 0.0:
+        return CODE_INTEGRATION_FAILED, 0.0
+    # the COM falls monotonically: the body can only touch if it can reach below
+    if ya - 0.5 * g * t * t - rho_b <= 0.0:
+        if _body_hits_ground(ya, 0.0, ph, phd, t, g, rho_b):
+            return CODE_FELL, t
+    return CODE_OK, t
+
+
+@njit(cache=True)
 def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no cover
     """One stride of SLIPPER. Returns (status code, number of record rows).
 
@@ -525,16 +543,9 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
         vx = state[1]
         ph = state[2]
         phd = state[3]
-        f0 = yc0 + rho_f * math.cos(ph) - h_td
-        if not (f0 > 0.0):
-            return CODE_NO_TOUCHDOWN, nrec
-        t_fA = _touchdown_time(f0, g, rho_f, ph, phd)
-        if t_fA < 0.0:
-            return CODE_INTEGRATION_FAILED, nrec
-        # the COM falls monotonically: the body can only touch if it can reach below
-        if yc0 - 0.5 * g * t_fA * t_fA - rho_b <= 0.0:
-            if _body_hits_ground(yc0, 0.0, ph, phd, t_fA, g, rho_b):
-                return CODE_FELL, nrec
+        code, t_fA = _fall_to_touchdown(yc0, ph, phd, h_td, rho_f, rho_b, g)
+        if code != CODE_OK:
+            return code, nrec
         if record:
             nrec = _flight_record(rec, nrec, 0.0, 0.0, state[0], vx, 0.0, ph, phd, t_fA,
                                   rho_f, rho_b, g, RECORD_FLIGHT_SAMPLES)
@@ -758,15 +769,9 @@ def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no c
         return CODE_OK, nrec
     # mode 1: on from the apex to the next touchdown on ``ground`` (relative)
     ya = y_apex - ground
-    f0 = ya + rho_f * math.cos(ph_apex) - h_td
-    if not (f0 > 0.0):
-        return CODE_NO_TOUCHDOWN, nrec
-    t_fA2 = _touchdown_time(f0, g, rho_f, ph_apex, phd)
-    if t_fA2 < 0.0:
-        return CODE_INTEGRATION_FAILED, nrec
-    if ya - 0.5 * g * t_fA2 * t_fA2 - rho_b <= 0.0:
-        if _body_hits_ground(ya, 0.0, ph_apex, phd, t_fA2, g, rho_b):
-            return CODE_FELL, nrec
+    code, t_fA2 = _fall_to_touchdown(ya, ph_apex, phd, h_td, rho_f, rho_b, g)
+    if code != CODE_OK:
+        return code, nrec
     if record:
         nrec = _flight_record(rec, nrec, t + t_fB, x_apex, y_apex, vxc, 0.0, ph_apex, phd,
                               t_fA2, rho_f, rho_b, g, RECORD_FLIGHT_SAMPLES)
