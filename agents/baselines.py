@@ -1,4 +1,4 @@
-"""Analytic baseline policies, all through the :class:`agents.policy.Policy` interface.
+"""Analytic baseline policies, all through the :class:`slip_envs.agents.policy.Policy` interface.
 
 SLIP (apex section, state x = (y, vx), action u = (β,), β the touchdown angle from
 the ground, MODELS.md "SLIP"):
@@ -11,20 +11,20 @@ the ground, MODELS.md "SLIP"):
   the miss |y'(β) − y*| (bounded scalar minimisation around the best scan point);
   if no β in the box completes a stride at all, the reference angle β_ref.
 * :class:`LinearFeedback` — u = u* + K (x − x*), with K from the linearized stride
-  map at the gait (x*, u*): A = ∂P/∂x, B = ∂P/∂u (``analysis.linearize``). The default
+  map at the gait (x*, u*): A = ∂P/∂x, B = ∂P/∂u (``slip_envs.analysis.linearize``). The default
   gain is discrete LQR (``scipy.linalg.solve_discrete_are``, weights by Bryson's rule);
   ``gain="deadbeat"`` places every controllable multiplier at 0 (B⁻¹ or Ackermann).
 
 Conserved energy. On SLIP's apex map E = ½ m vx² + m g y is conserved whatever β
 is, so ∇E is a left eigenvector of A with eigenvalue 1 and ∇Eᵀ B = 0: no feedback
 can move that multiplier. :class:`LinearFeedback` therefore designs K on the energy
-level set: with T an orthonormal basis of ker ∇Eᵀ (``analysis.restrict_to_invariants``),
+level set: with T an orthonormal basis of ker ∇Eᵀ (``slip_envs.analysis.restrict_to_invariants``),
 the reduced map is z' = (Tᵀ A T) z + (Tᵀ B) δu, z = Tᵀ (x − x*); its gain K_r gives
 K = K_r Tᵀ. The closed loop A + B K then keeps the trivial multiplier 1 and has the
 designed ones on the level set, and an energy offset produces no action.
 
 :func:`baselines_for` builds the named baselines of any registered env id; Hopper and
-SLIPPER baselines come from ``agents.hopper_baselines`` / ``agents.slipper_baselines``
+SLIPPER baselines come from ``slip_envs.agents.hopper_baselines`` / ``slip_envs.agents.slipper_baselines``
 (each offering ``baselines(env) -> dict[str, Policy]``) when those modules exist.
 """
 from __future__ import annotations
@@ -37,7 +37,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, minimize_scalar
 
-from agents.policy import LinearPolicy, Policy
+from slip_envs.agents.policy import LinearPolicy, Policy
 
 #: β samples [count] scanned over the action box to bracket the deadbeat root
 DEADBEAT_SCAN = 25
@@ -57,8 +57,8 @@ SLIPPER_ID = "slip_envs/SLIPPER-v0"
 
 #: env id -> module that adds its baselines (``baselines(env) -> dict[str, Policy]``)
 BASELINE_MODULES: dict[str, str] = {
-    HOPPER_ID: "agents.hopper_baselines",
-    SLIPPER_ID: "agents.slipper_baselines",
+    HOPPER_ID: "slip_envs.agents.hopper_baselines",
+    SLIPPER_ID: "slip_envs.agents.slipper_baselines",
 }
 
 
@@ -172,9 +172,9 @@ class Deadbeat(Policy):
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
         """∂β/∂x. At a root, by the implicit function theorem on P_i(x, β(x)) = target:
-        −(∂P_i/∂x)/(∂P_i/∂β), with the stride-map Jacobians of ``analysis.linearize``.
+        −(∂P_i/∂x)/(∂P_i/∂β), with the stride-map Jacobians of ``slip_envs.analysis.linearize``.
         Elsewhere (fallback branches) by central differences of this policy."""
-        from analysis.linearize import action_jacobian, fd_jacobian, return_map_jacobian
+        from slip_envs.analysis.linearize import action_jacobian, fd_jacobian, return_map_jacobian
 
         x = np.asarray(state, dtype=np.float64)
         u = self.action(x)
@@ -217,9 +217,9 @@ class LinearFeedback(LinearPolicy):
             invariants: gradients of conserved quantities (rows), "auto" (∇E when
                 ``model.conserves_energy``), or None.
         """
-        from analysis.fixed_points import energy_gradient
-        from analysis.linearize import action_jacobian, return_map_jacobian
-        from analysis.stability import restrict_to_invariants
+        from slip_envs.analysis.fixed_points import energy_gradient
+        from slip_envs.analysis.linearize import action_jacobian, return_map_jacobian
+        from slip_envs.analysis.stability import restrict_to_invariants
 
         xs = np.atleast_1d(np.asarray(x_star, dtype=np.float64))
         us = np.atleast_1d(np.asarray(u_star, dtype=np.float64))
@@ -334,7 +334,7 @@ def baselines_for(env_id: str, env: Any) -> dict[str, Policy]:
 
 
 def hopper_baselines(env: Any, mod: Any) -> dict[str, Policy]:
-    """Deadbeat PD and LQR PD of ``agents.hopper_baselines`` for a Hopper-v0 env (discrete
+    """Deadbeat PD and LQR PD of ``slip_envs.agents.hopper_baselines`` for a Hopper-v0 env (discrete
     pitch control), clipped to its action box (foot placement Δx [m])."""
     e = env.unwrapped
     low = float(e.action_space.low[0])

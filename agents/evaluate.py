@@ -1,6 +1,6 @@
 """Evaluate any policy on any registered env id: returns, survival, gait, multipliers.
 
-For a policy π (callable obs → action, :mod:`agents.policy`) and an env id:
+For a policy π (callable obs → action, :mod:`slip_envs.agents.policy`) and an env id:
 
 * **Episodes**, nominal and on rough terrain, over fixed seeds: the return (sum of
   per-stride rewards), whether the episode survived (reached the time limit without a
@@ -8,13 +8,13 @@ For a policy π (callable obs → action, :mod:`agents.policy`) and an env id:
   rough-terrain run uses the same seeds on the env made with :data:`ROUGH_TERRAIN`
   keywords. The same seeds and terrain draws serve every policy, so the comparison is
   paired.
-* **Closed-loop gait**: the fixed point x* = P(x*, π(x*)) by ``analysis.find_fixed_point``
+* **Closed-loop gait**: the fixed point x* = P(x*, π(x*)) by ``slip_envs.analysis.find_fixed_point``
   with the policy, on the energy level of the env's nominal state when the model
   conserves energy (SLIP: the nominal state is the target apex (y*, vx*)).
 * **Multipliers**: the eigenvalues of the closed-loop Jacobian
-  ∂P/∂x + ∂P/∂u·∂π/∂x at x* (``analysis.return_map_jacobian`` with the policy; the
+  ∂P/∂x + ∂P/∂u·∂π/∂x at x* (``slip_envs.analysis.return_map_jacobian`` with the policy; the
   policy's own ``jacobian`` when it has one). For energy-conserving models the trivial
-  multiplier 1 of the energy direction is set apart (``analysis.classify_multipliers``
+  multiplier 1 of the energy direction is set apart (``slip_envs.analysis.classify_multipliers``
   with ∇E); ``multipliers`` and ``spectral_radius`` are the nontrivial ones.
 * **Convergence**: from the reset state of the first seed (projected onto x*'s energy
   level, since no policy can change SLIP's energy), the strides of the closed loop on
@@ -131,8 +131,8 @@ def nominal_state(env: gym.Env) -> np.ndarray:
 
 
 def _energy_index(model: Any, x: np.ndarray) -> int:
-    """The coordinate that ``analysis.find_fixed_point`` eliminates on an energy level."""
-    from analysis.fixed_points import energy_gradient
+    """The coordinate that ``slip_envs.analysis.find_fixed_point`` eliminates on an energy level."""
+    from slip_envs.analysis.fixed_points import energy_gradient
 
     return int(np.argmax(np.abs(energy_gradient(model, x) * np.maximum(np.abs(x), 1e-12))))
 
@@ -140,7 +140,7 @@ def _energy_index(model: Any, x: np.ndarray) -> int:
 def _on_level(model: Any, x: np.ndarray, energy: float | None) -> np.ndarray:
     if energy is None:
         return np.asarray(x, dtype=np.float64)
-    from analysis.fixed_points import project_to_energy
+    from slip_envs.analysis.fixed_points import project_to_energy
 
     return project_to_energy(model, x, energy, _energy_index(model, x))
 
@@ -163,7 +163,7 @@ def closed_loop_fixed_point(policy: Any, env: gym.Env) -> Any:
     Newton starts from the end of a ``SETTLE_STRIDES`` closed-loop rollout from the
     nominal state (close to x* when the loop is stable), then from the nominal state.
     """
-    from analysis import find_fixed_point
+    from slip_envs.analysis import find_fixed_point
 
     model = env.unwrapped.model
     x_nom = nominal_state(env)
@@ -187,8 +187,8 @@ def closed_loop_fixed_point(policy: Any, env: gym.Env) -> Any:
 
 def closed_loop_multipliers(policy: Any, model: Any, state: np.ndarray) -> Any:
     """``analysis.MultiplierReport`` of the closed-loop Jacobian at ``state``."""
-    from analysis import classify_multipliers, return_map_jacobian
-    from analysis.fixed_points import energy_gradient
+    from slip_envs.analysis import classify_multipliers, return_map_jacobian
+    from slip_envs.analysis.fixed_points import energy_gradient
 
     J = return_map_jacobian(model, state, policy=policy)
     invariants = ([energy_gradient(model, state)]

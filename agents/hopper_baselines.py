@@ -1,7 +1,7 @@
 """Analytic pitch controllers for the vertical hopper (notes §2.2): PD, deadbeat PD, LQR.
 
 All are :class:`PitchPD` instances, i.e. policies of the common interface
-(:mod:`agents.policy`): callables obs -> Δx [m] with ``predict`` and an exact
+(:mod:`slip_envs.agents.policy`): callables obs -> Δx [m] with ``predict`` and an exact
 ``jacobian``. They work on either section state, (θ, θ̇) in ``impulse`` mode or
 (θ, θ̇, ẏ) in ``spring`` mode (ẏ is not fed back).
 """
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.policy import LinearPolicy
+from slip_envs.agents.policy import LinearPolicy
 
 
 class PitchPD(LinearPolicy):
@@ -75,9 +75,9 @@ def deadbeat_pd(params: Any, low: float | None = None, high: float | None = None
 
     ``impulse``: K = 1/(2αT), C = (2 − α²K)/(2α), converted to (kp, kd).
     ``spring``: the same conditions (tr M = det M = 0) on the exact pitch map at the
-    vertical limit cycle (:func:`analysis.hopper_maps.pitch_map_ab`).
+    vertical limit cycle (:func:`slip_envs.analysis.hopper_maps.pitch_map_ab`).
     """
-    from analysis import hopper_maps as hm
+    from slip_envs.analysis import hopper_maps as hm
 
     _discrete_params(params)
     if params.vertical == "impulse":
@@ -93,7 +93,7 @@ def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
 
     Cost Σ xᵀQx + R Δx² (defaults Q = I, R = 1); ``scipy.linalg.solve_discrete_are``.
     """
-    from analysis import hopper_maps as hm
+    from slip_envs.analysis import hopper_maps as hm
 
     _discrete_params(params)
     kp, kd = hm.lqr_gains(*hm.pitch_map_ab(params), Q=Q, R=R)
@@ -101,7 +101,7 @@ def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
 
 
 def baselines(env: Any) -> dict[str, PitchPD]:
-    """The named hopper baselines for a Hopper-v0 env (``agents.baselines.baselines_for``):
+    """The named hopper baselines for a Hopper-v0 env (``slip_envs.agents.baselines.baselines_for``):
     deadbeat PD and LQR PD for its params, clipped to its action box Δx [m]. With
     ``pitch_control="continuous"`` the stance law does the work and the only baseline
     is the zero offset ("continuous_pd")."""

@@ -3,12 +3,12 @@
 rl-zoo3 reads ``hyperparams`` from this module::
 
     python -m rl_zoo3.train --algo ppo --env slip_envs/SLIP-v0 --gym-packages slip_envs \\
-        --conf-file agents.hyperparams
+        --conf-file slip_envs.agents.hyperparams
 
 Keys follow rl-zoo3: ``n_timesteps``, ``policy``, ``n_envs``, ``normalize`` (a string
 rl-zoo3 evaluates into VecNormalize keywords), ``env_wrapper`` (``{"module.Class":
 kwargs}``), ``policy_kwargs``; every other key is a ``stable_baselines3.PPO`` argument.
-:mod:`agents.ppo` and ``train.py`` read the same dict (``train.py --timesteps``
+:mod:`slip_envs.agents.ppo` and ``train.py`` read the same dict (``train.py --timesteps``
 overrides ``n_timesteps``).
 
 Choices common to all envs:

@@ -3,11 +3,11 @@
 Training (:func:`train_ppo`) uses Stable-Baselines3's PPO on vectorized copies of an
 env (``DummyVecEnv``, or ``SubprocVecEnv`` with ``vec_env="subproc"``), each wrapped
 in ``Monitor`` and gymnasium's ``RescaleAction`` to [-1, 1], under ``VecNormalize``
-for the observations only (rewards are O(1) already; see :mod:`agents.hyperparams`).
+for the observations only (rewards are O(1) already; see :mod:`slip_envs.agents.hyperparams`).
 Callbacks: an ``EvalCallback`` keeps the best model (and, through
 :class:`SaveVecNormalizeCallback`, the normalization statistics it was evaluated
 with); it runs the same ``eval_episodes`` starting states at every evaluation
-(:class:`PairedEvalCallback`, seeds disjoint from ``agents.evaluate``'s), ``CheckpointCallback`` saves model + statistics periodically, TensorBoard logs
+(:class:`PairedEvalCallback`, seeds disjoint from ``slip_envs.agents.evaluate``'s), ``CheckpointCallback`` saves model + statistics periodically, TensorBoard logs
 go to ``<out>/tb``, and a progress bar is shown.
 
 Layout of ``out_dir``::
@@ -43,15 +43,19 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch as th
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
-from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
-from agents.hyperparams import hyperparams as HYPERPARAMS
-from agents.policy import Policy
+from slip_envs._extras import require
+
+require("train", "torch", "stable_baselines3", what="slip_envs.agents.ppo")
+import torch as th  # noqa: E402
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback  # noqa: E402
+from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+from stable_baselines3.common.monitor import Monitor  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize  # noqa: E402
+
+from slip_envs.agents.hyperparams import hyperparams as HYPERPARAMS
+from slip_envs.agents.policy import Policy
 
 #: keys of a hyperparameter entry that rl-zoo3 consumes itself (not PPO arguments)
 ZOO_KEYS = ("n_timesteps", "n_envs", "normalize", "env_wrapper", "policy")
@@ -62,7 +66,7 @@ N_CHECKPOINTS = 4
 #: episodes per EvalCallback evaluation (best-model selection)
 EVAL_CALLBACK_EPISODES = 5
 #: seed offset of the EvalCallback's env, so that best-model selection never sees the
-#: seeds of the final evaluation (agents.evaluate uses seed + i, i < a few hundred)
+#: seeds of the final evaluation (slip_envs.agents.evaluate uses seed + i, i < a few hundred)
 EVAL_SEED_OFFSET = 100_000
 MODEL_FILE = "model.zip"
 BEST_MODEL_FILE = "best_model.zip"
@@ -395,7 +399,7 @@ def train_ppo(env_id: str, out_dir: str | os.PathLike, *, timesteps: int | None 
               n_checkpoints: int = N_CHECKPOINTS, verbose: int = 0,
               tensorboard: bool = True, torch_threads: int | None = 1,
               overrides: dict[str, Any] | None = None) -> TrainResult:
-    """Train PPO on ``env_id`` with the hyperparameters of :mod:`agents.hyperparams`.
+    """Train PPO on ``env_id`` with the hyperparameters of :mod:`slip_envs.agents.hyperparams`.
 
     Args:
         out_dir: where models, checkpoints and logs go (module docstring).

@@ -1,4 +1,4 @@
-"""Analytic baselines for SLIPPER-v0 (the :class:`agents.policy.Policy` interface).
+"""Analytic baselines for SLIPPER-v0 (the :class:`slip_envs.agents.policy.Policy` interface).
 
 SLIPPER's apex section has state x = (y_c, vx_c, phi, phi_dot) and action u = (beta,)
 or, in "p" mode with ``pitch_rate_action``, (beta, phi_dot_des) (MODELS.md "SLIPPER").
@@ -7,15 +7,15 @@ or, in "p" mode with ``pitch_rate_action``, (beta, phi_dot_des) (MODELS.md "SLIP
   (for a one-dimensional action, the fixed touchdown angle of Seyfarth et al. 2002).
   The default env's gait is unstable open loop (its largest multiplier is ~1.09: the
   speed drifts), so this baseline falls after some tens of strides.
-* LQR — :class:`agents.baselines.LinearFeedback` designed at the gait: u = u* +
-  K (x - x*) with A = dP/dx, B = dP/du from ``analysis.linearize`` and K from discrete
+* LQR — :class:`slip_envs.agents.baselines.LinearFeedback` designed at the gait: u = u* +
+  K (x - x*) with A = dP/dx, B = dP/du from ``slip_envs.analysis.linearize`` and K from discrete
   LQR (``scipy.linalg.solve_discrete_are``, Bryson's-rule weights). When the model
   conserves energy (hip_mode "none") K is designed on the energy level set, where the
   trivial multiplier 1 lives outside the reach of any feedback.
 
 :func:`slipper_gait` finds the periodic gait through the env's target apex (y*, vx*)
-by single shooting (``analysis.find_fixed_point``), with the actions free.
-:func:`baselines` builds both policies for an env (``agents.baselines.baselines_for``
+by single shooting (``slip_envs.analysis.find_fixed_point``), with the actions free.
+:func:`baselines` builds both policies for an env (``slip_envs.agents.baselines.baselines_for``
 calls it for "slip_envs/SLIPPER-v0").
 """
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.baselines import LinearFeedback
-from agents.policy import Policy
+from slip_envs.agents.baselines import LinearFeedback
+from slip_envs.agents.policy import Policy
 
-#: Newton tolerance of the gait (scaled residual, analysis.fixed_points) [-]
+#: Newton tolerance of the gait (scaled residual, slip_envs.analysis.fixed_points) [-]
 GAIT_TOL = 1e-11
 #: default guess of the touchdown angle [rad] when the env has no nominal action
 BETA_GUESS = math.radians(66.0)
@@ -63,7 +63,7 @@ def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess:
     conservation only vx_c is held and y_c is solved for. Raises ValueError if Newton
     does not converge.
     """
-    from analysis.fixed_points import find_fixed_point
+    from slip_envs.analysis.fixed_points import find_fixed_point
 
     t = np.asarray(target, dtype=np.float64)
     x0 = (np.array([t[0], t[1], 0.0, 0.0]) if state_guess is None

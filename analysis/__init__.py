@@ -1,9 +1,9 @@
 """Analysis of return maps: fixed points, Jacobians, multipliers, Jury, sweeps.
 
 Works on any model of :mod:`slip_envs.models` (the ``Model`` protocol), optionally
-under a policy. Names load lazily so that ``import analysis`` stays cheap.
+under a policy. Names load lazily so that ``import slip_envs.analysis`` stays cheap.
 
-    from analysis import find_fixed_point, return_map_jacobian, floquet_multipliers, jury_stable
+    from slip_envs.analysis import find_fixed_point, return_map_jacobian, floquet_multipliers, jury_stable
 """
 from __future__ import annotations
 
@@ -45,8 +45,8 @@ __all__ = sorted(_EXPORTS)
 def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
-        raise AttributeError(f"module 'analysis' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"analysis.{module}"), name)
+        raise AttributeError(f"module 'slip_envs.analysis' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"slip_envs.analysis.{module}"), name)
 
 
 def __dir__() -> list[str]:

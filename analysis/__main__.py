@@ -1,15 +1,15 @@
-"""Command line: ``python -m analysis {fixed-points, stability-map, robustness, ...}``.
+"""Command line: ``python -m slip_envs.analysis {fixed-points, stability-map, robustness, ...}``.
 
 Each subcommand writes JSON and PNG files to ``--out`` and prints a short table.
-Subcommands from ``analysis.hopper_maps`` and ``analysis.slipper_study`` are added when
+Subcommands from ``slip_envs.analysis.hopper_maps`` and ``slip_envs.analysis.slipper_study`` are added when
 those modules exist (each offers ``register_cli(subparsers)``).
 
 Examples::
 
-    python -m analysis fixed-points --beta 68
-    python -m analysis stability-map --n-k 40 --n-beta 40 --out runs/map
-    python -m analysis stability-map --sweep touchdown --g-tilde 0.2 --k-range 5 40
-    python -m analysis robustness --beta 68 --roughness 0.01 --seeds 20
+    python -m slip_envs.analysis fixed-points --beta 68
+    python -m slip_envs.analysis stability-map --n-k 40 --n-beta 40 --out runs/map
+    python -m slip_envs.analysis stability-map --sweep touchdown --g-tilde 0.2 --k-range 5 40
+    python -m slip_envs.analysis robustness --beta 68 --roughness 0.01 --seeds 20
 """
 from __future__ import annotations
 
@@ -22,10 +22,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
+from slip_envs.analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
                            touchdown_angle_deg, write_json)
 
-EXTENSIONS = ("analysis.hopper_maps", "analysis.slipper_study")  #: modules adding subcommands
+EXTENSIONS = ("slip_envs.analysis.hopper_maps", "slip_envs.analysis.slipper_study")  #: modules adding subcommands
 DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
 DEFAULT_SPEED = 5.0  #: default apex speed defining the energy [m/s]
 COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the range end
@@ -94,8 +94,8 @@ def _fmt(v: Any) -> str:
 
 # --- fixed-points ---------------------------------------------------------------------------
 def _cmd_fixed_points(args) -> int:
-    from analysis import plots
-    from analysis.fixed_points import find_fixed_points
+    from slip_envs.analysis import plots
+    from slip_envs.analysis.fixed_points import find_fixed_points
 
     p = args._parser
     beta = math.radians(args.beta)
@@ -178,7 +178,7 @@ def _cmd_fixed_points(args) -> int:
 
 # --- stability-map ------------------------------------------------------------------------
 def _cmd_stability_map(args) -> int:
-    from analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep, stability_map
+    from slip_envs.analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep, stability_map
 
     p = args._parser
     _check_range(p, "--beta-range", args.beta_range)
@@ -200,7 +200,7 @@ def _cmd_stability_map(args) -> int:
     title = ("SLIP apex map, E = %.6g J" % spec.total_energy if args.sweep == "apex"
              else "SLIP touchdown map (source units), g~ = %g" % args.g_tilde)
     fig = sm.plot(out / "stability_map.png", title=title)
-    from analysis.plots import close
+    from slip_envs.analysis.plots import close
 
     close(fig)
     s = sm.summary()
@@ -225,9 +225,9 @@ def _cmd_stability_map(args) -> int:
 
 # --- robustness ---------------------------------------------------------------------------
 def _cmd_robustness(args) -> int:
-    from analysis import plots
-    from analysis.fixed_points import find_fixed_point
-    from analysis.robustness import basin_line, max_step_height, terrain_survival
+    from slip_envs.analysis import plots
+    from slip_envs.analysis.fixed_points import find_fixed_point
+    from slip_envs.analysis.robustness import basin_line, max_step_height, terrain_survival
 
     p = args._parser
     model = _slip(args)
@@ -281,7 +281,7 @@ def _cmd_robustness(args) -> int:
 # --- parser ---------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m analysis",
+        prog="python -m slip_envs.analysis",
         description="Return-map analysis of the running models: periodic gaits, their "
                     "stability, stability maps and robustness. Each subcommand writes "
                     "JSON and PNG files to --out.")

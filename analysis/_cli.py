@@ -1,6 +1,6 @@
 """Shared helpers of the command-line tools: argparse value types and JSON output.
 
-Every CLI of the project (``python -m analysis …``, ``train.py``) validates its numbers
+Every CLI of the project (``python -m slip_envs.analysis …``, ``train.py``) validates its numbers
 with these types, so a bad value gets the same clear message everywhere, and writes
 its JSON through :func:`write_json`, so numpy values and complex multipliers always
 serialise the same way.

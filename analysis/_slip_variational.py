@@ -37,7 +37,7 @@ import math
 import numpy as np
 from numba import njit
 
-from analysis.linearize import register_exact_linearization
+from slip_envs.analysis.linearize import register_exact_linearization
 
 N_STAGES = 6  #: GBS extrapolation stages (order 2 N_STAGES)
 STEP_SEQUENCE = np.array([2 * (j + 1) for j in range(N_STAGES)], dtype=np.int64)
@@ -304,7 +304,7 @@ def _touchdown_exact(model, x, u, ground):
 
 
 def register() -> None:
-    """Register the SLIP and SLIPTouchdown exact linearizations with analysis.linearize."""
+    """Register the SLIP and SLIPTouchdown exact linearizations with slip_envs.analysis.linearize."""
     register_exact_linearization("SLIP", _slip_exact)
     register_exact_linearization("SLIPTouchdown", _touchdown_exact)
 

@@ -2,7 +2,7 @@
 
 A fixed point x* = P(x*, u*) of the return map is a periodic gait. :func:`find_fixed_point`
 solves for it by Newton's method with a backtracking line search, the Jacobian coming
-from :func:`analysis.linearize.linearize` (exact for SLIP, central differences
+from :func:`slip_envs.analysis.linearize.linearize` (exact for SLIP, central differences
 otherwise). Options:
 
 * ``energy=E``: for a model whose stride conserves energy (SLIP), the unconstrained
@@ -35,8 +35,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from analysis.linearize import linearize, policy_action, policy_jacobian
-from analysis.stability import classify_multipliers, restrict_to_invariants
+from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
+from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4

@@ -22,7 +22,7 @@ Deadbeat discrete PD: tr M = det M = 0 gives K = 1/(2αT), C = (2 − α²K)/(2�
 
 The source's stability study sweeps (kp, kd) at a period T and duty factor α/T with
 m = 1, I = 0.5 and f = (T/α) m g, and plots max |λ| where the map is stable:
-:func:`stability_region`, and ``python -m analysis hopper-region`` (:func:`register_cli`).
+:func:`stability_region`, and ``python -m slip_envs.analysis hopper-region`` (:func:`register_cli`).
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.linalg
 
-from analysis._cli import finite_float, int_arg, positive_float, real_arg, write_json
+from slip_envs.analysis._cli import finite_float, int_arg, positive_float, real_arg, write_json
 
 #: gravitational acceleration used by the source's study [m/s^2]
 G_DEFAULT = 9.81
@@ -564,7 +564,7 @@ def save_region(region: StabilityRegion, out_dir: str, stem: str = "hopper_regio
 
 
 # ---------------------------------------------------------------------------------
-# CLI: python -m analysis hopper-region ...
+# CLI: python -m slip_envs.analysis hopper-region ...
 # ---------------------------------------------------------------------------------
 _duty = real_arg(0.0, 1.0, open_low=True, open_high=True, what="duty factor")
 _grid_size = int_arg(2, 2000, what="grid size")

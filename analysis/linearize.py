@@ -4,7 +4,7 @@
   the closed-loop Jacobian dP/dx + dP/du . dpi/dx (MODELS.md, "Poincaré sections and
   strides"). ``method="fd"`` uses central differences; ``method="exact"`` uses a
   model-specific linearization (for SLIP: variational equations through stance with
-  the event-time corrections, :mod:`analysis._slip_variational`); ``"auto"`` picks the
+  the event-time corrections, :mod:`slip_envs.analysis._slip_variational`); ``"auto"`` picks the
   exact one when the model has it.
 * :func:`action_jacobian` gives dP/du.
 * :func:`estimate_linear_map` fits the linear map from a sequence of section states
@@ -48,7 +48,7 @@ def register_exact_linearization(class_name: str,
 def _exact_for(model: Any) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
     name = type(model).__name__
     if name not in _EXACT and name in ("SLIP", "SLIPTouchdown"):
-        from analysis import _slip_variational  # registers itself
+        from slip_envs.analysis import _slip_variational  # registers itself
 
         _slip_variational.register()
     return _EXACT.get(name)

@@ -24,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from analysis.fixed_points import project_to_energy
+from slip_envs.analysis.fixed_points import project_to_energy
 
 CONVERGED = "converged"
 FAILED = "failed"

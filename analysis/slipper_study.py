@@ -35,7 +35,7 @@ full-section multiplier outside the unit circle keeps its posture and landing an
 a while but its speed drifts away geometrically, stride by stride, unless something
 (the touchdown angle, the desired pitch rate) regulates the speed.
 
-Run it as ``python -m analysis slipper-study --out DIR`` (writes slipper_study.json and
+Run it as ``python -m slip_envs.analysis slipper-study --out DIR`` (writes slipper_study.json and
 slipper_study.png).
 """
 from __future__ import annotations
@@ -49,7 +49,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from analysis._cli import (jsonable, nonnegative_float, positive_float, positive_int, real_arg,
+from slip_envs.analysis._cli import (jsonable, nonnegative_float, positive_float, positive_int, real_arg,
                            touchdown_angle_deg)
 
 # --- the source's configuration (MODELS.md "SLIPPER") --------------------------------------
@@ -136,8 +136,8 @@ def slip_gaits(k_tilde: float, beta: float, g_tilde: float, mass: float,
     d delta'/d delta]]: the trivial 1 and the reduced multiplier. d delta'/d speed comes
     from central differences over the touchdown speed.
     """
-    from analysis.fixed_points import find_fixed_points
-    from analysis.linearize import FD_REL_STEP
+    from slip_envs.analysis.fixed_points import find_fixed_points
+    from slip_envs.analysis.linearize import FD_REL_STEP
     from slip_envs.models.slip import SLIPParams, SLIPTouchdown
 
     p = SLIPParams(m=mass, k=k_tilde, l0=1.0, g=g_tilde)  # k = k~ m_b v^2 / l0^2, m_b = v = 1
@@ -176,8 +176,8 @@ def slipper_passive_gaits(k_tilde: float, beta: float, g_tilde: float,
     """Passive SLIPPER (tau = 0): reduced-section fixed points at speed 1 are periodic
     gaits (energy conservation brings the speed back to 1, checked), then the full
     section's multipliers on the energy level."""
-    from analysis.fixed_points import find_fixed_point, find_fixed_points
-    from analysis.linearize import return_map_jacobian
+    from slip_envs.analysis.fixed_points import find_fixed_point, find_fixed_points
+    from slip_envs.analysis.linearize import return_map_jacobian
     from slip_envs.models.slipper import SLIPPERTouchdown
 
     p = _params(k_tilde, g_tilde, "none", 0.0)
@@ -213,8 +213,8 @@ def slipper_p_gaits(k_tilde: float, beta: float, g_tilde: float, gain_tilde: flo
     full section with the speed held at 1 as an unknown-free coordinate, i.e. every
     coordinate (speed included) returns to its value.
     """
-    from analysis.fixed_points import find_fixed_point, find_fixed_points
-    from analysis.linearize import return_map_jacobian
+    from slip_envs.analysis.fixed_points import find_fixed_point, find_fixed_points
+    from slip_envs.analysis.linearize import return_map_jacobian
     from slip_envs.models.slipper import SLIPPERTouchdown
 
     p = _params(k_tilde, g_tilde, "p", gain_tilde)
@@ -441,7 +441,7 @@ _duty_min = real_arg(0.0, 1.0, open_high=True, what="duty factor")
 
 
 def register_cli(subparsers: Any) -> None:
-    """Add ``slipper-study`` to ``python -m analysis``."""
+    """Add ``slipper-study`` to ``python -m slip_envs.analysis``."""
     p = subparsers.add_parser(
         "slipper-study", help="the source's SLIPPER vs SLIP stability study over k~",
         description="Exact periodic gaits of SLIPPER (passive and with the P law on the "

@@ -14,7 +14,7 @@ multipliers and max |lambda|. Built-in sweeps (:class:`SweepSpec` subclasses):
 Method in each cell. The fixed points are searched on a 1-D coordinate (the apex
 height on the energy level; the touchdown angle delta): the residual P(x) - x is
 evaluated on a grid of starts ("scan"), every sign change brackets a fixed point, and
-Newton (:func:`analysis.fixed_points.find_fixed_point`) refines it (towards a scaled
+Newton (:func:`slip_envs.analysis.fixed_points.find_fixed_point`) refines it (towards a scaled
 residual of 1e-12; a point is kept if its residual is <= ``tol``, default ``SWEEP_TOL``). Continuation: the
 fixed points of the previous cell of the row are tried first, and a bracket already
 holding a found point is skipped.
@@ -35,9 +35,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from analysis._cli import jsonable
+from slip_envs._extras import progress_bar
+from slip_envs.analysis._cli import jsonable
 
-from analysis.fixed_points import FixedPoint, find_fixed_point
+from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
 TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhead)
@@ -159,7 +160,7 @@ class SLIPTouchdownSweep(SweepSpec):
     delta_max: float = 1.45  #: largest touchdown velocity angle scanned [rad]
 
     def model(self, r, c):
-        from analysis.dimensionless import source_si_params
+        from slip_envs.analysis.dimensionless import source_si_params
         from slip_envs.models.slip import SLIPTouchdown
 
         return SLIPTouchdown(source_si_params(float(r), self.g_tilde), speed=1.0)
@@ -367,7 +368,7 @@ class StabilityMap:
         return {"npz": npz, "json": js}
 
     def plot(self, path: str | Path | None = None, ax: Any = None, title: str | None = None):
-        from analysis.plots import plot_stability_region
+        from slip_envs.analysis.plots import plot_stability_region
 
         s = self.spec
         row_label = f"{s.get('row_name', 'row')} [{s.get('row_unit', '')}]"
@@ -392,7 +393,7 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
             ``workers=1`` and no executor to run serially in this process.
         chunk_rows: rows per task; default spreads the rows over
             ``TASKS_PER_WORKER`` tasks per worker.
-        progress: show a tqdm bar (rows done).
+        progress: show a progress bar (rows done; tqdm if installed, else text).
         continuation: seed each cell with the fixed points of its neighbour.
         tol: Newton tolerance (scaled residual) of every fixed point (``SWEEP_TOL``).
     """
@@ -413,9 +414,7 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
     chunks = [indexed[i:i + chunk_rows] for i in range(0, len(indexed), chunk_rows)]
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=rows.size, desc="stability map", unit="row")
+        bar = progress_bar(rows.size, "stability map", "row")
     t0 = time.perf_counter()
     points: list[dict[str, Any]] = []
     strides = 0

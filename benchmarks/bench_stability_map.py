@@ -20,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from analysis.sweeps import SLIPApexSweep, solve_cell, stability_map  # noqa: E402
+from slip_envs.analysis.sweeps import SLIPApexSweep, solve_cell, stability_map  # noqa: E402
 from slip_envs.models.base import Stride  # noqa: E402
 
 K_RANGE = (5_000.0, 40_000.0)  #: leg stiffness range [N/m]

@@ -1,4 +1,4 @@
-"""agents.baselines: FixedAngle, Deadbeat, LinearFeedback and the baseline registry.
+"""slip_envs.agents.baselines: FixedAngle, Deadbeat, LinearFeedback and the baseline registry.
 
 Independent checks: the deadbeat angle is verified with the scipy reference stride
 (tests/reference_slip.py), its fallback against a brute-force scan, its Jacobian
@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import slip_envs  # noqa: F401
-from agents import baselines as B
-from agents.baselines import Deadbeat, FixedAngle, LinearFeedback, baselines_for, slip_gait
-from analysis import action_jacobian, find_fixed_point, return_map_jacobian
-from analysis.fixed_points import energy_gradient
+from slip_envs.agents import baselines as B
+from slip_envs.agents.baselines import Deadbeat, FixedAngle, LinearFeedback, baselines_for, slip_gait
+from slip_envs.analysis import action_jacobian, find_fixed_point, return_map_jacobian
+from slip_envs.analysis.fixed_points import energy_gradient
 from reference_slip import reference_apex_stride
 from slip_envs.models import SLIP
 
@@ -187,16 +187,16 @@ def test_registry_slip_and_hopper():
 
 def test_registry_skips_a_missing_module_but_not_a_broken_one(monkeypatch):
     env = gym.make("slip_envs/SLIP-v0")
-    monkeypatch.setitem(B.BASELINE_MODULES, "x/Missing-v0", "agents._no_such_baselines")
+    monkeypatch.setitem(B.BASELINE_MODULES, "x/Missing-v0", "slip_envs.agents._no_such_baselines")
     assert baselines_for("x/Missing-v0", env) == {}
     # a module that exists but fails on *another* missing import must not be hidden
-    broken = types.ModuleType("agents._broken_baselines")
+    broken = types.ModuleType("slip_envs.agents._broken_baselines")
 
     def _raise(env):  # pragma: no cover - called below
         raise ModuleNotFoundError("No module named 'scipy_nope'", name="scipy_nope")
 
     broken.baselines = _raise
-    monkeypatch.setitem(sys.modules, "agents._broken_baselines", broken)
-    monkeypatch.setitem(B.BASELINE_MODULES, "x/Broken-v0", "agents._broken_baselines")
+    monkeypatch.setitem(sys.modules, "slip_envs.agents._broken_baselines", broken)
+    monkeypatch.setitem(B.BASELINE_MODULES, "x/Broken-v0", "slip_envs.agents._broken_baselines")
     with pytest.raises(ModuleNotFoundError):
         baselines_for("x/Broken-v0", env)

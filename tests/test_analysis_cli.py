@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-import analysis.__main__ as cli
+import slip_envs.analysis.__main__ as cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,13 +19,13 @@ def run(argv):
 
 
 def test_help_in_a_subprocess_lists_every_subcommand():
-    r = subprocess.run([sys.executable, "-m", "analysis", "--help"], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "slip_envs.analysis", "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
     for name in ("fixed-points", "stability-map", "robustness"):
         assert name in r.stdout
-    if importlib.util.find_spec("analysis.hopper_maps") is not None:
-        assert "hopper-region" in r.stdout  # added by analysis.hopper_maps.register_cli
+    if importlib.util.find_spec("slip_envs.analysis.hopper_maps") is not None:
+        assert "hopper-region" in r.stdout  # added by slip_envs.analysis.hopper_maps.register_cli
 
 
 @pytest.mark.parametrize("command", ["fixed-points", "stability-map", "robustness"])
@@ -102,17 +102,17 @@ def test_robustness_writes_files(tmp_path, capsys):
 
 def test_extension_modules(monkeypatch):
     # a module that does not exist (yet) is skipped ...
-    monkeypatch.setattr(cli, "EXTENSIONS", ("analysis._no_such_module_xyz",))
+    monkeypatch.setattr(cli, "EXTENSIONS", ("slip_envs.analysis._no_such_module_xyz",))
     cli.build_parser()
     # ... but a broken import inside an existing one is not hidden
     real = cli.importlib.import_module
 
     def fake(name, *a, **k):
-        if name == "analysis._broken_ext":
+        if name == "slip_envs.analysis._broken_ext":
             raise ModuleNotFoundError("No module named 'missing_dep'", name="missing_dep")
         return real(name, *a, **k)
     monkeypatch.setattr(cli.importlib, "import_module", fake)
-    monkeypatch.setattr(cli, "EXTENSIONS", ("analysis._broken_ext",))
+    monkeypatch.setattr(cli, "EXTENSIONS", ("slip_envs.analysis._broken_ext",))
     with pytest.raises(ModuleNotFoundError):
         cli.build_parser()
 
@@ -120,7 +120,7 @@ def test_extension_modules(monkeypatch):
 def test_plot_helpers_write_pngs(tmp_path):
     import numpy as np
 
-    from analysis import plots
+    from slip_envs.analysis import plots
 
     figs = [
         plots.plot_multipliers([0.5 + 0.2j, 0.5 - 0.2j, 1.0], [False, False, True],
@@ -153,7 +153,7 @@ def test_out_that_is_a_file_errors_clearly(argv, capsys, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     if argv[0] in ("hopper-region", "slipper-study") and importlib.util.find_spec(
-            f"analysis.{'hopper_maps' if argv[0] == 'hopper-region' else 'slipper_study'}") is None:
+            f"slip_envs.analysis.{'hopper_maps' if argv[0] == 'hopper-region' else 'slipper_study'}") is None:
         pytest.skip("extension module not present")
     with pytest.raises(SystemExit) as e:
         run(argv + ["--out", blocker])
@@ -171,8 +171,8 @@ def test_out_that_is_a_file_errors_clearly(argv, capsys, tmp_path):
     (["--duty-min", "2"], "in [0, 1)"),
 ])
 def test_slipper_study_bad_options_error_clearly(argv, message, capsys, tmp_path):
-    if importlib.util.find_spec("analysis.slipper_study") is None:
-        pytest.skip("analysis.slipper_study not present")
+    if importlib.util.find_spec("slip_envs.analysis.slipper_study") is None:
+        pytest.skip("slip_envs.analysis.slipper_study not present")
     with pytest.raises(SystemExit) as e:
         run(["slipper-study", *argv, "--out", tmp_path])
     assert e.value.code == 2

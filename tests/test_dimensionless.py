@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis import dimensionless as dl
-from analysis.fixed_points import find_fixed_point
+from slip_envs.analysis import dimensionless as dl
+from slip_envs.analysis.fixed_points import find_fixed_point
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
 
 

@@ -1,4 +1,4 @@
-"""agents.evaluate: determinism, episode bookkeeping, the closed-loop gait and multipliers,
+"""slip_envs.agents.evaluate: determinism, episode bookkeeping, the closed-loop gait and multipliers,
 convergence strides, the report entry, genericity over env ids.
 
 Independent checks: the closed-loop fixed point of FixedAngle is the open-loop gait
@@ -16,9 +16,9 @@ import pytest
 from scipy.optimize import brentq
 
 import slip_envs  # noqa: F401
-from agents import evaluate as E
-from agents.baselines import FixedAngle, baselines_for
-from analysis.fixed_points import project_to_energy
+from slip_envs.agents import evaluate as E
+from slip_envs.agents.baselines import FixedAngle, baselines_for
+from slip_envs.analysis.fixed_points import project_to_energy
 from slip_envs.models import SLIP
 
 SLIP_ID = "slip_envs/SLIP-v0"

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.policy import LinearPolicy
-from analysis.fixed_points import find_fixed_point, find_fixed_points, locate_bifurcation
+from slip_envs.agents.policy import LinearPolicy
+from slip_envs.analysis.fixed_points import find_fixed_point, find_fixed_points, locate_bifurcation
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
 from slip_envs.models.base import Stride, failed
 

@@ -14,8 +14,8 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import slip_envs  # noqa: F401  (registers the ids)
-from agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
-from analysis import hopper_maps as hm
+from slip_envs.agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
+from slip_envs.analysis import hopper_maps as hm
 from slip_envs.envs.hopper import PITCH_LIMIT, HopperEnv
 from slip_envs.models.hopper import Hopper, HopperParams
 
@@ -228,7 +228,7 @@ def test_rough_terrain_spring_mode():
 
 
 def test_baselines_for_registry():
-    from agents.baselines import baselines_for
+    from slip_envs.agents.baselines import baselines_for
 
     env = gym.make(ENV_ID, vertical="spring")
     pols = baselines_for(ENV_ID, env)

@@ -1,4 +1,4 @@
-"""Closed-form hopper pitch maps (analysis.hopper_maps) against simulation of the model,
+"""Closed-form hopper pitch maps (slip_envs.analysis.hopper_maps) against simulation of the model,
 Jury's test, eigenvalues and an independent scipy integration."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
-from analysis import floquet_multipliers, jury_stable, return_map_jacobian
-from analysis import hopper_maps as hm
+from slip_envs.agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
+from slip_envs.analysis import floquet_multipliers, jury_stable, return_map_jacobian
+from slip_envs.analysis import hopper_maps as hm
 from slip_envs.models.hopper import Hopper, HopperParams
 
 
@@ -26,7 +26,7 @@ def random_params(rng, **kw) -> HopperParams:
 # ---------------------------------------------------------------------------------
 def test_discrete_pd_jacobian_of_simulation_equals_eq19():
     """Closed-loop Jacobian of the model's stride (central differences through
-    analysis.return_map_jacobian; the stride never builds M) equals eq. 19 to 1e-8."""
+    slip_envs.analysis.return_map_jacobian; the stride never builds M) equals eq. 19 to 1e-8."""
     rng = np.random.default_rng(11)
     for _ in range(25):
         p = random_params(rng)
@@ -236,7 +236,7 @@ def test_pitch_map_ab_spring_matches_model_jacobian():
     A, B = hm.pitch_map_ab(p, v)
     model = Hopper(p)
     J = return_map_jacobian(model, [0.0, 0.0, v], [0.0])
-    from analysis import action_jacobian
+    from slip_envs.analysis import action_jacobian
 
     Ju = action_jacobian(model, [0.0, 0.0, v], [0.0])
     np.testing.assert_allclose(J[:2, :2], A, rtol=1e-8, atol=1e-8)

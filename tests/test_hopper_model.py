@@ -232,7 +232,7 @@ def test_spring_threshold_force_measured():
     """No hopping below a force f*; measured by bisection on 'still hopping after 300
     strides from the notes' drop (foot 0.3 m above ground)', compared with the closed
     form f* = m g (1 − exp(−ζπ/√(1 − ζ²)))."""
-    from analysis.hopper_maps import spring_threshold_force
+    from slip_envs.analysis.hopper_maps import spring_threshold_force
 
     v_drop = math.sqrt(2 * 9.81 * 0.3)
 
@@ -271,12 +271,12 @@ def test_spring_threshold_force_measured():
 
 def test_spring_limit_cycle_notes_41():
     """Notes §4.1 (m = 1, ω_n = 30, ξ = 0.15): a stable limit cycle that
-    analysis.find_fixed_point finds, longer than the damped natural period, growing
+    slip_envs.analysis.find_fixed_point finds, longer than the damped natural period, growing
     with f. Pitch held by the LQR policy so that no multiplier sits at 1 (with Δx = 0
     the pitch drifts: a double multiplier 1)."""
-    from agents.hopper_baselines import lqr_pd
-    from analysis import find_fixed_point
-    from analysis.hopper_maps import spring_limit_cycle
+    from slip_envs.agents.hopper_baselines import lqr_pd
+    from slip_envs.analysis import find_fixed_point
+    from slip_envs.analysis.hopper_maps import spring_limit_cycle
 
     periods = {}
     for f in (10.0, 20.0, 50.0):
@@ -287,7 +287,7 @@ def test_spring_limit_cycle_notes_41():
         assert abs(fp.state[0]) < 1e-10 and abs(fp.state[1]) < 1e-10
         assert fp.stable and np.max(np.abs(fp.multipliers)) < 1.0
         # the vertical multiplier (pitch and height decouple at zero pitch) agrees with
-        # the scan + Brent search of analysis.hopper_maps
+        # the scan + Brent search of slip_envs.analysis.hopper_maps
         cycle = spring_limit_cycle(p)
         assert fp.state[2] == pytest.approx(cycle.y_dot, rel=1e-10)
         assert fp.jacobian[2, 2] == pytest.approx(cycle.multiplier, abs=1e-6)

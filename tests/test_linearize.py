@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.policy import FunctionPolicy, LinearPolicy
-from analysis.linearize import (
+from slip_envs.agents.policy import FunctionPolicy, LinearPolicy
+from slip_envs.analysis.linearize import (
     action_jacobian,
     estimate_linear_map,
     fd_jacobian,
@@ -140,8 +140,8 @@ def test_estimate_linear_map_recovers_jacobian_near_fixed_point():
 # --- SLIP: exact linearization (variational equations + event-time corrections) ---------
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown  # noqa: E402
 
-from analysis._slip_variational import saltation_matrix, stance_vector_field  # noqa: E402
-from analysis.linearize import has_exact_linearization, linearize  # noqa: E402
+from slip_envs.analysis._slip_variational import saltation_matrix, stance_vector_field  # noqa: E402
+from slip_envs.analysis.linearize import has_exact_linearization, linearize  # noqa: E402
 
 SLIP_CASES = [  # (y, vx), beta [deg], ground [m]
     ((1.0, 5.0), 68.0, 0.0),
@@ -215,7 +215,7 @@ def test_slip_exact_energy_left_eigenvector():
 
 
 def test_estimate_linear_map_recovers_slip_jacobian_from_rollouts():
-    from analysis.fixed_points import find_fixed_point
+    from slip_envs.analysis.fixed_points import find_fixed_point
 
     m = SLIP(SLIPParams())
     beta = np.array([np.deg2rad(68.0)])

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.policy import FunctionPolicy, LinearPolicy
+from slip_envs.agents.policy import FunctionPolicy, LinearPolicy
 
 
 def _central(f, x, h=1e-6):

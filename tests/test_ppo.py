@@ -1,4 +1,4 @@
-"""agents.ppo: training artefacts, save/load round trip, the PPOPolicy map and its Jacobian,
+"""slip_envs.agents.ppo: training artefacts, save/load round trip, the PPOPolicy map and its Jacobian,
 the rl-zoo3 hyperparameter format.
 
 One tiny training run (a few thousand strides) is shared by the module. The PPOPolicy
@@ -15,8 +15,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import slip_envs  # noqa: F401
-from agents import ppo as P
-from agents.hyperparams import hyperparams
+from slip_envs.agents import ppo as P
+from slip_envs.agents.hyperparams import hyperparams
 
 ENV_ID = "slip_envs/SLIP-v0"
 TINY_STEPS = 2048

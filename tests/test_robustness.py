@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from agents.policy import FunctionPolicy
-from analysis.fixed_points import find_fixed_points
-from analysis.robustness import (
+from slip_envs.agents.policy import FunctionPolicy
+from slip_envs.analysis.fixed_points import find_fixed_points
+from slip_envs.analysis.robustness import (
     basin_grid,
     basin_line,
     max_step_height,

@@ -184,8 +184,8 @@ def test_render_rgb_array():
 
 
 def test_baselines_fixed_action_and_lqr():
-    from agents.baselines import baselines_for
-    from agents.evaluate import closed_loop_multipliers
+    from slip_envs.agents.baselines import baselines_for
+    from slip_envs.agents.evaluate import closed_loop_multipliers
 
     env = gym.make(ENV_ID)
     pols = baselines_for(ENV_ID, env)

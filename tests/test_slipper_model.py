@@ -186,7 +186,7 @@ def test_touchdown_section_follows_the_apex_strides():
 
 
 def test_multipliers_do_not_depend_on_the_section():
-    from analysis import find_fixed_point, return_map_jacobian
+    from slip_envs.analysis import find_fixed_point, return_map_jacobian
 
     p = SLIPPERParams.source(k_tilde=9.0, hip_mode="p", pitch_rate_action=True)
     full = SLIPPERTouchdown(p, speed=None)
@@ -338,8 +338,8 @@ def test_names_flags_and_pickling():
 
 # --- the source's study (analysis/slipper_study.py) ------------------------------------------
 def test_source_study_gaits_are_exact_and_sections_differ_under_the_p_law(tmp_path):
-    from analysis.__main__ import main
-    from analysis.slipper_study import run_study
+    from slip_envs.analysis.__main__ import main
+    from slip_envs.analysis.slipper_study import run_study
 
     study = run_study([8.0])
     row = study["rows"][0]

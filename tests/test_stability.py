@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.stability import (
+from slip_envs.analysis.stability import (
     characteristic_polynomial,
     classify_multipliers,
     floquet_multipliers,

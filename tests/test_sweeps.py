@@ -8,8 +8,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from analysis.fixed_points import find_fixed_point
-from analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep, solve_cell, stability_map
+from slip_envs.analysis.fixed_points import find_fixed_point
+from slip_envs.analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep, solve_cell, stability_map
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
 
 SPEC = SLIPApexSweep()  # m = 80 kg, l0 = 1 m, E of a 1 m apex at 5 m/s

@@ -14,9 +14,9 @@ import pytest
 
 import slip_envs
 
+from slip_envs.agents import train
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-import train  # noqa: E402
 
 POLICY_KEYS = {"kind", "mean_return", "std_return", "survival_rate", "survival_rate_rough",
                "fixed_point", "multipliers", "spectral_radius", "convergence_strides",
