@@ -80,8 +80,11 @@ class Stride:
     Attributes:
         state: next section state (NaN-filled when ``failure`` is not None).
         failure: ``None`` or one of :data:`FAILURES`.
-        t_stance: stance duration [s] (NaN if stance never completed).
-        t_flight: flight duration of this stride [s], both halves around stance.
+        t_stance: stance duration [s]. On a failure during stance it is the time from
+            touchdown to the failure event (``no_liftoff``: the stance time cap); NaN if
+            no stance began (e.g. ``no_touchdown``).
+        t_flight: flight duration of this stride [s], both halves around stance (NaN on
+            failure).
         info: model-specific facts (stride_length [m], energy [J], ...).
         trajectory: dense samples if the stride was called with ``record=True``.
     """
