@@ -1,17 +1,13 @@
-"""slip_envs/Hopper-v0: Gymnasium and SB3 checkers, determinism, pickling, reward,
-termination, options, bad inputs; the baselines through the env."""
+"""slip_envs/Hopper-v0: determinism with kicks, reward, termination, options, reset
+states, rendering of the pitch; the baselines through the env. The conventions every env
+shares are in tests/test_env_conformance.py."""
 from __future__ import annotations
 
-import copy
 import math
-import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import slip_envs  # noqa: F401  (registers the ids)
 from slip_envs.agents.hopper_baselines import PitchPD, deadbeat_pd, lqr_pd
@@ -20,29 +16,6 @@ from slip_envs.envs.hopper import PITCH_LIMIT, HopperEnv
 from slip_envs.models.hopper import Hopper, HopperParams
 
 ENV_ID = "slip_envs/Hopper-v0"
-ALLOWED_WARNING = "symmetric and normalized"  # SB3's advice; Δx in metres is documented
-
-CHECK_KWARGS = [{}, {"vertical": "spring", "roughness": 0.03}, {"kick_std": 0.3},
-                {"params": {"pitch_control": "continuous", "kp": 0.5, "kd": 0.2}},
-                {"render_mode": "rgb_array", "vertical": "spring"}]
-CHECK_IDS = ["impulse", "spring", "kick", "continuous", "rgb_array"]
-
-
-def _bad_warnings(caught) -> list[str]:
-    return [str(w.message) for w in caught if ALLOWED_WARNING not in str(w.message)]
-
-
-@pytest.mark.parametrize("kwargs", CHECK_KWARGS, ids=CHECK_IDS)
-def test_gymnasium_and_sb3_checkers(kwargs):
-    env = gym.make(ENV_ID, **kwargs)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env.unwrapped, skip_render_check="render_mode" not in kwargs)
-        sb3_check_env(env, warn=True, skip_render_check="render_mode" not in kwargs)
-    assert _bad_warnings(caught) == []
-    env.close()
-
-
 def _rollout(env, policy, n=120, seed=None, reset=True):
     out = []
     if reset:
@@ -67,17 +40,6 @@ def test_seeded_determinism_with_kicks(vertical):
     c = _rollout(gym.make(ENV_ID, **kw), pol, seed=4)
     assert len(a) > 30 and a == b
     assert a[0] != c[0] and a[1:] != c[1:]
-
-
-@pytest.mark.parametrize("clone", [lambda e: pickle.loads(pickle.dumps(e)), copy.deepcopy],
-                         ids=["pickle", "deepcopy"])
-def test_clone_mid_episode_continues_identically(clone):
-    env = gym.make(ENV_ID, vertical="spring", kick_std=0.2)
-    pol = lqr_pd(env.unwrapped.model.params)
-    env.reset(seed=9)
-    _rollout(env, pol, n=10, reset=False)
-    twin = clone(env)
-    assert _rollout(env, pol, reset=False) == _rollout(twin, pol, reset=False)
 
 
 def test_types_bounds_reward_and_info():
@@ -173,23 +135,64 @@ def test_pitch_pd_policy_interface():
     {"theta_limit": -0.1}, {"theta_limit": 4.0}, {"dx_max": 0.0}, {"dx_max": math.inf},
     {"reset_noise": -1.0}, {"kick_std": math.nan}, {"roughness": 0.05},
     {"vertical": "spring", "roughness": -0.01}, {"sigma_theta": 0.0}, {"action_cost": "x"},
-    {"render_mode": "human"},
+    {"render_mode": "bogus"}, {"kick_std": True},
 ])
 def test_bad_kwargs_raise_value_error(kwargs):
     with pytest.raises(ValueError):
         HopperEnv(**kwargs)
 
 
-def test_bad_actions_and_options_raise_value_error():
-    env = HopperEnv(kick_std=0.1)
+def test_a_bad_action_draws_no_kick():
+    """The action is checked before the kick is drawn: a rejected step leaves the RNG and
+    the state untouched, so the episode continues as if it had not been tried."""
+    env, twin = HopperEnv(kick_std=0.1), HopperEnv(kick_std=0.1)
     env.reset(seed=0)
-    for bad in (np.array([np.nan], np.float32), np.array([np.inf]), np.zeros(2), [[0.0, 1.0]]):
+    twin.reset(seed=0)
+    for bad in (np.array([np.nan], np.float32), np.zeros(2), [[0.0, 1.0]], True):
         with pytest.raises(ValueError):
             env.step(bad)
-    with pytest.raises(ValueError):
-        env.reset(options={"state": [0.0, 0.0, 1.0]})
+    a, b = env.step(np.array([0.1])), twin.step(np.array([0.1]))
+    assert a[0].tobytes() == b[0].tobytes() and a[4]["kick"] == b[4]["kick"] != 0.0
     obs, r, term, trunc, info = env.step(np.array([3.0]))  # clipped, not an error
     assert info["action_clipped"] is True
+
+
+def test_reset_states():
+    env = HopperEnv(vertical="spring")
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.reset(options={"state": [0.0, 0.0]})
+    with pytest.raises(ValueError, match=r"y_dot = -1\.0 is outside the observation box"):
+        env.reset(options={"state": [0.0, 0.0, -1.0]})
+    # ẏ = 0 is inside the box but no liftoff: the body must rise
+    with pytest.raises(ValueError, match=r"not a physical state: the vertical liftoff speed "
+                                         r"y_dot must be > 0"):
+        env.reset(options={"state": [0.0, 0.0, 0.0]})
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        HopperEnv().reset(options={"state": [0.0, 0.0, 1.0]})
+
+
+@pytest.mark.parametrize("vertical", ["impulse", "spring"])
+def test_nominal_state_is_the_upright_hop(vertical):
+    env = HopperEnv(vertical=vertical, reset_noise=0.0)
+    x = env.nominal_state()
+    _, info = env.reset(seed=1)
+    np.testing.assert_array_equal(info["state"], x)
+    assert env.nominal_action() == pytest.approx([0.0])
+    if vertical == "impulse":  # an exact fixed point with zero foot placement
+        np.testing.assert_array_equal(x, [0.0, 0.0])
+        np.testing.assert_array_equal(env.model.stride(x, np.zeros(1)).state, x)
+    else:
+        np.testing.assert_allclose(x, [0.0, 0.0, math.sqrt(2 * 9.81 * 0.3)], rtol=1e-15)
+
+
+def test_render_draws_the_pitch():
+    env = HopperEnv(render_mode="rgb_array")
+    env.reset(options={"state": [0.3, 0.0]})
+    pose = env._pose(env.state, np.array([0.2]))
+    assert pose.pitch == 0.3 and pose.foot == (0.2, 0.0) and pose.leg_top == (0.2, 1.0)
+    tilted = env.render()
+    env.reset(options={"state": [-0.3, 0.0]})
+    assert not np.array_equal(env.render(), tilted)  # the body bar turns with theta
 
 
 def test_gym_make_kwargs_and_params_object():

@@ -1,8 +1,8 @@
 """Registration of the slip_envs ids with Gymnasium (issue 2, "Registration").
 
-The import-free forms are checked in fresh interpreters (sys.executable) started in a
-temporary directory outside the repository, so nothing is importable by accident from
-the working directory. SB3's SubprocVecEnv is checked with fork and with spawn.
+Both id forms in fresh interpreters, for every id, are in tests/test_env_conformance.py.
+Here: the entry points, registering twice, unknown ids, and SB3's SubprocVecEnv with fork
+and with spawn (in a fresh interpreter started outside the repository).
 """
 from __future__ import annotations
 
@@ -40,37 +40,13 @@ def _run(tmp_path: Path, code: str) -> str:
     return proc.stdout
 
 
-def test_module_prefixed_id_works_without_a_prior_import(tmp_path):
-    out = _run(tmp_path, """
-        import sys
-        import gymnasium as gym
-        assert "slip_envs" not in sys.modules
-        env = gym.make("slip_envs:slip_envs/SLIP-v0")
-        obs, info = env.reset(seed=0)
-        obs, r, term, trunc, info = env.step(env.action_space.sample())
-        assert env.spec.max_episode_steps == 200
-        print("ok", type(env.unwrapped).__name__, obs.shape)
-    """)
-    assert out.split() == ["ok", "SLIPEnv", "(2,)"]
-
-
-def test_plain_id_works_after_import(tmp_path):
-    out = _run(tmp_path, """
-        import gymnasium as gym
-        import slip_envs
-        env = gym.make("slip_envs/SLIP-v0")
-        env.reset(seed=0)
-        env.step(env.action_space.sample())
-        print("ok", type(env.unwrapped).__name__)
-    """)
-    assert out.split() == ["ok", "SLIPEnv"]
-
-
 def test_all_ids_registered_with_entry_points_and_time_limit():
     for env_id, entry_point in IDS.items():
         spec = gym.spec(env_id)
         assert spec.entry_point == entry_point
         assert spec.max_episode_steps == 200
+        module, cls = entry_point.split(":")
+        assert spec.vector_entry_point == f"slip_envs.envs.vector:{module}.{cls}"
     assert set(IDS) <= set(slip_envs.ENV_IDS)
 
 

@@ -1,5 +1,7 @@
-"""slip_envs/SLIP-v0: Gymnasium and SB3 conventions, determinism, pickling, reward,
-action handling, failures, terrain, keyword validation, rendering and time limit.
+"""slip_envs/SLIP-v0: reward, action clipping, failures, terrain, keyword validation,
+reset states, rendering and time limit. The conventions every env shares (checkers,
+determinism, pickling, types, bad input, rendering modes, registration) are in
+tests/test_env_conformance.py.
 
 Fixed points come from brentq on the model's stride and are cross-checked against the
 independent scipy reference (tests/reference_slip.py), so "reward is 1 at the target"
@@ -7,18 +9,14 @@ is checked against physics, not against numbers the env produced itself.
 """
 from __future__ import annotations
 
-import copy
 import functools
 import math
-import pickle
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
 from scipy.optimize import brentq
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import slip_envs  # noqa: F401  (registers the ids)
 from reference_slip import reference_apex_stride
@@ -27,11 +25,6 @@ from slip_envs.models import SLIP, SLIPParams
 
 ENV_ID = "slip_envs/SLIP-v0"
 DEG = math.pi / 180.0  # one degree [rad]
-INFO_KEYS = {"t_stance", "t_flight", "duty_factor", "stride_length", "energy", "failure",
-             "ground", "action_clipped"}
-# the only checker warning we accept: SB3's advice to normalise the action Box to [-1, 1]
-# (beta in radians is the documented action)
-ALLOWED_WARNING = "symmetric and normalized"
 
 
 @functools.lru_cache(maxsize=None)
@@ -55,124 +48,12 @@ def _act(beta: float) -> np.ndarray:
     return np.array([beta], dtype=np.float32)
 
 
-def _checker_warnings(caught) -> list[str]:
-    return [str(w.message) for w in caught if ALLOWED_WARNING not in str(w.message)]
-
-
-# ---------------------------------------------------------------------------------
-# env checkers
-# ---------------------------------------------------------------------------------
-CHECK_KWARGS = [{}, {"roughness": 0.05}, {"render_mode": "rgb_array"}]
-
-
-@pytest.mark.parametrize("kwargs", CHECK_KWARGS, ids=["default", "rough", "rgb_array"])
-def test_gymnasium_env_checker(kwargs):
-    env = gym.make(ENV_ID, **kwargs)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env.unwrapped, skip_render_check=False)
-    assert _checker_warnings(caught) == []
-    env.close()
-
-
-@pytest.mark.parametrize("kwargs", CHECK_KWARGS, ids=["default", "rough", "rgb_array"])
-def test_sb3_env_checker(kwargs):
-    env = gym.make(ENV_ID, **kwargs)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3_check_env(env, warn=True, skip_render_check=False)
-    assert _checker_warnings(caught) == []
-    env.close()
-
-
-# ---------------------------------------------------------------------------------
-# determinism, pickling, copying
-# ---------------------------------------------------------------------------------
 def _actions(n: int, seed: int = 7) -> list[np.ndarray]:
     """Angles scattered around the 1 m / 5 m/s gait, so episodes last a while (the gait
     is stable; with small reset noise and roughness the runner survives 100+ strides)."""
     rng = np.random.default_rng(seed)
     b = fixed_point_beta()
     return [_act(b + rng.uniform(-0.5, 0.5) * DEG) for _ in range(n)]
-
-
-def _rollout(env, actions, seed=None, reset=True):
-    out = []
-    if reset:
-        obs, info = env.reset(seed=seed)
-        out.append(("reset", obs.tobytes(), repr(info)))
-    for a in actions:
-        obs, r, term, trunc, info = env.step(a)
-        out.append((obs.tobytes(), r, term, trunc, repr(sorted(info.items()))))
-        if term or trunc:
-            break
-    return out
-
-
-def test_same_seed_same_episode_different_seed_differs():
-    kwargs = {"roughness": 0.01, "reset_noise": 0.01}
-    actions = _actions(200)
-    a = _rollout(gym.make(ENV_ID, **kwargs), actions, seed=123)
-    b = _rollout(gym.make(ENV_ID, **kwargs), actions, seed=123)
-    c = _rollout(gym.make(ENV_ID, **kwargs), actions, seed=124)
-    assert len(a) > 50  # a real episode, not an instant failure
-    assert a == b
-    assert a[0] != c[0]  # the starting state depends on the seed
-    assert a[1:] != c[1:]
-
-
-def _mid_episode_env():
-    env = gym.make(ENV_ID, roughness=0.01, reset_noise=0.01)
-    env.reset(seed=5)
-    for a in _actions(20, seed=1):
-        _, _, term, trunc, _ = env.step(a)
-        assert not (term or trunc)
-    return env
-
-
-@pytest.mark.parametrize("clone", [lambda e: pickle.loads(pickle.dumps(e)), copy.deepcopy],
-                         ids=["pickle", "deepcopy"])
-def test_clone_mid_episode_continues_identically(clone):
-    env = _mid_episode_env()
-    twin = clone(env)
-    assert twin is not env
-    actions = _actions(100, seed=2)
-    ours = _rollout(env, actions, reset=False)
-    theirs = _rollout(twin, actions, reset=False)
-    assert len(ours) > 20
-    assert ours == theirs
-
-
-# ---------------------------------------------------------------------------------
-# types, spaces and info
-# ---------------------------------------------------------------------------------
-def test_types_bounds_and_info_keys():
-    env = gym.make(ENV_ID, roughness=0.01, reset_noise=0.01)
-    obs, info = env.reset(seed=0)
-    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
-    assert np.isfinite(env.observation_space.low).all()
-    assert np.isfinite(env.observation_space.high).all()
-    assert np.isfinite(env.action_space.low).all() and np.isfinite(env.action_space.high).all()
-    steps = 0
-    for a in _actions(60, seed=3) + [_act(89 * DEG)] * 5:  # ends with a failure
-        obs, r, term, trunc, info = env.step(a)
-        steps += 1
-        assert obs.dtype == np.float32 and obs.shape == (2,)
-        assert env.observation_space.contains(obs)
-        assert type(r) is float and 0.0 <= r <= 1.0
-        assert type(term) is bool and type(trunc) is bool
-        assert INFO_KEYS <= set(info)
-        assert type(info["action_clipped"]) is bool
-        assert type(info["ground"]) is float
-        if info["failure"] is None:
-            for key in ("t_stance", "t_flight", "duty_factor", "stride_length", "energy"):
-                assert type(info[key]) is float and math.isfinite(info[key]), key
-            assert 0.0 < info["duty_factor"] < 1.0
-            assert info["t_stance"] > 0 and info["t_flight"] > 0 and info["stride_length"] > 0
-        if term:
-            break
-    assert term and info["failure"] is not None and r == 0.0
-    assert steps > 60
 
 
 def test_stride_facts_match_the_reference():
@@ -235,23 +116,6 @@ def test_out_of_range_action_is_clipped_and_flagged():
     assert info["action_clipped"] is False
 
 
-@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_non_finite_action_raises(bad):
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match="finite"):
-        env.step(np.array([bad], dtype=np.float32))
-
-
-@pytest.mark.parametrize("bad", [np.zeros(2, np.float32), np.zeros(0, np.float32),
-                                 np.zeros((2, 2), np.float32)])
-def test_wrong_action_shape_raises(bad):
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match="shape"):
-        env.step(bad)
-
-
 # ---------------------------------------------------------------------------------
 # failures
 # ---------------------------------------------------------------------------------
@@ -297,7 +161,7 @@ def test_ground_draws_are_independent_and_bounded():
     r = 0.04
     env = SLIPEnv(roughness=r)
     env.reset(seed=11)
-    h = np.array([env._next_ground() for _ in range(4000)])
+    h = np.array([env._next_ground(env.np_random) for _ in range(4000)])
     _check_independent_uniform(h, r)
 
 
@@ -361,11 +225,30 @@ def test_bad_kwargs_raise_helpful_value_error(kwargs, match):
             gym.make(ENV_ID, **kwargs)
 
 
-def test_human_render_mode_is_rejected_by_the_env_itself():
-    # gym.make("...", render_mode="human") wraps an rgb_array env in HumanRendering;
-    # the env class alone does not offer "human"
-    with pytest.raises(ValueError, match="render_mode"):
-        SLIPEnv(render_mode="human")
+@pytest.mark.parametrize("state, match", [
+    ([10.0, 50.0], r"y = 10\.0 is outside the observation box; allowed: y in \[0, 4\], "
+                   r"vx in \[0, 20\]"),
+    ([1.0, 50.0], r"vx = 50\.0 is outside the observation box"),
+    ([-1.0, -1.0], r"y = -1\.0 is outside the observation box"),
+    ([0.0, 5.0], r"not a physical state: the apex height y must be > 0 m"),
+])
+def test_reset_state_outside_the_box_or_unphysical_is_a_value_error(state, match):
+    env = SLIPEnv()
+    with pytest.raises(ValueError, match=match):
+        env.reset(options={"state": state})
+    # before this check, [10, 50] started an episode whose observation was clipped to
+    # [4, 20] while info["state"] said [10, 50]: the observation must be the state
+    obs, info = env.reset(options={"state": [3.9, 19.0]})
+    np.testing.assert_allclose(obs, info["state"].astype(np.float32))
+
+
+def test_nominal_state_is_the_target_and_the_reset_centre():
+    env = gym.make(ENV_ID, target=(1.05, 4.0), reset_noise=0.0)
+    np.testing.assert_array_equal(env.unwrapped.nominal_state(), [1.05, 4.0])
+    _, info = env.reset(seed=3)
+    np.testing.assert_array_equal(info["state"], [1.05, 4.0])
+    # the nominal action is the middle of the touchdown-angle box
+    assert env.unwrapped.nominal_action() == pytest.approx([67.5 * DEG])
 
 
 def test_params_keyword_takes_a_dataclass_or_a_dict():
@@ -378,35 +261,27 @@ def test_params_keyword_takes_a_dataclass_or_a_dict():
 # ---------------------------------------------------------------------------------
 # rendering
 # ---------------------------------------------------------------------------------
-def _check_frame(frame):
-    assert isinstance(frame, np.ndarray)
-    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
-    assert frame.shape[0] > 50 and frame.shape[1] > 50
-    assert frame.min() < frame.max()  # something is drawn
+def test_pose_puts_the_foot_at_the_touchdown_angle():
+    """The reset frame's leg: from the point mass at the apex height, at beta from the
+    ground, foot ahead of the hip."""
+    env = SLIPEnv(render_mode="rgb_array")
+    env.reset(options={"state": [1.2, 5.0]})
+    beta = 70 * DEG
+    pose = env._pose(env.state, np.array([beta]))
+    assert pose.mass == (0.0, 1.2) and pose.bob is None and pose.pitch is None
+    np.testing.assert_allclose(pose.foot, [math.cos(beta), 1.2 - math.sin(beta)], rtol=1e-15)
 
 
-def test_rgb_array_render_before_and_after_a_step():
+def test_render_after_no_touchdown_draws_the_start_state():
+    """A stride that fails before touchdown records nothing: the frame shows the apex it
+    started from with the attempted leg (not a blank "no stride" frame, not a crash)."""
     env = gym.make(ENV_ID, render_mode="rgb_array")
-    env.reset(seed=0, options={"state": [1.0, 5.0]})
-    before = env.render()
-    _check_frame(before)
-    env.step(_act(fixed_point_beta()))
-    after = env.render()
-    _check_frame(after)
-    assert after.shape == before.shape
-    assert not np.array_equal(before, after)  # the stride was drawn
-    env.step(_act(89 * DEG))  # a failure still renders
-    _check_frame(env.render())
-    env.close()
-
-
-def test_no_render_mode_renders_none():
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    env.step(_act(fixed_point_beta()))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the passive checker warns about render_mode None
-        assert env.render() is None
+    env.reset(options={"state": [0.5, 5.0]})
+    fresh = env.render()
+    info = env.step(_act(80 * DEG))[4]
+    assert info["failure"] == "no_touchdown"
+    frame = env.render()
+    assert frame.shape == fresh.shape and not np.array_equal(frame, fresh)
 
 
 # ---------------------------------------------------------------------------------

@@ -1,18 +1,14 @@
-"""slip_envs/SLIPPER-v0: both env checkers, determinism, pickling, bad inputs, reward at the
-gait (checked with the independent scipy reference), failures, terrain, rendering, and
-the baselines (fixed action vs LQR from the linearized map)."""
+"""slip_envs/SLIPPER-v0: the spaces, reward at the gait (checked with the independent scipy
+reference), reset states, failures and their info, terrain, rendering of the pendulum, and
+the baselines (fixed action vs LQR from the linearized map). The conventions every env
+shares are in tests/test_env_conformance.py."""
 from __future__ import annotations
 
-import copy
 import math
-import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import slip_envs  # noqa: F401  (registers the ids)
 from slip_envs.envs.slipper import (
@@ -25,7 +21,6 @@ from slip_envs.envs.slipper import (
 from test_slipper_eom_generated import reference_stride
 
 ENV_ID = "slip_envs/SLIPPER-v0"
-ALLOWED_WARNING = "symmetric and normalized"  # SB3/gym advice on the radian action box
 INFO_KEYS = {"t_stance", "t_flight", "duty_factor", "stride_length", "energy", "failure",
              "ground", "action_clipped", "hip_work"}
 
@@ -54,17 +49,6 @@ def _same(a, b) -> bool:
         elif not np.array_equal(x, y):
             return False
     return True
-
-
-@pytest.mark.parametrize("kwargs", [{}, {"params": {"hip_mode": "none"}, "roughness": 0.02}])
-def test_both_checkers_pass(kwargs):
-    env = gym.make(ENV_ID, **kwargs)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        gym_check_env(env.unwrapped, skip_render_check=True)
-        sb3_check_env(env.unwrapped, warn=True)
-    bad = [str(w.message) for w in caught if ALLOWED_WARNING not in str(w.message)]
-    assert not bad, bad
 
 
 def test_spaces_and_step_types():
@@ -109,28 +93,6 @@ def test_determinism_under_seed_with_terrain():
     assert all(abs(g) <= 0.01 for g in grounds) and len(set(grounds)) > 1
 
 
-def test_pickling_and_copy_continue_identically():
-    env = SLIPPEREnv(roughness=0.01)
-    env.reset(seed=5)
-    for _ in range(3):
-        env.step(np.asarray(DEFAULT_GAIT_ACTION, np.float32))
-    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
-    a = np.asarray(DEFAULT_GAIT_ACTION, np.float32)
-    steps = [env.step(a) for _ in range(3)]
-    for c in clones:
-        for s in steps:
-            o, r, term, trunc, info = c.step(a)
-            assert np.array_equal(o, s[0]) and r == s[1] and info["ground"] == s[4]["ground"]
-
-
-@pytest.mark.parametrize("action", [[np.nan, 0.0], [1.1, np.inf], [1.1], [1.1, 0.0, 0.0]])
-def test_bad_actions_raise_value_error(action):
-    env = SLIPPEREnv()
-    env.reset(seed=0)
-    with pytest.raises(ValueError):
-        env.step(np.asarray(action, dtype=np.float32))
-
-
 def test_out_of_box_actions_are_clipped():
     env = SLIPPEREnv()
     env.reset(seed=0)
@@ -144,7 +106,7 @@ def test_out_of_box_actions_are_clipped():
     {"reset_noise": 1.5}, {"reset_noise": -0.1}, {"roughness": -0.01},
     {"sigma_phi": 0.0}, {"sigma_y": math.nan}, {"beta_range": (1.2, 1.0)},
     {"beta_range": (0.0, 1.0)}, {"phi_dot_des_range": (1.0, -1.0)}, {"phi_limit": 0.0},
-    {"render_mode": "human"},
+    {"render_mode": "bogus"}, {"reset_noise": True}, {"roughness": "0.01"},
 ])
 def test_bad_kwargs_raise_value_error(kwargs):
     with pytest.raises(ValueError):
@@ -153,10 +115,41 @@ def test_bad_kwargs_raise_value_error(kwargs):
 
 def test_bad_reset_state_raises_value_error():
     env = SLIPPEREnv()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
         env.reset(seed=0, options={"state": [0.5, 7.0, 0.0]})
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="finite"):
         env.reset(seed=0, options={"state": [0.5, math.nan, 0.0, 0.0]})
+    with pytest.raises(ValueError, match=r"phi = 4\.0 is outside the observation box"):
+        env.reset(seed=0, options={"state": [0.5, 7.0, 4.0, 0.0]})
+
+
+def test_reset_state_with_a_mass_below_the_ground_is_unphysical():
+    """Inside the box but impossible: the body (or, upside down, the hip) below the ground.
+    The body hangs m_f r_c / M below the COM at phi = 0 (0.154 m for the default runner)."""
+    env = SLIPPEREnv()
+    p = env.model.params
+    r_body = p.m_f * p.r_c / p.total_mass
+    hip, body = env.model.com_to_masses([0.0, 0.1, 0.0, 0.0], 0.0, 0.0)
+    assert body[1] == pytest.approx(0.1 - r_body) and body[1] < 0.0  # independent check
+    with pytest.raises(ValueError, match=r"not a physical state: the hip and the body mass "
+                                         r"must be above the ground"):
+        env.reset(options={"state": [0.1, 7.0, 0.0, 0.0]})
+    with pytest.raises(ValueError, match="not a physical state"):  # upside down: hip low
+        env.reset(options={"state": [0.1, 7.0, math.pi, 0.0]})
+    # just above: accepted, and the stride then fails as data, not as an error
+    env.reset(options={"state": [r_body + 1e-3, 7.0, 0.0, 0.0]})
+    assert env.step(np.asarray(DEFAULT_GAIT_ACTION, np.float32))[4]["failure"] is not None
+
+
+def test_nominal_state_and_action_are_the_default_gait():
+    env = SLIPPEREnv(reset_noise=0.0)
+    np.testing.assert_array_equal(env.nominal_state(), DEFAULT_GAIT_STATE)
+    np.testing.assert_array_equal(env.nominal_action(), DEFAULT_GAIT_ACTION)
+    _, info = env.reset(seed=4)
+    np.testing.assert_array_equal(info["state"], DEFAULT_GAIT_STATE)
+    other = SLIPPEREnv(target=(0.6, 6.0), params={"hip_mode": "none"})
+    np.testing.assert_array_equal(other.nominal_state(), [0.6, 6.0, 0.0, 0.0])
+    assert other.nominal_action() == pytest.approx([67.5 * math.pi / 180])
 
 
 def test_failures_terminate():
@@ -170,7 +163,17 @@ def test_failures_terminate():
     assert term and info["failure"] == TIPPED
 
 
-def test_render_rgb_array():
+def test_hip_work_is_reported_on_every_step_and_none_on_a_failure():
+    env = SLIPPEREnv()
+    env.reset(options={"state": list(DEFAULT_GAIT_STATE)})
+    info = env.step(np.asarray(DEFAULT_GAIT_ACTION, np.float32))[4]
+    assert info["failure"] is None and type(info["hip_work"]) is float
+    env.reset(options={"state": [0.2, 6.9, 0.0, 0.0]})
+    info = env.step(np.asarray(DEFAULT_GAIT_ACTION, np.float32))[4]
+    assert info["failure"] == "no_touchdown" and "hip_work" in info and info["hip_work"] is None
+
+
+def test_render_draws_the_pendulum():
     env = gym.make(ENV_ID, render_mode="rgb_array")
     env.reset(seed=0)
     first = env.render()
@@ -181,6 +184,44 @@ def test_render_rgb_array():
     traj = env.unwrapped.last_stride.trajectory
     assert {"x", "y", "x_b", "y_b", "phi"} <= set(traj.names)
     assert set(traj.events) == {"touchdown", "liftoff"}
+    # the reset frame's pose: hip and body where the model's own conversion puts them
+    e = env.unwrapped
+    phi = 0.4
+    pose = e._pose(np.array([0.9, 6.9, phi, 0.0]), e.nominal_action())
+    hip, body = e.model.com_to_masses([0.0, 0.9, 6.9, 0.0], phi, 0.0)
+    np.testing.assert_allclose(pose.mass, hip[:2], rtol=1e-14)
+    np.testing.assert_allclose(pose.bob, body[:2], rtol=1e-14)
+    beta = DEFAULT_GAIT_ACTION[0]
+    np.testing.assert_allclose(np.subtract(pose.foot, pose.leg_top),
+                               [math.cos(beta), -math.sin(beta)], rtol=1e-14)
+
+
+def test_render_after_a_failure_with_an_empty_trajectory():
+    """Random actions used to crash render() (a zero-size trajectory in render.py)."""
+    from slip_envs.render import draw_scene
+
+    env = SLIPPEREnv(render_mode="rgb_array")
+    rng = np.random.default_rng(0)
+    seen_empty = False
+    for episode in range(20):
+        env.reset(seed=episode)
+        for _ in range(50):
+            a = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+            _, _, term, trunc, info = env.step(a)
+            if term or trunc:
+                break
+        frame = env.render()
+        assert frame.ndim == 3 and frame.std() > 0
+        traj = env.last_stride.trajectory
+        seen_empty |= info["failure"] is not None and (traj is None or len(traj.t) == 0)
+        if seen_empty:
+            break
+    assert seen_empty, "no failed stride with an empty trajectory was reached"
+    import matplotlib.figure
+
+    ax = matplotlib.figure.Figure().add_subplot(1, 1, 1)
+    draw_scene(ax, env._pose(env._start_state, env.last_action), env.last_stride, env.model)
+    assert ax.get_title().startswith(f"failure: {env.last_stride.failure}")
 
 
 def test_baselines_fixed_action_and_lqr():

@@ -8,13 +8,12 @@ import numpy as np
 
 from slip_envs.envs.base import (
     StrideEnv,
-    _known,
     params_from,
     real_option,
     reject_unknown_options,
 )
-from slip_envs.models.base import Stride
 from slip_envs.models.hopper import VERTICAL_MODES, Hopper, HopperParams
+from slip_envs.render import Pose
 
 PITCH_LIMIT = "pitch_limit"  #: env-level failure: |theta| exceeded ``theta_limit``
 
@@ -58,12 +57,16 @@ class HopperEnv(StrideEnv):
     stride, at liftoff, and must keep the pitch near zero. The vertical motion is
     open loop: ``impulse`` (a constant force f for a contact time α, exactly periodic)
     or ``spring`` (Cham's spring, damper and actuator; notes §4.1). Physics in SI
-    units; see MODELS.md ("Hopper") and :mod:`slip_envs.models.hopper`.
+    units; see docs/models.md ("Hopper") and :mod:`slip_envs.models.hopper`.
+
+    ``info`` has the same keys on every step: those of :mod:`slip_envs.envs.base` plus
+    ``theta``, ``theta_dot`` (the state after the step) and ``kick``.
 
     ## Action Space
     ``Box(-dx_max, dx_max, (1,), float32)``: the foot placement Δx [m] ahead of the COM,
     held through the next stance (default dx_max = 0.5 m). Out-of-range actions are
-    clipped (``info["action_clipped"]``); NaN, inf or a wrong shape raise ``ValueError``.
+    clipped (``info["action_clipped"]``); NaN, inf, bools, strings, complex numbers, None
+    or a wrong shape raise ``ValueError``.
     θ is positive when the body pitches forward, so Δx = kp θ + kd θ̇ with kp, kd > 0 is
     corrective.
 
@@ -84,8 +87,12 @@ class HopperEnv(StrideEnv):
     ## Starting State
     θ ~ U(−n, n) rad and θ̇ ~ U(−n, n) rad/s with n = ``reset_noise`` (default 0.1). In
     ``spring`` mode ẏ = √(2 g h) with h = 0.3 m, the notes' drop (foot 0.3 m above the
-    ground, at rest), plus U(−n, n) m/s. ``reset(options={"state": [...]})`` starts from a
-    given section state.
+    ground, at rest), plus U(−n, n) m/s. ``nominal_state()`` is the noise-free centre:
+    (0, 0), the upright periodic hop of ``impulse`` (with Δx = 0, ``nominal_action()``),
+    or (0, 0, √(2 g h)) for ``spring``. ``reset(options={"state": [...]})`` starts from a
+    given section state: it must lie in the observation box and be physical (``spring``:
+    ẏ > 0, a liftoff rises); any other key, or options that are not a dict, raise
+    ``ValueError``.
 
     ## Episode End
     Terminated when |θ| > ``theta_limit`` (default 0.5 rad ≈ 29°; ``info["failure"] ==
@@ -109,13 +116,25 @@ class HopperEnv(StrideEnv):
       agent does not see before acting; ``info["kick"]``).
     - ``roughness`` (``spring`` mode only): each stance's ground height is drawn
       independently from U(−roughness, roughness) [m] around the nominal level 0
-      (``info["energy"]`` counts heights from that level). The ``impulse`` model is flat by construction (its vertical motion is exactly
-      periodic), so a nonzero roughness there raises ``ValueError``.
-    - ``render_mode="rgb_array"``: ``render()`` draws the last stride.
+      (``info["energy"]`` counts heights from that level). The ``impulse`` model is flat
+      by construction (its vertical motion is exactly periodic), so a nonzero roughness
+      there raises ``ValueError``.
+    - ``render_mode="rgb_array"``: ``render()`` returns a frame of the last stride: the
+      COM path, the vertical leg and the pitched body bar at touchdown and liftoff; right
+      after ``reset`` the body at its liftoff state with the leg at ``nominal_action()``
+      (Δx = 0). ``render_mode="human"`` shows the frames in a non-blocking matplotlib
+      window (a silent no-op display under Agg).
+
+    ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` runs N copies in one
+    batched call (:mod:`slip_envs.envs.vector`).
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release (reset options and actions validated, ``info["period"]`` on
+      every env, ``render_mode="human"``, a vector entry point).
     """
+
+    KICK_INDEX = 1  #: the kick (``kick_std``) is added to the pitch rate [rad/s]
+    STATE_INFO = (("theta", 0), ("theta_dot", 1))  #: pitch [rad] and rate [rad/s] after the step
 
     def __init__(self, vertical: str | None = None, params: HopperParams | dict | None = None,
                  theta_limit: float = 0.5, dx_max: float = 0.5, reset_noise: float = 0.1,
@@ -125,14 +144,12 @@ class HopperEnv(StrideEnv):
         reject_unknown_options(type(self), unknown)
         p = _hopper_params(params, vertical)
         self.theta_limit = real_option("theta_limit", theta_limit, 0.0, strict=True,
-                                 high=THETA_OBS_MAX)
+                                       high=THETA_OBS_MAX)
         self.dx_max = real_option("dx_max", dx_max, 0.0, strict=True)
         self.reset_noise = real_option("reset_noise", reset_noise, 0.0, high=self.theta_limit)
-        self.kick_std = real_option("kick_std", kick_std, 0.0)
-        self.roughness = real_option("roughness", roughness, 0.0)
-        if self.roughness > 0.0 and p.vertical != "spring":
+        if real_option("roughness", roughness, 0.0) > 0.0 and p.vertical != "spring":
             raise ValueError(f"roughness={roughness!r} needs vertical='spring': the 'impulse' "
-                             f"hopper is flat by construction (MODELS.md, Hopper)")
+                             f"hopper is flat by construction (docs/models.md, Hopper)")
         self.sigma_theta = real_option("sigma_theta", sigma_theta, 0.0, strict=True)
         self.action_cost = real_option("action_cost", action_cost, 0.0)
         self._spring = p.vertical == "spring"
@@ -143,62 +160,44 @@ class HopperEnv(StrideEnv):
                                  f"got {reset_noise!r}")
             obs_low = np.array([-THETA_OBS_MAX, -THETA_DOT_OBS_MAX, 0.0])
             obs_high = np.array([THETA_OBS_MAX, THETA_DOT_OBS_MAX, Y_DOT_OBS_MAX])
+            self._nominal = np.array([0.0, 0.0, self.y_dot0])
         else:
             obs_low = np.array([-THETA_OBS_MAX, -THETA_DOT_OBS_MAX])
             obs_high = -obs_low
+            self._nominal = np.zeros(2)
         super().__init__(Hopper(p), action_low=np.array([-self.dx_max]),
                          action_high=np.array([self.dx_max]), obs_low=obs_low,
-                         obs_high=obs_high, render_mode=render_mode)
-        self.last_kick = 0.0
+                         obs_high=obs_high, weight=p.m * p.g, render_mode=render_mode,
+                         roughness=roughness, kick_std=kick_std)
 
     # ---- StrideEnv hooks -----------------------------------------------------------
-    def _initial_state(self, options: dict[str, Any] | None) -> np.ndarray:
-        n_state = len(self.model.state_names)
-        if options and "state" in options:
-            s = np.asarray(options["state"], dtype=np.float64)
-            if s.shape != (n_state,) or not np.isfinite(s).all():
-                raise ValueError(f"options['state'] must be a finite "
-                                 f"({', '.join(self.model.state_names)}), got {s!r}")
-            return s
+    def nominal_state(self) -> np.ndarray:
+        """The upright hop: (theta, theta_dot) = (0, 0) for ``impulse`` (a fixed point
+        with zero foot placement), (0, 0, sqrt(2 g h)) for ``spring`` (the notes' drop
+        from h = 0.3 m; the spring hop settles to its own liftoff speed)."""
+        return self._nominal.copy()
+
+    def _initial_state(self, rng: np.random.Generator) -> np.ndarray:
         n = self.reset_noise
-        x = self.np_random.uniform(-n, n, size=n_state)
+        x = rng.uniform(-n, n, size=len(self.model.state_names))
         if self._spring:
             x[2] += self.y_dot0
         return x
 
-    def _reward(self, state: np.ndarray, action: np.ndarray, stride: Stride) -> float:
-        e = state[0] / self.sigma_theta
-        a = action[0] / self.dx_max
-        return math.exp(-e * e) - self.action_cost * a * a
+    def _state_rule(self, state: np.ndarray) -> str | None:
+        if self._spring and not state[2] > 0.0:
+            return "the vertical liftoff speed y_dot must be > 0 m/s (a liftoff rises)"
+        return None
 
-    def _next_ground(self) -> float:
-        if self.roughness == 0.0:
-            return 0.0
-        return float(self.np_random.uniform(-self.roughness, self.roughness))
+    def _reward(self, x, u, exp):
+        e = x[0] / self.sigma_theta
+        a = u[0] / self.dx_max
+        return exp(-e * e) - self.action_cost * a * a
 
-    def _extra_failure(self, state: np.ndarray) -> str | None:
-        return PITCH_LIMIT if abs(state[0]) > self.theta_limit else None
+    def _extra_failure(self, x):
+        return PITCH_LIMIT, abs(x[0]) > self.theta_limit
 
-    def _stride_info(self, stride: Stride) -> dict[str, Any]:
-        info = {"kick": self.last_kick, "period": _known(stride.period),
-                "theta": float(self.state[0]), "theta_dot": float(self.state[1])}
-        if stride.failure is None:
-            # energy relative to the nominal ground level 0 (the model's is relative to
-            # the new stance's ground), as in SLIP-v0 and SLIPPER-v0
-            p = self.model.params
-            info["energy"] = float(stride.info["energy"] + p.m * p.g * self.ground)
-        return info
-
-    # ---- gymnasium API ---------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self.last_kick = 0.0
-        return super().reset(seed=seed, options=options)
-
-    def step(self, action: Any):
-        self.last_kick = 0.0
-        if self.kick_std > 0.0:
-            self._check_action(action)  # reject bad actions before drawing the kick
-            self.last_kick = float(self.np_random.normal(0.0, self.kick_std))
-            self.state = self.state.copy()
-            self.state[1] += self.last_kick
-        return super().step(action)
+    def _pose(self, state: np.ndarray, action: np.ndarray) -> Pose:
+        l0 = self.model.params.l0  # the COM is at l0 above the ground at liftoff [m]
+        dx = float(action[0])
+        return Pose(mass=(0.0, l0), leg_top=(dx, l0), foot=(dx, 0.0), pitch=float(state[0]))

@@ -13,7 +13,7 @@ from slip_envs.envs.base import (
     real_option,
     reject_unknown_options,
 )
-from slip_envs.models.base import Stride
+from slip_envs.models.base import real_array
 from slip_envs.models.slipper import (
     DEFAULT_BODY_MASS,
     DEFAULT_L0,
@@ -22,6 +22,7 @@ from slip_envs.models.slipper import (
     SOURCE_P_GAIN_TILDE,
     SLIPPERParams,
 )
+from slip_envs.render import Pose
 
 DEG = math.pi / 180.0  #: one degree [rad]
 TIPPED = "tipped"  #: env-level failure: |phi| > phi_limit at an apex
@@ -51,7 +52,7 @@ class SLIPPEREnv(StrideEnv):
     """
     ## Description
     SLIPPER, the spring-loaded inverted pendulum with a pendulum body (notes §3.2,
-    MODELS.md "SLIPPER"): a frame (hip) mass at the top of a massless spring leg and a
+    docs/models.md "SLIPPER"): a frame (hip) mass at the top of a massless spring leg and a
     body mass hanging from the hip on a rigid link (phi = 0: straight below the hip),
     with an extra rotational inertia. A hip torque acts between leg and body in stance.
     Each step is one stride from a centre-of-mass (COM) apex to the next: flight
@@ -77,7 +78,8 @@ class SLIPPEREnv(StrideEnv):
     With params whose ``pitch_rate_action`` is False (hip modes "none", "constant", or
     "p" with a fixed ``phi_dot_des``) the action is ``(beta,)`` only. A vertical-based
     angle of attack is pi/2 - beta. Out-of-range actions are clipped
-    (``info["action_clipped"]``); NaN or inf raises ``ValueError``.
+    (``info["action_clipped"]``); NaN, inf, bools, strings, complex numbers, None or a
+    wrong shape raise ``ValueError``.
 
     ## Observation Space
     ``Box(low, high, (4,), float32)``, the COM apex state:
@@ -99,8 +101,12 @@ class SLIPPEREnv(StrideEnv):
     The nominal apex state (the periodic gait through the target for the default params,
     ``DEFAULT_GAIT_STATE``; else (y*, vx*, 0, 0)) plus independent noise: y_c and vx_c
     times 1 + U(-n, n), phi + U(-n, n) rad and phi_dot + U(-n, n) rad/s with
-    n = ``reset_noise`` (default 0.05). ``reset(options={"state": [y_c, vx_c, phi,
-    phi_dot]})`` starts from a given apex.
+    n = ``reset_noise`` (default 0.05); ``nominal_state()`` is that nominal apex and
+    ``nominal_action()`` the gait's action (``DEFAULT_GAIT_ACTION``; else the middle of the
+    action box). ``reset(options={"state": [y_c, vx_c, phi, phi_dot]})`` starts from a
+    given apex: it must lie in the observation box and be physical (the hip and the body
+    mass above the ground); any other key, or options that are not a dict, raise
+    ``ValueError``.
 
     ## Episode End
     Terminated when a stride fails (``info["failure"]``: ``no_touchdown``, ``fell`` — the
@@ -118,12 +124,24 @@ class SLIPPEREnv(StrideEnv):
     - ``target``: the target apex (y*, vx*) [m, m/s].
     - ``roughness``: each stance's ground height is drawn independently from
       U(-roughness, roughness) [m] around the nominal level 0 (``self.np_random``).
-    - ``render_mode="rgb_array"``: ``render()`` draws the last stride: hip and body paths,
-      the leg and the link at touchdown and liftoff.
+    - ``render_mode="rgb_array"``: ``render()`` returns a frame of the last stride: hip and
+      body paths, the leg and the pendulum link (the body's rotation phi) at touchdown and
+      liftoff; right after ``reset`` the runner at its apex (hip, link, body, leg at
+      ``nominal_action()``); after a stride that failed before anything was recorded,
+      the apex it started from and the failure's name. ``render_mode="human"`` shows the
+      frames in a non-blocking matplotlib window (a silent no-op display under Agg).
+
+    ``info`` has the same keys on every step: those of :mod:`slip_envs.envs.base` plus
+    ``hip_work`` [J] (the hip torque's work over the stride; None on a failed stride).
+    ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` runs N copies in one
+    batched call (:mod:`slip_envs.envs.vector`).
 
     ## Version History
-    - v0: initial release.
+    - v0: initial release (reset options and actions validated, ``hip_work`` on every step,
+      ``info["period"]``, ``render_mode="human"``, a vector entry point).
     """
+
+    STRIDE_INFO = ("hip_work",)  #: the hip torque's work over the stride [J]
 
     def __init__(self, params: SLIPPERParams | dict | None = None,
                  target: tuple[float, float] = DEFAULT_TARGET, reset_noise: float = 0.05,
@@ -136,15 +154,15 @@ class SLIPPEREnv(StrideEnv):
         reject_unknown_options(type(self), unknown)
         p = params_from(params, SLIPPERParams, DEFAULT_PARAMS)
         model = SLIPPER(p)
-        t = np.asarray(target, dtype=np.float64)
-        if t.shape != (2,) or not np.isfinite(t).all() or (t <= 0).any():
+        try:
+            t = real_array(target, "target", (2,), ("y*", "vx*"))
+        except ValueError:
+            t = None
+        if t is None or (t <= 0).any():
             raise ValueError("target must be a finite apex (y* > 0 m, vx* > 0 m/s), "
                              f"got {target!r}")
         self.target = t
-        self.reset_noise = real_option("reset_noise", reset_noise)
-        if self.reset_noise >= 1.0:
-            raise ValueError(f"reset_noise must be < 1, got {reset_noise!r}")
-        self.roughness = real_option("roughness", roughness)
+        self.reset_noise = real_option("reset_noise", reset_noise, high=1.0)
         self.sigma = np.array([real_option("sigma_y", sigma_y, strict=True),
                                real_option("sigma_v", sigma_v, strict=True),
                                real_option("sigma_phi", sigma_phi, strict=True),
@@ -163,25 +181,35 @@ class SLIPPEREnv(StrideEnv):
         if t[0] >= obs_high[0]:
             raise ValueError(f"target apex height must be below {obs_high[0]} m, got {t[0]}")
         super().__init__(model, action_low=np.array(low), action_high=np.array(high),
-                         obs_low=obs_low, obs_high=obs_high, render_mode=render_mode)
-        if p == DEFAULT_PARAMS and tuple(t) == DEFAULT_TARGET:
+                         obs_low=obs_low, obs_high=obs_high, weight=p.total_mass * p.g,
+                         render_mode=render_mode, roughness=roughness)
+        self._default_gait = p == DEFAULT_PARAMS and tuple(t.tolist()) == DEFAULT_TARGET
+        if self._default_gait:
             self._nominal = np.array(DEFAULT_GAIT_STATE)
         else:
             self._nominal = np.array([t[0], t[1], 0.0, 0.0])
+        # reward constants as Python floats (the reward runs on floats and on columns)
+        self._ty, self._tv = float(t[0]), float(t[1])
+        self._s = [float(v) for v in self.sigma]
+        # COM -> hip and COM -> body distances along the link [m]
+        self._r_hip = p.m_b * p.r_c / p.total_mass
+        self._r_body = p.m_f * p.r_c / p.total_mass
 
     def nominal_state(self) -> np.ndarray:
-        """The noise-free starting apex (the periodic gait for the default params)."""
+        """The noise-free starting apex: for the default params and target the periodic
+        gait ``DEFAULT_GAIT_STATE`` (y_c, vx_c, phi, phi_dot); else (y*, vx*, 0, 0)."""
         return self._nominal.copy()
 
-    def _initial_state(self, options: dict[str, Any] | None) -> np.ndarray:
-        if options and "state" in options:
-            s = np.asarray(options["state"], dtype=np.float64)
-            if s.shape != (4,) or not np.isfinite(s).all():
-                raise ValueError("options['state'] must be a finite (y_c, vx_c, phi, phi_dot), "
-                                 f"got {options['state']!r}")
-            return s
+    def nominal_action(self) -> np.ndarray:
+        """``DEFAULT_GAIT_ACTION`` (beta, phi_dot_des) of the default gait; else the middle
+        of the action box."""
+        if self._default_gait and self.action_space.shape == (2,):
+            return np.array(DEFAULT_GAIT_ACTION)
+        return super().nominal_action()
+
+    def _initial_state(self, rng: np.random.Generator) -> np.ndarray:
         n = self.reset_noise
-        u = self.np_random.uniform(-n, n, size=4)
+        u = rng.uniform(-n, n, size=4)
         x = self._nominal.copy()
         x[0] *= 1.0 + u[0]
         x[1] *= 1.0 + u[1]
@@ -189,26 +217,32 @@ class SLIPPEREnv(StrideEnv):
         x[3] += u[3]
         return x
 
-    def _reward(self, state: np.ndarray, action: np.ndarray, stride: Stride) -> float:
-        e0 = (state[0] - self.target[0]) / self.sigma[0]
-        e1 = (state[1] - self.target[1]) / self.sigma[1]
-        e2 = state[2] / self.sigma[2]
-        e3 = state[3] / self.sigma[3]
-        return math.exp(-0.5 * (e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3))
+    def _state_rule(self, state: np.ndarray) -> str | None:
+        y, _, phi, _ = state.tolist()
+        c = math.cos(phi)
+        if not (y + self._r_hip * c > 0.0 and y - self._r_body * c > 0.0):
+            return ("the hip and the body mass must be above the ground: "
+                    f"y_c + {self._r_hip:.4g} cos(phi) > 0 and y_c - {self._r_body:.4g} "
+                    "cos(phi) > 0 [m]")
+        return None
 
-    def _next_ground(self) -> float:
-        if self.roughness == 0.0:
-            return 0.0
-        return float(self.np_random.uniform(-self.roughness, self.roughness))
+    def _reward(self, x, u, exp):
+        s = self._s
+        e0 = (x[0] - self._ty) / s[0]
+        e1 = (x[1] - self._tv) / s[1]
+        e2 = x[2] / s[2]
+        e3 = x[3] / s[3]
+        return exp(-0.5 * (e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3))
 
-    def _extra_failure(self, state: np.ndarray) -> str | None:
-        return TIPPED if abs(state[2]) > self.phi_limit else None
+    def _extra_failure(self, x):
+        return TIPPED, abs(x[2]) > self.phi_limit
 
-    def _stride_info(self, stride: Stride) -> dict[str, Any]:
-        if stride.failure is not None:
-            return {}
-        p = self.model.params
-        # energy relative to the nominal ground level 0 (the model's is relative to the
-        # new stance's ground)
-        return {"energy": float(stride.info["energy"] + p.total_mass * p.g * self.ground),
-                "hip_work": float(stride.info["hip_work"])}
+    def _pose(self, state: np.ndarray, action: np.ndarray) -> Pose:
+        y, _, phi, _ = (float(v) for v in state)
+        sn, cs = math.sin(phi), math.cos(phi)
+        hip = (self._r_hip * sn, y + self._r_hip * cs)
+        body = (-self._r_body * sn, y - self._r_body * cs)
+        beta = float(action[0])
+        l0 = self.model.params.l0
+        foot = (hip[0] + l0 * math.cos(beta), hip[1] - l0 * math.sin(beta))
+        return Pose(mass=hip, leg_top=hip, foot=foot, bob=body)

@@ -1,0 +1,462 @@
+"""StrideVectorEnv: N copies of one StrideEnv, all N strides in one batched call.
+
+Every registered id has this as its ``vector_entry_point`` (Gymnasium >= 1.0)::
+
+    venv = gym.make_vec("slip_envs/SLIP-v0", num_envs=1024,
+                        vectorization_mode="vector_entry_point", roughness=0.01)
+
+The keyword options are the single env's (``gym.make`` has the same ones), plus
+``max_episode_steps`` (make_vec passes the id's 200) and ``autoreset_mode``
+(:class:`gymnasium.vector.AutoresetMode`; default ``NEXT_STEP``, Gymnasium's default, also
+``SAME_STEP`` and ``DISABLED``, with the semantics of :class:`gymnasium.vector.SyncVectorEnv`).
+
+Equivalence: sub-env i behaves exactly as ``gym.make(id, **kwargs)`` reset with seed
+``seed + i`` (or ``seed[i]``): the same observations, rewards, terminations,
+truncations (after ``max_episode_steps`` strides, as Gymnasium's TimeLimit) and infos,
+bit for bit. Each sub-env owns its RNG (``seeding.np_random``, as ``gym.Env``); its reset
+noise, kick and terrain draws call the single env's own rules (``_initial_state``,
+``_next_ground``) with that RNG, so they consume it exactly as the single env does. The
+reward and termination rules are the single env's, evaluated on (N,) columns.
+
+The strides: ``model.stride_batch(states, actions, grounds)`` when
+``isinstance(model, HasStrideBatch)``, else a plain loop over ``model.stride`` (the
+fallback, also used with a warning if a batch lacks an info key the env reports).
+
+``step(actions)``: actions of shape (N, m), real numbers (validated like the single
+env's, the offending row named; a NaN even in a row that is about to autoreset is an
+error). Returns float32 observations (N, n), float64 rewards (N,), bool terminations
+and truncations (N,), and infos in Gymnasium's vector layout: ``infos[key]`` an array
+over the N sub-envs with ``infos["_" + key]`` the bool mask of the sub-envs that
+reported it. The step keys are the single env's; float facts are float64 arrays
+with NaN where the single env says None, ``failure`` an object array of names or None,
+``action_clipped`` a bool array. Sub-envs that were reset instead (autoreset) report the
+reset info (``state`` (N, n) float64, ``ground``). ``SAME_STEP`` adds ``final_obs``
+and ``final_info`` as SyncVectorEnv does.
+
+``reset(seed=None | int | list, options=None)``: ``options`` as the single env's, where
+``options["state"]`` may also be an (N, n) array (one state per sub-env), plus
+Gymnasium's ``options["reset_mask"]`` (a bool (N,) array: reset only those sub-envs).
+
+``render()``: the frame of sub-env 0 (``rgb_array``), or its window (``human``).
+"""
+from __future__ import annotations
+
+import functools
+import importlib
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium import error as gym_error
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from slip_envs.envs.base import OUT_OF_BOUNDS, RENDER_MODES, StrideEnv, exp_each
+from slip_envs.models.base import (
+    CODE_OK,
+    FAILURE_CODES,
+    FAILURES,
+    HasStrideBatch,
+    Model,
+    StrideBatch,
+    real_array,
+)
+
+#: the entry point of every registered vector env: "slip_envs.envs.vector:" followed by
+#: the single env's "module.Class" (resolved by this module's ``__getattr__``)
+VECTOR_ENTRY_PREFIX = "slip_envs.envs.vector:"
+#: Stride.info keys every env reports (beyond the env's STRIDE_INFO)
+BASE_STRIDE_INFO = ("stride_length", "energy")
+#: failure code -> name, as an object array for vectorized lookup
+_FAILURE_NAMES = np.array([FAILURE_CODES[c] for c in range(len(FAILURES) + 1)], dtype=object)
+_CODE_OF = {name: code for code, name in FAILURE_CODES.items()}
+#: float step-info keys of every env, in the single env's order
+_FLOAT_KEYS = ("t_stance", "t_flight", "duty_factor", "period", "stride_length", "energy")
+
+
+def vector_entry_point(entry_point: str) -> str:
+    """The vector entry point registered for a single env's ``"module:Class"``."""
+    return VECTOR_ENTRY_PREFIX + entry_point.replace(":", ".")
+
+
+def __getattr__(name: str) -> Any:
+    """``slip_envs.envs.vector:<module>.<Class>`` -> a creator of StrideVectorEnv over
+    that StrideEnv subclass (what Gymnasium's ``make_vec`` calls with ``num_envs`` and
+    the keyword options)."""
+    module, _, cls_name = name.rpartition(".")
+    if not module:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    try:
+        env_cls = getattr(importlib.import_module(module), cls_name)
+    except (ImportError, AttributeError):
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}: "
+                             f"{module}.{cls_name} does not exist") from None
+    if not (isinstance(env_cls, type) and issubclass(env_cls, StrideEnv)):
+        raise AttributeError(f"{module}.{cls_name} is not a StrideEnv subclass")
+    return functools.partial(StrideVectorEnv, env_cls)
+
+
+def loop_stride_batch(model: Model, states: np.ndarray, actions: np.ndarray,
+                      grounds: np.ndarray, keys: tuple[str, ...]) -> StrideBatch:
+    """N strides by a plain loop over ``model.stride``, as a StrideBatch with the info
+    ``keys`` (NaN where a stride's info lacks one)."""
+    n = len(states)
+    out = np.full(states.shape, np.nan)
+    code = np.zeros(n, dtype=np.int64)
+    t_stance = np.empty(n)
+    t_flight = np.empty(n)
+    info = {k: np.full(n, np.nan) for k in keys}
+    for i, g in enumerate(grounds.tolist()):
+        s = model.stride(states[i], actions[i], ground=g)
+        if s.failure is None:
+            out[i] = s.state
+        else:
+            code[i] = _CODE_OF[s.failure]
+        t_stance[i] = s.t_stance
+        t_flight[i] = s.t_flight
+        for k in keys:
+            v = s.info.get(k)
+            if isinstance(v, (float, int, np.floating, np.integer)):
+                info[k][i] = v
+    return StrideBatch(out, code, t_stance, t_flight, info)
+
+
+def _ndim(value: Any) -> int:
+    try:
+        return int(np.ndim(value))
+    except ValueError:  # a ragged nested list: let the single env's check name it
+        return -1
+
+
+def _seeds(seed: Any, n: int) -> list[int | None]:
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"seed as a list must have num_envs = {n} entries, got {len(seeds)}")
+    return seeds
+
+
+class StrideVectorEnv(VectorEnv):
+    """N sub-envs of one StrideEnv class stepped together; see the module docstring.
+
+    Attributes: ``env`` (one instance of the single env holding the shared configuration:
+    spaces, model, rules; it also renders sub-env 0), ``model``, ``states`` (N, n) float64
+    section states, ``grounds`` (N,) absolute ground heights [m], ``elapsed_steps`` (N,).
+    """
+
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 2,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, env_class: type[StrideEnv], num_envs: int = 1, *,
+                 max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 render_mode: str | None = None, **kwargs: Any) -> None:
+        if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+                isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int)
+                or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be None or an integer >= 1, "
+                             f"got {max_episode_steps!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of "
+                             f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
+        self.env = env_class(render_mode=render_mode, **kwargs)
+        self.model = self.env.model
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = max_episode_steps
+        self.autoreset_mode = mode
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.single_observation_space = self.env.observation_space
+        self.single_action_space = self.env.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n, m = self.single_observation_space.shape[0], self.single_action_space.shape[0]
+        self._n, self._m = n, m
+        self._o_low = self.single_observation_space.low.astype(np.float64)
+        self._o_high = self.single_observation_space.high.astype(np.float64)
+        self._a_low = self.single_action_space.low.astype(np.float64)
+        self._a_high = self.single_action_space.high.astype(np.float64)
+        self._info_keys = BASE_STRIDE_INFO + tuple(self.env.STRIDE_INFO)
+        N = self.num_envs
+        self.states = np.zeros((N, n))
+        self.grounds = np.zeros(N)
+        self.elapsed_steps = np.zeros(N, dtype=np.int64)
+        self._autoreset = np.zeros(N, dtype=bool)
+        self._rngs: list[np.random.Generator | None] = [None] * N
+        self._needs_reset = True
+        self._batch_warned = False
+
+    # ---- per-env RNGs ------------------------------------------------------------
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:  # as gym.Env.np_random: seeded from entropy on first use
+            self._rngs[i], _ = seeding.np_random()
+        return self._rngs[i]
+
+    # ---- reset -------------------------------------------------------------------
+    def _option_states(self, options: dict[str, Any] | None) -> np.ndarray | list | None:
+        """None (random starts), or the validated start state(s): one (n,) or (N, n)."""
+        if not isinstance(options, dict) or "state" not in options or _ndim(options["state"]) != 2:
+            return self.env.parse_reset_options(options)
+        value = options["state"]
+        rows = real_array(value, "options['state']", (self.num_envs, self._n),
+                          self.model.state_names)
+        self.env.parse_reset_options({k: v for k, v in options.items() if k != "state"})
+        return [self.env.check_state(r, f"options['state'][{i}]") for i, r in enumerate(rows)]
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        N = self.num_envs
+        seeds = _seeds(seed, N)
+        mask = np.ones(N, dtype=bool)
+        if isinstance(options, dict) and "reset_mask" in options:
+            options = dict(options)
+            mask = options.pop("reset_mask")
+            if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
+                    and mask.shape == (N,) and mask.any()):
+                raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape "
+                                 f"({N},) with at least one True, got {mask!r}")
+        given = self._option_states(options)
+        for i in np.flatnonzero(mask).tolist():
+            if seeds[i] is not None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+            if given is None:
+                start = np.asarray(self.env._initial_state(self._rng(i)), dtype=np.float64)
+            else:
+                start = given[i] if isinstance(given, list) else given
+            self.states[i] = start
+        self.grounds[mask] = 0.0
+        self.elapsed_steps[mask] = 0
+        self._autoreset[mask] = False
+        self._needs_reset = False
+        infos = self._reset_info(mask)
+        if mask[0]:
+            self._sync_env0_reset()
+        return self._obs(), infos
+
+    def _reset_info(self, rows: np.ndarray) -> dict[str, Any]:
+        state = np.full((self.num_envs, self._n), np.nan)
+        state[rows] = self.states[rows]
+        ground = np.where(rows, 0.0, np.nan)
+        return {"state": state, "_state": rows.copy(), "ground": ground, "_ground": rows.copy()}
+
+    def _obs(self) -> np.ndarray:
+        return np.clip(self.states, self._o_low, self._o_high).astype(np.float32)
+
+    # ---- step --------------------------------------------------------------------
+    def _check_actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        a = real_array(actions, "actions", (self.num_envs, self._m), self.model.action_names)
+        clipped = np.clip(a, self._a_low, self._a_high)
+        return clipped, (clipped != a).any(axis=1)
+
+    def _strides(self, states: np.ndarray, actions: np.ndarray,
+                 grounds: np.ndarray) -> StrideBatch:
+        model = self.model
+        if len(states) == 0:
+            return loop_stride_batch(model, states, actions, grounds, self._info_keys)
+        if isinstance(model, HasStrideBatch) and not self._batch_warned:
+            batch = model.stride_batch(states, actions, grounds)
+            missing = [k for k in self._info_keys if k not in batch.info]
+            if not missing:
+                return batch
+            warnings.warn(f"{type(model).__name__}.stride_batch reports no {missing} in its "
+                          f"info, which {type(self.env).__name__} reports; falling back to "
+                          f"a loop over stride()", RuntimeWarning, stacklevel=3)
+            self._batch_warned = True
+        return loop_stride_batch(model, states, actions, grounds, self._info_keys)
+
+    def step(self, actions: Any):
+        if self._needs_reset:
+            raise gym_error.ResetNeeded("call reset() before step()")
+        N = self.num_envs
+        a, clipped = self._check_actions(actions)
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
+            raise ValueError(f"sub-envs {np.flatnonzero(self._autoreset).tolist()} ended; with "
+                             f"autoreset_mode DISABLED reset them with options['reset_mask']")
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            reset_rows = self._autoreset.copy()
+        else:
+            reset_rows = np.zeros(N, dtype=bool)
+        stepped = ~reset_rows
+        act = np.flatnonzero(stepped)
+        env = self.env
+        # per sub-env random draws, each with its own RNG in the single env's order:
+        # the kick, then the next ground
+        kicks = np.zeros(N)
+        if env.kick_std > 0.0:
+            k_idx = env.KICK_INDEX
+            for i in act.tolist():
+                kicks[i] = float(self._rng(i).normal(0.0, env.kick_std))
+            self.states[act, k_idx] += kicks[act]
+        next_ground = self.grounds.copy()
+        if env.roughness > 0.0:
+            for i in act.tolist():
+                next_ground[i] = env._next_ground(self._rng(i))
+        else:
+            next_ground[act] = 0.0
+        starts = self.states[act]
+        acts = a[act]
+        batch = self._strides(starts, acts, next_ground[act] - self.grounds[act])
+        ok = batch.code == CODE_OK
+        new = batch.state
+        x = new.T
+        oob = ok & ((new < self._o_low) | (new > self._o_high)).any(axis=1)
+        failure = _FAILURE_NAMES[batch.code]
+        failure[oob] = OUT_OF_BOUNDS
+        rule = env._extra_failure(x)
+        if rule is not None:
+            hit = ok & ~oob & np.asarray(rule[1], dtype=bool)
+            failure[hit] = rule[0]
+        with np.errstate(invalid="ignore"):
+            reward_rows = np.where(ok, env._reward(x, acts.T, exp_each), 0.0)
+        # update the stepped sub-envs (a failed stride keeps its start state and ground)
+        done_rows = act[ok]
+        self.states[done_rows] = new[ok]
+        self.grounds[done_rows] = next_ground[done_rows]
+        self.elapsed_steps[act] += 1
+
+        rewards = np.zeros(N)
+        rewards[act] = reward_rows
+        terminated = np.zeros(N, dtype=bool)
+        terminated[act] = failure != None  # noqa: E711 (elementwise on an object array)
+        truncated = np.zeros(N, dtype=bool)
+        if self.max_episode_steps is not None:
+            truncated[act] = self.elapsed_steps[act] >= self.max_episode_steps
+        full = self._step_info(stepped, act, batch, ok, failure, clipped, kicks)
+        infos = full
+        if self.render_mode is not None and stepped[0]:
+            self._sync_env0_step(starts[0], acts[0], next_ground[0])
+
+        # autoreset
+        ended = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.full(N, None, dtype=object)
+            obs_now = self._obs()
+            for i in np.flatnonzero(ended).tolist():
+                final_obs[i] = obs_now[i]
+            infos = self._only(full, ~ended)
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+            infos["final_info"] = self._only(full, ended)
+            infos["_final_info"] = ended.copy()
+            reset_rows = ended
+        if reset_rows.any():
+            for i in np.flatnonzero(reset_rows).tolist():
+                self.states[i] = self.env._initial_state(self._rng(i))
+            self.grounds[reset_rows] = 0.0
+            self.elapsed_steps[reset_rows] = 0
+            r_info = self._reset_info(reset_rows)
+            infos["state"], infos["_state"] = r_info["state"], r_info["_state"]
+            infos["ground"] = np.where(reset_rows, 0.0, infos["ground"])
+            infos["_ground"] = infos["_ground"] | reset_rows
+            if reset_rows[0]:
+                self._sync_env0_reset()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            self._autoreset[:] = False
+        else:
+            self._autoreset = ended
+        if self.render_mode == "human":
+            self.env.render()
+        return self._obs(), rewards, terminated, truncated, infos
+
+    def _step_info(self, stepped: np.ndarray, act: np.ndarray, batch: StrideBatch,
+                   ok: np.ndarray, failure: np.ndarray, clipped: np.ndarray,
+                   kicks: np.ndarray) -> dict[str, Any]:
+        """The single env's step info keys over the N sub-envs (NaN / None / False where
+        a sub-env did not step)."""
+        N = self.num_envs
+        env = self.env
+        t_stance, t_flight = batch.t_stance, batch.t_flight
+        with np.errstate(invalid="ignore"):
+            rows = {
+                "t_stance": t_stance,
+                "t_flight": t_flight,
+                "duty_factor": batch.duty_factor,
+                "period": t_stance + t_flight,
+                "stride_length": np.where(ok, batch.info["stride_length"], np.nan),
+                "energy": np.where(ok, env._absolute_energy(batch.info["energy"],
+                                                             self.grounds[act]), np.nan),
+            }
+        infos: dict[str, Any] = {}
+        for key in _FLOAT_KEYS:
+            col = np.full(N, np.nan)
+            col[act] = rows[key]
+            infos[key] = col
+        fail = np.full(N, None, dtype=object)
+        fail[act] = failure
+        infos["failure"] = fail
+        infos["ground"] = np.where(stepped, self.grounds, np.nan)
+        infos["action_clipped"] = clipped & stepped
+        for key in env.STRIDE_INFO:
+            col = np.full(N, np.nan)
+            col[act] = np.where(ok, batch.info[key], np.nan)
+            infos[key] = col
+        for key, i in env.STATE_INFO:
+            infos[key] = np.where(stepped, self.states[:, i], np.nan)
+        if env.KICK_INDEX is not None:
+            infos["kick"] = np.where(stepped, kicks, np.nan)
+        for key in list(infos):
+            infos["_" + key] = stepped.copy()
+        return infos
+
+    @staticmethod
+    def _blank(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """``values`` with the rows not in ``keep`` set to NaN / None / False."""
+        out = values.copy()
+        if out.dtype == object:
+            out[~keep] = None
+        elif out.dtype == np.bool_:
+            out[~keep] = False
+        else:
+            out[~keep] = np.nan
+        return out
+
+    def _only(self, infos: dict[str, Any], rows: np.ndarray) -> dict[str, Any]:
+        """The infos of ``rows`` only (the others masked out)."""
+        out = {}
+        for key, v in infos.items():
+            out[key] = (v & rows) if key.startswith("_") else self._blank(v, rows)
+        return out
+
+    # ---- rendering sub-env 0 -----------------------------------------------------
+    def _sync_env0_reset(self) -> None:
+        e = self.env
+        e.state = self.states[0].copy()
+        e.ground = 0.0
+        e.last_stride = None
+        e.last_action = None
+        e._start_state = e.state
+        if self.render_mode == "human":
+            e.render()
+
+    def _sync_env0_step(self, start: np.ndarray, action: np.ndarray,
+                        next_ground: float) -> None:
+        """Record sub-env 0's stride again for drawing (the model is deterministic; the
+        template env's ``ground`` is sub-env 0's ground before this step)."""
+        e = self.env
+        e.last_stride = self.model.stride(start, action, ground=float(next_ground) - e.ground,
+                                          record=True)
+        e.last_action = action.copy()
+        e._start_state = start.copy()
+        e.state = self.states[0].copy()
+        e.ground = float(self.grounds[0])
+
+    def render(self):
+        """Sub-env 0's frame (``rgb_array``), its window (``human``), or None."""
+        if self.render_mode is None:
+            return None
+        return self.env.render()
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.env.close()
+
+    def __repr__(self) -> str:
+        return (f"StrideVectorEnv({type(self.env).__name__}, num_envs={self.num_envs}, "
+                f"autoreset_mode={self.autoreset_mode.name})")
