@@ -242,7 +242,11 @@ class HumanWindow:
         import matplotlib.pyplot as plt
 
         if self._fig is None or not plt.fignum_exists(self._fig.number):
-            self._fig = plt.figure(self.title, figsize=FIG_SIZE_IN, dpi=DPI)
+            # a figure of its own (numbered, not named: two envs never share a window)
+            self._fig = plt.figure(figsize=FIG_SIZE_IN, dpi=DPI)
+            manager = self._fig.canvas.manager
+            if manager is not None:
+                manager.set_window_title(self.title)
             ax = self._fig.add_axes((0.0, 0.0, 1.0, 1.0))
             ax.set_axis_off()
             self._image = ax.imshow(frame)

@@ -255,6 +255,18 @@ def test_bad_reset_options_are_value_errors_saying_what_is_allowed(env_id):
 
 
 @pytest.mark.parametrize("env_id", IDS)
+def test_a_rejected_reset_changes_nothing(env_id):
+    """Options are checked before the seed is applied: after a rejected reset the RNG
+    stream and the episode are those of the last good reset."""
+    env, twin = gym.make(env_id), gym.make(env_id)
+    env.reset(seed=1)
+    twin.reset(seed=1)
+    with pytest.raises(ValueError):
+        env.reset(seed=2, options={"sate": None})
+    assert env.reset()[0].tobytes() == twin.reset()[0].tobytes()
+
+
+@pytest.mark.parametrize("env_id", IDS)
 def test_unknown_keyword_option_is_a_value_error_listing_the_allowed_ones(env_id):
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['roughnes'\]; allowed: .*"
                                          r"roughness"):

@@ -75,6 +75,7 @@ def test_unknown_id_gives_gymnasiums_error(env_id, error):
 
 
 def test_subproc_vec_env_fork_and_spawn(tmp_path):
+    pytest.importorskip("stable_baselines3")  # the [train] extra
     out = _run(tmp_path, """
         import numpy as np
         from stable_baselines3.common.env_util import make_vec_env

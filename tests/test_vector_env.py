@@ -29,7 +29,7 @@ N_STEPS = 60
 OPTIONS = {"slip_envs/SLIP-v0": {"roughness": 0.02},
            "slip_envs/SLIPPER-v0": {"roughness": 0.01},
            "slip_envs/Hopper-v0": {"vertical": "spring", "roughness": 0.02, "kick_std": 0.2}}
-SLIP_GAIT_BETA = 1.1776  # rad: near the stable 1 m / 5 m/s SLIP gait (see test_slip_env.py)
+SLIP_GAIT_BETA = 1.1596314  # rad: the fixed point of the 1 m / 5 m/s SLIP apex (66.44°)
 
 
 def _actions(env_id: str, rng: np.random.Generator, n: int) -> np.ndarray:

@@ -310,8 +310,8 @@ class StrideEnv(gym.Env):
 
     # ---- gymnasium API ---------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        state = self.parse_reset_options(options)  # bad options change nothing, not the RNG
         super().reset(seed=seed)
-        state = self.parse_reset_options(options)
         if state is None:
             state = np.asarray(self._initial_state(self.np_random), dtype=np.float64)
         self.state = state
