@@ -99,17 +99,16 @@ class NativeVecEnv(VecEnv):
         if all(not o for o in options):
             obs, infos = self.venv.reset(seed=self._seeds)
         else:
-            # sub-envs with the same options are reset together (a reset_mask each)
+            # sub-envs sharing one options dict (SB3's set_options gives all the same
+            # object) are reset together, with a reset_mask each
             groups: dict[int, list[int]] = {}
             for i, o in enumerate(options):
-                key = next((j for j in groups if options[j] == o), i)
-                groups.setdefault(key, []).append(i)
+                groups.setdefault(id(o), []).append(i)
             infos = {}
-            for first, members in groups.items():
+            for members in groups.values():
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[members] = True
-                opts = {**options[first], "reset_mask": mask} if options[first] else \
-                    {"reset_mask": mask}
+                opts = {**options[members[0]], "reset_mask": mask}
                 obs, part = self.venv.reset(seed=self._seeds, options=opts)
                 for key, v in part.items():
                     if key.startswith("_"):

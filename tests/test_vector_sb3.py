@@ -88,6 +88,17 @@ def test_sb3_wrappers_attributes_and_a_short_ppo_run():
     assert nat.env_is_wrapped(gym.Wrapper) == [False] * 8
     with pytest.raises(ValueError, match="share one configuration"):
         nat.set_attr("sigma_y", 0.1, indices=[0])
+    # SB3's reset options: one dict for all, or one per sub-env
+    nat.set_options({"state": [1.1, 5.0]})
+    np.testing.assert_array_equal(nat.reset(), np.float32([[1.1, 5.0]] * 8))
+    nat.set_options([{"state": [1.0 + 0.01 * i, 5.0]} if i % 2 else {} for i in range(8)])
+    nat.seed(3)
+    obs = nat.reset()
+    single = gym.make("slip_envs/SLIP-v0")
+    for i in range(8):
+        expect = [1.0 + 0.01 * i, 5.0] if i % 2 else single.reset(seed=3 + i)[0]
+        np.testing.assert_array_equal(obs[i], np.float32(expect))
+    assert nat.reset_infos[1]["state"].tolist() == [1.01, 5.0]
     env = VecCheckNan(VecMonitor(nat), raise_exception=True)
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=64, n_epochs=1, seed=0,
                 policy_kwargs={"net_arch": [16]}, device="cpu")
