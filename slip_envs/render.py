@@ -27,6 +27,7 @@ import numpy as np
 FIG_SIZE_IN = (6.4, 3.2)  #: figure size [inch]
 DPI = 100  #: dots per inch -> 640 x 320 pixel frames
 BODY_HALF_LENGTH = 0.25  #: half length of the hopper's drawn body bar [leg lengths]
+LEGEND_HEADROOM = 0.6  #: free space above a drawn stride, for the legend [leg lengths]
 #: axes placement in figure fractions: room for the tick labels, axis labels and title
 AXES_MARGINS = {"left": 0.12, "right": 0.98, "bottom": 0.15, "top": 0.9}
 HUMAN_PAUSE_S = 1e-3  #: time given to an interactive GUI event loop per frame [s]
@@ -135,13 +136,15 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
         gy = 0.0
     ax.plot([x.min() - 0.5 * l0, x.max() + 0.5 * l0], [gy, gy], color="0.3", lw=2)
     ax.plot(x, y, color="tab:blue", lw=1.5, label="hip / COM path")
+    # the hopper's "theta" is its body pitch; SLIPPER's "theta" (beside "l") is the leg angle
+    pitched_body = "theta" in traj.names and "l" not in traj.names
     for name, colour in (("touchdown", "tab:green"), ("liftoff", "tab:red")):
         t_ev = traj.events.get(name)
         if t_ev is None or not math.isfinite(t_ev):
             continue
         i = int(np.argmin(np.abs(t - t_ev)))
         j = int(np.flatnonzero(finite)[i])  # the same sample among all columns
-        if foot_known and "theta" in traj.names:
+        if foot_known and pitched_body:
             # the hopper's leg is vertical, a distance dx ahead of the COM
             ax.plot([fx, fx], [fy, y[i]], color=colour, lw=2, label=f"leg at {name}")
             ax.plot([x[i], fx], [y[i], y[i]], color="0.5", lw=1)
@@ -151,7 +154,7 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
         if "x_b" in traj.names:
             ax.plot([x[i], traj["x_b"][j]], [y[i], traj["y_b"][j]], color="0.5", lw=1)
             ax.plot(traj["x_b"][j], traj["y_b"][j], "o", color="tab:purple", ms=9)
-        elif "theta" in traj.names:
+        elif pitched_body:
             th = float(traj["theta"][j])
             _pitch_bar(ax, x[i], y[i], th, l0, label=f"body at {name} (θ = {th:+.3f} rad)")
     if "x_b" in traj.names:
@@ -169,8 +172,12 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
         if not math.isnan(stride.duty_factor):
             title += f", duty factor {stride.duty_factor:.2f}"
     ax.set_title(title, fontsize=9)
+    # headroom above the path for the legend, so that it covers no data
+    ax.update_datalim([(x.min() - 0.5 * l0, min(gy, y.min()) - 0.2 * l0),
+                       (x.max() + 0.5 * l0, y.max() + LEGEND_HEADROOM * l0)])
+    ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper right", ncols=2)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
 
