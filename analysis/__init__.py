@@ -24,6 +24,10 @@ _EXPORTS = {
     "find_fixed_point": "fixed_points", "find_fixed_points": "fixed_points",
     "FixedPoint": "fixed_points", "locate_bifurcation": "fixed_points",
     "Bifurcation": "fixed_points",
+    # continuation.py
+    **{name: "continuation" for name in (
+        "continue_branch", "Branch", "BranchPoint", "BranchBifurcation", "Parameter",
+        "Setting", "IteratedMap", "resolve_parameter")},
     # sweeps.py
     "stability_map": "sweeps", "StabilityMap": "sweeps",
     # robustness.py
