@@ -91,6 +91,14 @@ STEP_SHRINK = 0.6  #: step shrink factor after a hard corrector
 MAX_TURN = 0.5
 #: relative step of the central difference dF/dp, times the parameter scale
 PARAM_FD_STEP = 1e-6
+#: chord iterations keep their Jacobian while the residual shrinks at least by this factor
+CHORD_RATIO = 0.1
+#: a Newton step with a fresh Jacobian must shrink the residual at least by this factor
+NEWTON_CONTRACTION = 0.5
+#: shooting problems kept per family (p and p +/- h of the last Jacobians)
+PROBLEM_CACHE = 6
+#: the corrector gives up when its residual grew this many times in a row
+DIVERGED_GROWTHS = 2
 #: Illinois iterations when locating a bifurcation
 LOCATE_MAX_ITER = 80
 #: scaled size of the first step off the period-1 branch onto the period-2 branch
@@ -460,7 +468,7 @@ class _Family:
         self.method = method
         self.p_scale = param.arc_scale()
         self.template = np.asarray(x_start, dtype=np.float64).copy()
-        self._cache: tuple[float, _Problem, Setting] | None = None
+        self._cache: dict[float, tuple[_Problem, Setting]] = {}
         s0 = param.build(param.value)
         self.n = len(s0.model.state_names)
         pr = self._make_problem(s0, eliminate)
@@ -484,11 +492,16 @@ class _Family:
                         eliminate, 0.0, None)
 
     def problem(self, p: float) -> tuple[_Problem, Setting]:
-        if self._cache is not None and self._cache[0] == p:
-            return self._cache[1], self._cache[2]
+        """The shooting problem at p (the last ``PROBLEM_CACHE`` values are kept: a
+        Jacobian needs p and p +/- h)."""
+        hit = self._cache.get(p)
+        if hit is not None:
+            return hit
         s = self.param.build(float(p))
         pr = self._make_problem(s, self.e_idx)
-        self._cache = (float(p), pr, s)
+        if len(self._cache) >= PROBLEM_CACHE:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[float(p)] = (pr, s)
         return pr, s
 
     # scaled unknowns w = (z / z_scale, p / p_scale)
@@ -520,7 +533,6 @@ class _Family:
             if why is not None:
                 return None
             cols.append(Fp)
-        self.problem(p)  # restore the cache at p
         dFdp = (cols[0] - cols[1]) / (2.0 * h)
         J = np.column_stack([Fz * self.z_scale[None, :], dFdp])
         return (J, Jcl) if np.isfinite(J).all() and np.isfinite(Jcl).all() else None
@@ -545,14 +557,25 @@ class _Pt:
     res: float
     iters: int
     J: np.ndarray  #: closed-loop dP^n/dx at x
+    Jw: np.ndarray  #: scaled dF/dw at w
     s: float = 0.0
 
 
 def _correct(fam: _Family, w_pred: np.ndarray, t_ref: np.ndarray, tol: float,
-             max_iter: int = CORRECTOR_MAX_ITER) -> _Pt | None:
-    """Newton on {F(w) = 0, t_ref . (w - w_pred) = 0}; None if it fails."""
+             max_iter: int = CORRECTOR_MAX_ITER, J0: np.ndarray | None = None) -> _Pt | None:
+    """Newton on {F(w) = 0, t_ref . (w - w_pred) = 0}; None if it fails.
+
+    Chord iterations: the Jacobian ``J0`` (of the previous branch point) or the last one
+    computed is kept while the residual contracts by ``CHORD_RATIO`` per iteration, and
+    recomputed otherwise; the converged point gets a fresh one (tangent, multipliers)."""
     w = w_pred.copy()
     step = math.inf
+    last = math.inf
+    growths = 0
+    J = J0
+    J_at: np.ndarray | None = None  # where J (and Jcl) were computed
+    Jcl = None
+    fresh = False  # the last step used a Jacobian computed at its own iterate
     for it in range(max_iter + 1):
         F, x, u, Px, why = fam.residual(w)
         if why is not None:
@@ -560,14 +583,27 @@ def _correct(fam: _Family, w_pred: np.ndarray, t_ref: np.ndarray, tol: float,
         # Newton drives the solved rows; the eliminated coordinate holds as well as the
         # stride conserves energy and is reported in the full residual
         res_rows = float(np.max(np.abs(F))) / max(1.0, float(np.max(np.abs(x)))) if F.size else 0.0
-        jac = fam.jacobian(w, x, u)
-        if jac is None:
-            return None
-        J, Jcl = jac
         if it > 0 and (res_rows <= tol or (step <= STALL_STEP and res_rows <= STALL_FACTOR * tol)):
-            return _Pt(w, _tangent(J, t_ref), x, u, Px, scaled_residual(x, Px), it, Jcl)
+            if J_at is None or not np.array_equal(J_at, w):
+                jac = fam.jacobian(w, x, u)
+                if jac is None:
+                    return None
+                J, Jcl = jac
+            return _Pt(w, _tangent(J, t_ref), x, u, Px, scaled_residual(x, Px), it, Jcl, J)
         if it == max_iter:
             return None
+        growths = growths + 1 if res_rows > last else 0
+        if growths >= DIVERGED_GROWTHS or (fresh and res_rows > NEWTON_CONTRACTION * last):
+            return None  # diverging, or a full Newton step that barely helped
+        fresh = False
+        if J is None or (it > 0 and res_rows > CHORD_RATIO * last):
+            jac = fam.jacobian(w, x, u)
+            if jac is None:
+                return None
+            J, Jcl = jac
+            J_at = w.copy()
+            fresh = res_rows > STALL_FACTOR * tol  # at the noise floor contraction stalls
+        last = res_rows
         A = np.vstack([J, t_ref[None, :]])
         G = np.concatenate([F, [float(t_ref @ (w - w_pred))]])
         try:
@@ -676,8 +712,9 @@ def _flip_vector(J: np.ndarray) -> np.ndarray:
 
 def _trace(fam: _Family, start: _Pt, direction: float, bounds: tuple[float, float],
            step: float, min_step: float, max_step: float, max_points: int, tol: float,
-           locate_tol: float, bar: Any) -> tuple[list[BranchPoint], list[BranchBifurcation],
-                                                  str, list[_Pt]]:
+           locate_tol: float, bar: Any, detect: bool = True, max_turn: float = MAX_TURN,
+           stop_at_fold: bool = False
+           ) -> tuple[list[BranchPoint], list[BranchBifurcation], str, list[_Pt]]:
     """One direction of a branch from ``start`` (tangent already oriented)."""
     cur = replace(start, t=start.t * direction, s=0.0)
     pts = [cur]
@@ -687,8 +724,8 @@ def _trace(fam: _Family, start: _Pt, direction: float, bounds: tuple[float, floa
     lo, hi = bounds
     reason = f"reached {max_points} points"
     while len(recs) < max_points:
-        nxt = _correct(fam, cur.w + ds * cur.t, cur.t, tol)
-        ok = nxt is not None and float(nxt.t @ cur.t) >= math.cos(MAX_TURN)
+        nxt = _correct(fam, cur.w + ds * cur.t, cur.t, tol, J0=cur.Jw)
+        ok = nxt is not None and float(nxt.t @ cur.t) >= math.cos(max_turn)
         if ok:
             dist = float(np.linalg.norm(nxt.w - cur.w))
             ok = dist <= 2.0 * ds
@@ -712,18 +749,23 @@ def _trace(fam: _Family, start: _Pt, direction: float, bounds: tuple[float, floa
                     if end is not None:
                         end.s = cur.s + sig
                         rec = _point_record(fam, end)
-                        _detect(fam, cur, recs[-1], end, rec, sig, len(recs) - 1, bifs, tol,
-                                locate_tol)
+                        if detect:
+                            _detect(fam, cur, recs[-1], end, rec, sig, len(recs) - 1, bifs,
+                                    tol, locate_tol)
                         pts.append(end)
                         recs.append(rec)
             reason = f"reached the bound {target:g}"
             break
         rec = _point_record(fam, nxt)
-        _detect(fam, cur, recs[-1], nxt, rec, ds, len(recs) - 1, bifs, tol, locate_tol)
+        if detect:
+            _detect(fam, cur, recs[-1], nxt, rec, ds, len(recs) - 1, bifs, tol, locate_tol)
         pts.append(nxt)
         recs.append(rec)
         if bar is not None:
             bar.update(1)
+        if stop_at_fold and rec.dp_ds * recs[-2].dp_ds < 0.0:
+            reason = "turned back at a fold"
+            break
         if nxt.iters <= EASY_ITER:
             ds = min(ds * STEP_GROW, max_step)
         elif nxt.iters >= HARD_ITER:
@@ -800,7 +842,9 @@ def continue_branch(model: Model, start: Any, parameter: str | Parameter, *,
                     max_step: float = DEFAULT_MAX_STEP, max_points: int = DEFAULT_MAX_POINTS,
                     tol: float = DEFAULT_TOL, locate_tol: float = DEFAULT_LOCATE_TOL,
                     switch: bool = True, period: int = 1, method: str = "auto",
-                    eliminate: str | int | None = None, progress: bool = False) -> Branch:
+                    eliminate: str | int | None = None, progress: bool = False,
+                    detect: bool = True, max_turn: float = MAX_TURN,
+                    stop_at_fold: bool = False) -> Branch:
     """Follow a branch of periodic gaits in one parameter (module docstring).
 
     Args:
@@ -825,6 +869,10 @@ def continue_branch(model: Model, start: Any, parameter: str | Parameter, *,
         method: Jacobian method of ``linearize`` ("auto", "exact", "fd").
         eliminate: with ``energy``, the coordinate computed from the energy.
         progress: show a progress bar (points).
+        detect: detect and locate bifurcations (False: only trace the branch).
+        stop_at_fold: end the branch at the first point past a fold.
+        max_turn: largest angle between consecutive unit tangents [rad] (scaled
+            coordinates); a larger turn halves the step.
 
     Returns a :class:`Branch`. Raises ValueError for bad arguments or when no fixed
     point is found near ``start``.
@@ -866,7 +914,7 @@ def continue_branch(model: Model, start: Any, parameter: str | Parameter, *,
     try:
         dirs = (1.0, -1.0) if direction == "both" else (float(direction),)
         runs = [_trace(fam, first, d, (lo, hi), step, min_step, max_step, max_points, tol,
-                       locate_tol, bar) for d in dirs]
+                       locate_tol, bar, detect, max_turn, stop_at_fold) for d in dirs]
     finally:
         if bar is not None:
             bar.close()

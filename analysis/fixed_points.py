@@ -35,6 +35,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
 
@@ -49,7 +50,7 @@ ENERGY_MAX_ITER = 60
 #: relative step of the central differences of model.energy [dimensionless]
 ENERGY_FD_STEP = 1e-6
 #: distance (scaled like the residual) under which two fixed points are the same
-DEDUP_TOL = 1e-7
+DEDUP_TOL = SAME_POINT_TOL
 
 
 @dataclass
@@ -125,13 +126,6 @@ def _resolve(names: Sequence[str], items: Iterable[str | int] | str | int | None
                 raise ValueError(f"{what} index {i} out of range [0, {len(names)})")
             out.append(i)
     return sorted(set(out))
-
-
-def scaled_residual(x: np.ndarray, Px: np.ndarray) -> float:
-    """max |P(x) - x| / max(1, max |x|) (inf if P(x) is not finite)."""
-    if not np.isfinite(Px).all():
-        return math.inf
-    return float(np.max(np.abs(Px - x)) / max(1.0, float(np.max(np.abs(x)))))
 
 
 def energy_gradient(model: Any, x: np.ndarray) -> np.ndarray:
@@ -423,9 +417,8 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
 
 
 def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
-    va = np.concatenate([a.state, a.action])
-    vb = np.concatenate([b.state, b.action])
-    return float(np.max(np.abs(va - vb))) / max(1.0, float(np.max(np.abs(va)))) <= tol
+    return scaled_distance(np.concatenate([b.state, b.action]),
+                           np.concatenate([a.state, a.action])) <= tol
 
 
 def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float | None = None,

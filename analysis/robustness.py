@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from slip_envs.analysis._metrics import scaled_distance
 from slip_envs.analysis.fixed_points import project_to_energy
 
 CONVERGED = "converged"
@@ -48,10 +49,6 @@ def _controller(action: Any, policy: Any):
     if not np.isfinite(u).all():
         raise ValueError(f"action must be finite, got {u.tolist()}")
     return lambda x: u
-
-
-def _scaled(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
 
 
 @dataclass
@@ -100,7 +97,7 @@ def rollout(model: Any, state: Any, action: Any = None, policy: Any = None,
         used.append(h)
         xn = np.asarray(s.state, dtype=np.float64)
         states.append(xn)
-        if stop_tol is not None and _scaled(xn, x) <= stop_tol:
+        if stop_tol is not None and scaled_distance(xn, x) <= stop_tol:
             break
         x = xn
     return Rollout(np.array(states), failure, np.array(used))
@@ -113,9 +110,9 @@ def _outcome(model, x0, ctrl_kw, n_strides, tol, target, target_tol):
     if r.failure is not None:
         return FAILED, r.failure, r.strides, last
     if target is not None:
-        dist = _scaled(last, target)
+        dist = scaled_distance(last, target)
         return (CONVERGED if dist <= target_tol else BOUNDED), None, r.strides, last
-    if r.strides >= 1 and _scaled(r.states[-1], r.states[-2]) <= tol:
+    if r.strides >= 1 and scaled_distance(r.states[-1], r.states[-2]) <= tol:
         return CONVERGED, None, r.strides, last
     return BOUNDED, None, r.strides, last
 

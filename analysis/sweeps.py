@@ -38,19 +38,37 @@ import numpy as np
 from slip_envs._extras import progress_bar
 from slip_envs.analysis._cli import jsonable
 
+from slip_envs.analysis._metrics import SAME_POINT_TOL, same_point, scaled_distance
+from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
 from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
 TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhead)
-SAME_POINT_TOL = 1e-7  #: scaled distance under which two fixed points are one
 #: default Newton tolerance of sweeps (scaled residual). Looser than find_fixed_point's
 #: 1e-12 because the residual includes the coordinate eliminated on the energy level,
 #: which holds only as well as the stride conserves energy (~1e-9 relative for very
 #: soft legs, k l0/(m g) < 7, with the compiled SLIP stride).
 SWEEP_TOL = 1e-9
+BRACKET_ITER = 6  #: Illinois strides that shrink a scan bracket before Newton
+BRACKET_XTOL = 1e-9  #: relative bracket width at which the Illinois steps stop
 EDGE_BISECT = 12  #: bisection strides towards each edge of the stride's domain in a scan
 NEWTON_TOL = 1e-12  #: Newton iterates towards this, and a fixed point is kept if <= SWEEP_TOL
 HEIGHT_MARGIN = 1e-6  #: margin above touchdown height / below the zero-speed apex [m]
+# refinement of the edges of the region with gaits by continuation (module docstring);
+# continuation lengths are scaled so that one grid spacing of the parameter is 1
+REFINE_ROUNDS = 4  #: rounds of refinement (new points can reveal further edges)
+REFINE_STEP = 0.3  #: first continuation step [grid spacings, scaled arclength]
+REFINE_MAX_STEP = 0.5  #: largest continuation step [grid spacings, scaled arclength]
+REFINE_MIN_STEP = 1e-3  #: smallest continuation step before a segment ends
+REFINE_MAX_POINTS = 40  #: continuation points per segment between two cells
+#: largest tangent turn per step [rad]: a fold between two cells is tight in these units
+REFINE_MAX_TURN = 1.5
+#: only gaits with a real multiplier within this of +1 are followed: a fold between two
+#: cells makes a multiplier close to +1 at the cell next to it, while at the other edges
+#: of the region with gaits (grazing touchdown, the foot slipping behind) |lambda| is large
+FOLD_WINDOW = 0.6
+FOLD_PARTNER_TOL = 1e-6  #: scaled distance under which a returned partner is a task's start
+REFINE_HIT_TOL = 1e-9  #: a branch point is "at" a cell value within this fraction of the spacing
 POINT_FIELDS = ("row", "col", "row_value", "col_value", "lambda_re", "lambda_im", "max_abs",
                 "stable", "residual", "duty_factor", "period")
 
@@ -174,8 +192,7 @@ class SLIPTouchdownSweep(SweepSpec):
 
 # --- one cell -------------------------------------------------------------------------------
 def _same(a: FixedPoint, b: FixedPoint) -> bool:
-    va, vb = a.state, b.state
-    return float(np.max(np.abs(va - vb))) / max(1.0, float(np.max(np.abs(va)))) <= SAME_POINT_TOL
+    return same_point(b.state, a.state, SAME_POINT_TOL)
 
 
 def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
@@ -187,8 +204,37 @@ def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> 
     return out
 
 
-def F_ok(v: float) -> bool:
-    return bool(np.isfinite(v))
+F_ok = math.isfinite  #: a scan residual is usable (the stride succeeded)
+
+
+def _bracket_root(model: Any, u: np.ndarray, k: int, a: np.ndarray, b: np.ndarray,
+                  fa: float, fb: float, state_of: Any) -> np.ndarray:
+    """A start for Newton inside a sign-change bracket [a, b] of the scan residual:
+    ``BRACKET_ITER`` Illinois (regula falsi) steps on strides alone, which leave Newton
+    one or two iterations instead of four or five from the plain secant root."""
+    side = 0
+    for _ in range(BRACKET_ITER):
+        w = fa / (fa - fb)
+        m = state_of(a[k] + w * (b[k] - a[k]), a, b)
+        fm = _residuals(model, m[None, :], u, k)[0]
+        if not F_ok(fm):
+            break  # a failed stride inside the bracket: leave it to Newton
+        if fm == 0.0:
+            return m
+        if (fm > 0.0) == (fa > 0.0):
+            a, fa = m, float(fm)
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = m, float(fm)
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        if abs(b[k] - a[k]) <= BRACKET_XTOL * max(1.0, abs(a[k])):
+            break
+    w = fa / (fa - fb) if fa != fb else 0.5
+    return state_of(a[k] + w * (b[k] - a[k]), a, b)
 
 
 def _with_edges(model: Any, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k: int,
@@ -230,15 +276,15 @@ def _with_edges(model: Any, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k:
 
 def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray] = (),
                counter: list[int] | None = None, tol: float = SWEEP_TOL) -> list[FixedPoint]:
-    """Every fixed point of the cell (r, c): continuation guesses, then scan brackets."""
-    model = spec.model(r, c)
-    if counter is not None:
-        orig = model.stride
+    """Every fixed point of the cell (r, c): scan brackets, then continuation guesses.
 
-        def counted(*a, **k):
-            counter[0] += 1
-            return orig(*a, **k)
-        model.stride = counted  # instance attribute: type (and exact linearization) unchanged
+    Each sign change of the scan residual is shrunk by Illinois steps and solved by
+    Newton. Guesses (the fixed points of the neighbouring cell) matter where the scan
+    sees no sign change: two close roots near a fold inside one scan interval. A guess
+    is solved by Newton only if it does not fall in a bracket that already gave a fixed
+    point and the residual there is smaller than at both ends of its scan interval (the
+    residual dips towards zero between them)."""
+    model = _counted(spec.model(r, c), counter)
     u = spec.action(r, c)
     E = spec.energy(r, c)
     found: list[FixedPoint] = []
@@ -246,22 +292,21 @@ def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray
     def solve(x0):
         # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
         fp = find_fixed_point(model, x0, u, energy=E, tol=min(tol, NEWTON_TOL))
-        if fp.residual <= tol and np.isfinite(fp.max_abs) and not any(_same(fp, q) for q in found):
-            # accepted at the sweep's tolerance: converged by that standard, no failure
-            fp.converged = True
-            fp.failure = None
-            fp.stable = bool(fp.max_abs < 1.0)
+        if not any(_same(fp, q) for q in found) and _accept(fp, tol):
             found.append(fp)
+            return True
+        return False
 
-    for x0 in guesses:
-        solve(np.asarray(x0, dtype=np.float64))
     starts = spec.scan_states(r, c)
-    if len(starts):
-        if spec.scan_index is None:
-            for x0 in starts:
-                solve(x0)
-        else:
-            k = spec.scan_index
+    solved: list[tuple[float, float]] = []  # scan brackets that gave a fixed point
+    if spec.scan_index is None:
+        for x0 in guesses:
+            solve(np.asarray(x0, dtype=np.float64))
+        for x0 in starts:
+            solve(x0)
+    else:
+        k = spec.scan_index
+        if len(starts):
             F = _residuals(model, starts, u, k)
             pts, vals = _with_edges(model, starts, F, u, k,
                                     lambda v, a, b: spec.scan_state(r, c, v, a, b))
@@ -269,11 +314,27 @@ def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray
                 if F_ok(vals[i]) and F_ok(vals[i + 1]) and (
                         vals[i] == 0.0 or vals[i] * vals[i + 1] < 0.0):
                     a, b = pts[i][k], pts[i + 1][k]
-                    if any(min(a, b) <= q.state[k] <= max(a, b) for q in found):
+                    lo, hi = min(a, b), max(a, b)
+                    if any(lo <= q.state[k] <= hi for q in found) or solve(_bracket_root(
+                            model, u, k, pts[i], pts[i + 1], vals[i], vals[i + 1],
+                            lambda v, a, b: spec.scan_state(r, c, v, a, b))):
+                        solved.append((lo, hi))
+            coords = np.array([q[k] for q in pts])
+            order = np.argsort(coords)
+            for x0 in guesses:
+                x0 = np.asarray(x0, dtype=np.float64)
+                if any(lo <= x0[k] <= hi for lo, hi in solved):
+                    continue
+                pos = int(np.searchsorted(coords[order], x0[k]))
+                if 0 < pos < len(order):
+                    fa, fb = vals[order[pos - 1]], vals[order[pos]]
+                    fg = _residuals(model, x0[None, :], u, k)[0]
+                    if F_ok(fa) and F_ok(fb) and F_ok(fg) and abs(fg) >= min(abs(fa), abs(fb)):
                         continue
-                    # start at the secant root of the bracket
-                    w = vals[i] / (vals[i] - vals[i + 1]) if vals[i] != vals[i + 1] else 0.5
-                    solve(pts[i] + w * (pts[i + 1] - pts[i]))
+                solve(x0)
+        else:
+            for x0 in guesses:
+                solve(np.asarray(x0, dtype=np.float64))
     found.sort(key=lambda p: tuple(p.state))
     return found
 
@@ -306,6 +367,144 @@ def _run_rows(spec: SweepSpec, rows: Sequence[tuple[int, float]], cols: np.ndarr
             if j == 0:
                 first_of_prev_row = [fp.state for fp in fps]
     return points, counter[0], time.perf_counter() - t0
+
+
+# --- refining the edges by continuation ----------------------------------------------------
+def _counted(model: Any, counter: list[int] | None) -> Any:
+    if counter is not None:
+        orig = model.stride
+
+        def counted(*a, **k):
+            counter[0] += 1
+            return orig(*a, **k)
+        model.stride = counted  # instance attribute: type (and exact linearization) unchanged
+    return model
+
+
+def _accept(fp: FixedPoint, tol: float) -> bool:
+    """A sweep keeps a fixed point at its tolerance (see SWEEP_TOL)."""
+    if fp.residual <= tol and np.isfinite(fp.max_abs):
+        fp.converged = True
+        fp.failure = None
+        fp.stable = bool(fp.max_abs < 1.0)
+        return True
+    return False
+
+
+def refine_segment(spec: SweepSpec, cell: tuple[int, int, float, float],
+                   neighbour: tuple[int, int, float, float], state: Sequence[float],
+                   tol: float = SWEEP_TOL, counter: list[int] | None = None
+                   ) -> list[tuple[int, int, float, float, FixedPoint]]:
+    """Follow the branch of the fixed point ``state`` of ``cell`` towards ``neighbour``.
+
+    ``cell`` and ``neighbour`` are (row index, column index, row value, column value) of
+    two cells that differ in one parameter. The branch is continued in that parameter
+    (:func:`slip_envs.analysis.continuation.continue_branch`) between the two values;
+    every point where it reaches one of them is a fixed point of that cell (the
+    neighbour's if the branch gets there, the cell's own if it turns back at a fold),
+    polished by Newton. Returns (row, col, row value, col value, fixed point) tuples.
+    """
+    i, j, r, c = cell
+    i2, j2, r2, c2 = neighbour
+    along_rows = i2 != i
+    v0, v1 = (r, r2) if along_rows else (c, c2)
+    if (i2 != i) == (j2 != j) or v0 == v1:
+        raise ValueError("cell and neighbour must differ in exactly one parameter")
+
+    def at(v: float) -> tuple[float, float]:
+        return (v, c) if along_rows else (r, v)
+
+    def build(v: float) -> Setting:
+        rr, cc = at(v)
+        return Setting(_counted(spec.model(rr, cc), counter), spec.action(rr, cc), None,
+                       spec.energy(rr, cc))
+
+    spacing = abs(v1 - v0)
+    param = Parameter(spec.row_name if along_rows else spec.col_name, v0, build,
+                      spec.row_unit if along_rows else spec.col_unit, scale=spacing)
+    s0 = build(v0)
+    try:
+        br = continue_branch(s0.model, state, param, action=s0.action, energy=s0.energy,
+                             bounds=(min(v0, v1), max(v0, v1)),
+                             direction=1 if v1 > v0 else -1, step=REFINE_STEP,
+                             max_step=REFINE_MAX_STEP, min_step=REFINE_MIN_STEP,
+                             max_points=REFINE_MAX_POINTS, tol=tol, switch=False,
+                             detect=False, max_turn=REFINE_MAX_TURN, stop_at_fold=True)
+    except ValueError:
+        return []
+    guesses: list[tuple[float, int, int, np.ndarray]] = []
+    end = br.points[-1]
+    if abs(end.parameter - v1) <= REFINE_HIT_TOL * spacing:
+        guesses.append((v1, i2, j2, end.state))  # the branch reaches the neighbour
+    elif len(br.points) >= 2 and br.points[-1].dp_ds * br.points[-2].dp_ds < 0.0:
+        # it turned back at a fold between the cells: the other branch at the cell's own
+        # value is near the mirror image of the start through the fold
+        guesses.append((v0, i, j, 2.0 * end.state - np.asarray(state, dtype=np.float64)))
+    out: list[tuple[int, int, float, float, FixedPoint]] = []
+    for v, ii, jj, x in guesses:
+        rr, cc = at(v)
+        model = _counted(spec.model(rr, cc), counter)
+        fp = find_fixed_point(model, x, spec.action(rr, cc), energy=spec.energy(rr, cc),
+                              tol=min(tol, NEWTON_TOL))
+        if _accept(fp, tol):
+            out.append((ii, jj, rr, cc, fp))
+    return out
+
+
+def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
+                ) -> tuple[list[dict[str, Any]], int, float]:
+    """Worker task: refine_segment for each task. Returns (points, strides, seconds)."""
+    t0 = time.perf_counter()
+    counter = [0]
+    points = []
+    # a segment that turned back at a fold returns the other branch of its own cell: the
+    # segment from that point to the same neighbour would only find the first one again
+    partners: dict[tuple[Any, ...], list[np.ndarray]] = {}
+    for cell, nb, state in tasks:
+        key = (cell[:2], nb[:2])
+        if any(same_point(state, q, FOLD_PARTNER_TOL) for q in partners.get(key, ())):
+            continue
+        for ii, jj, rr, cc, fp in refine_segment(spec, cell, nb, state, tol, counter):
+            points.append(_point_record(ii, jj, rr, cc, fp))
+            if (ii, jj) == cell[:2]:
+                partners.setdefault(key, []).append(fp.state)
+    return points, counter[0], time.perf_counter() - t0
+
+
+def _refine_tasks(by_cell: dict[tuple[int, int], list[dict[str, Any]]], rows: np.ndarray,
+                  cols: np.ndarray, done: set[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
+    """(cell, neighbour, state) for the fixed points of a cell whose neighbour (in one
+    parameter) has fewer fixed points: those left over when each of the neighbour's
+    points is matched to the nearest of the cell's (greedily, closest pairs first), not
+    tried before."""
+    tasks = []
+    for (i, j), pts in sorted(by_cell.items()):
+        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            i2, j2 = i + di, j + dj
+            if not (0 <= i2 < rows.size and 0 <= j2 < cols.size):
+                continue
+            other = by_cell.get((i2, j2), [])
+            if len(other) >= len(pts):
+                continue
+            pairs = sorted((scaled_distance(q["state"], p["state"]), a, b)
+                           for a, p in enumerate(pts) for b, q in enumerate(other))
+            used_a: set[int] = set()
+            used_b: set[int] = set()
+            for _, a, b in pairs:
+                if a not in used_a and b not in used_b:
+                    used_a.add(a)
+                    used_b.add(b)
+            for a, p in enumerate(pts):
+                if a in used_a or not (p["lambda_im"] == 0.0
+                                       and abs(p["lambda_re"] - 1.0) < FOLD_WINDOW):
+                    continue
+                key = (i, j, tuple(p["state"]), i2, j2)
+                if key in done:
+                    continue
+                done.add(key)
+                tasks.append(((i, j, float(rows[i]), float(cols[j])),
+                              (i2, j2, float(rows[i2]), float(cols[j2])), list(p["state"])))
+    return tasks
 
 
 # --- the map ---------------------------------------------------------------------------
@@ -382,7 +581,8 @@ class StabilityMap:
 def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequence[float], *,
                   executor: Executor | None = None, workers: int = DEFAULT_WORKERS,
                   chunk_rows: int | None = None, progress: bool = True,
-                  continuation: bool = True, tol: float = SWEEP_TOL) -> StabilityMap:
+                  continuation: bool = True, tol: float = SWEEP_TOL,
+                  refine: bool = True) -> StabilityMap:
     """Sweep a two-parameter family of return maps and record every fixed point.
 
     Args:
@@ -396,6 +596,9 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
         progress: show a progress bar (rows done; tqdm if installed, else text).
         continuation: seed each cell with the fixed points of its neighbour.
         tol: Newton tolerance (scaled residual) of every fixed point (``SWEEP_TOL``).
+        refine: refine the edges of the region with gaits by continuation (module
+            docstring): gaits next to a fold that the scan of a cell missed are found
+            by following the branch from the neighbouring cell.
     """
     rows = np.asarray(row_values, dtype=np.float64).reshape(-1)
     cols = np.asarray(col_values, dtype=np.float64).reshape(-1)
@@ -412,41 +615,77 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
         raise ValueError(f"chunk_rows must be >= 1, got {chunk_rows}")
     indexed = list(enumerate(rows.tolist()))
     chunks = [indexed[i:i + chunk_rows] for i in range(0, len(indexed), chunk_rows)]
-    bar = None
-    if progress:
-        bar = progress_bar(rows.size, "stability map", "row")
     t0 = time.perf_counter()
     points: list[dict[str, Any]] = []
     strides = 0
     cpu = 0.0
     own = None
-    try:
+    refined = 0
+    n_refine_tasks = 0
+
+    def run(fn, jobs, bar):
+        """(points, strides, seconds) of each job, serially or through the executor."""
+        nonlocal executor, own
         if executor is None and workers == 1:
-            for ch in chunks:
-                p, n, dt = _run_rows(spec, ch, cols, continuation, tol)
+            for job, size in jobs:
+                yield fn(spec, job, *extra[fn])
+                if bar is not None:
+                    bar.update(size)
+            return
+        if executor is None:
+            own = ProcessPoolExecutor(max_workers=workers)
+            executor = own
+        futures = {executor.submit(fn, spec, job, *extra[fn]): size for job, size in jobs}
+        for fut in as_completed(futures):
+            yield fut.result()
+            if bar is not None:
+                bar.update(futures[fut])
+
+    extra = {_run_rows: (cols, continuation, tol), _run_refine: (tol,)}
+    try:
+        bar = progress_bar(rows.size, "stability map", "row") if progress else None
+        try:
+            for p, n, dt in run(_run_rows, [(ch, len(ch)) for ch in chunks], bar):
                 points += p
                 strides += n
                 cpu += dt
-                if bar is not None:
-                    bar.update(len(ch))
-        else:
-            if executor is None:
-                own = ProcessPoolExecutor(max_workers=workers)
-                executor = own
-            futures = {executor.submit(_run_rows, spec, ch, cols, continuation, tol): len(ch)
-                       for ch in chunks}
-            for fut in as_completed(futures):
-                p, n, dt = fut.result()
-                points += p
-                strides += n
-                cpu += dt
-                if bar is not None:
-                    bar.update(futures[fut])
+        finally:
+            if bar is not None:
+                bar.close()
+        if refine:
+            by_cell: dict[tuple[int, int], list[dict[str, Any]]] = {}
+            for p in points:
+                by_cell.setdefault((p["row"], p["col"]), []).append(p)
+            done: set[tuple[Any, ...]] = set()
+            for _ in range(REFINE_ROUNDS):
+                tasks = _refine_tasks(by_cell, rows, cols, done)
+                if not tasks:
+                    break
+                n_refine_tasks += len(tasks)
+                size = max(1, math.ceil(len(tasks) / n_tasks_target))
+                jobs = [(tasks[k:k + size], len(tasks[k:k + size]))
+                        for k in range(0, len(tasks), size)]
+                bar = progress_bar(len(tasks), "refining edges", "segment") if progress else None
+                new = 0
+                try:
+                    for p_new, n, dt in run(_run_refine, jobs, bar):
+                        strides += n
+                        cpu += dt
+                        for p in p_new:
+                            cell = by_cell.setdefault((p["row"], p["col"]), [])
+                            if not any(same_point(p["state"], q["state"]) for q in cell):
+                                cell.append(p)
+                                points.append(p)
+                                new += 1
+                finally:
+                    if bar is not None:
+                        bar.close()
+                refined += new
+                if not new:
+                    break
     finally:
         if own is not None:
             own.shutdown()
-        if bar is not None:
-            bar.close()
     wall = time.perf_counter() - t0
     points.sort(key=lambda p: (p["row"], p["col"], p["state"]))
     shape = (rows.size, cols.size)
@@ -462,4 +701,5 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
     return StabilityMap(spec.describe(), rows, cols, n_fixed, n_stable, max_abs, n_stable > 0,
                         points, strides, wall, cpu,
                         {"chunk_rows": chunk_rows, "tasks": len(chunks), "workers": workers,
-                         "continuation": continuation, "tol": tol})
+                         "continuation": continuation, "tol": tol, "refine": refine,
+                         "refine_segments": n_refine_tasks, "refined_points": refined})
