@@ -31,13 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
 from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
+from slip_envs.models.base import HasEnergyGradient, HasWithEnergy, Model
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4
@@ -128,39 +129,47 @@ def _resolve(names: Sequence[str], items: Iterable[str | int] | str | int | None
     return sorted(set(out))
 
 
-def energy_gradient(model: Any, x: np.ndarray) -> np.ndarray:
-    """dE/dx at a section state (analytic if the model offers ``energy_gradient``)."""
-    fn = getattr(model, "energy_gradient", None)
-    if callable(fn):
-        return np.asarray(fn(x), dtype=np.float64)
-    g = np.empty(x.size)
-    for i in range(x.size):
-        h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
-        e = np.zeros_like(x)
-        e[i] = h
-        g[i] = (float(model.energy(x + e)) - float(model.energy(x - e))) / (2.0 * h)
-    return g
+def energy_gradient(model: Model, x: np.ndarray) -> np.ndarray:
+    """dE/dx at a section state: the model's own if it has the ability
+    (:class:`~slip_envs.models.base.HasEnergyGradient`), else central differences of
+    ``model.energy`` (step ``ENERGY_FD_STEP`` relative)."""
+    if isinstance(model, HasEnergyGradient):
+        return np.asarray(model.energy_gradient(x), dtype=np.float64)
+    return np.array([_energy_slope(model, x, i) for i in range(x.size)])
 
 
-def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> np.ndarray:
+def _energy_slope(model: Model, x: np.ndarray, i: int) -> float:
+    """dE/dx_i by a central difference of ``model.energy``."""
+    h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
+    xp = x.copy()
+    xm = x.copy()
+    xp[i] += h
+    xm[i] -= h
+    return (float(model.energy(xp)) - float(model.energy(xm))) / (2.0 * h)
+
+
+def project_to_energy(model: Model, x: np.ndarray, energy: float, index: int) -> np.ndarray:
     """x with coordinate ``index`` changed so that E(x) = energy (NaN if impossible).
 
-    Uses ``model.state_from_energy(y, E)`` for 2-D states eliminating coordinate 1 (as
-    SLIP offers), else a scalar Newton solve from the current value.
+    Uses the model's ``with_energy`` if it has the ability
+    (:class:`~slip_envs.models.base.HasWithEnergy`), else a scalar Newton solve from the
+    current value (the slope dE/dx_index from ``energy_gradient`` or central
+    differences).
     """
     x = np.array(x, dtype=np.float64)
-    sfe = getattr(model, "state_from_energy", None)
-    if callable(sfe) and x.size == 2 and index == 1:
+    if isinstance(model, HasWithEnergy):
         try:
-            return np.asarray(sfe(float(x[0]), float(energy)), dtype=np.float64)
+            return np.asarray(model.with_energy(x, float(energy), int(index)), dtype=np.float64)
         except ValueError:
             return np.full_like(x, np.nan)
     scale = max(abs(energy), 1.0)
+    has_grad = isinstance(model, HasEnergyGradient)
     for _ in range(ENERGY_MAX_ITER):
         r = float(model.energy(x)) - energy
         if abs(r) <= ENERGY_RTOL * scale:
             return x
-        g = energy_gradient(model, x)[index]
+        g = (float(model.energy_gradient(x)[index]) if has_grad
+             else _energy_slope(model, x, index))
         if g == 0.0 or not math.isfinite(g):
             x[index] += ENERGY_FD_STEP * max(abs(x[index]), 1.0)
             continue
@@ -173,7 +182,7 @@ def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> n
     return np.full_like(x, np.nan)
 
 
-def _stride_facts(model: Any, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
+def _stride_facts(model: Model, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
     try:
         s = model.stride(x, u, ground=ground)
     except ValueError as exc:  # e.g. NaN state
@@ -218,7 +227,7 @@ class _Problem:
         self.energy = None if energy is None else float(energy)
         self.e_idx = None
         if self.energy is not None:
-            if not getattr(model, "conserves_energy", False):
+            if not model.conserves_energy:
                 raise ValueError(f"energy= needs a model that conserves energy; "
                                  f"{type(model).__name__} does not")
             if not math.isfinite(self.energy):
@@ -306,9 +315,10 @@ def _failed_result(problem: _Problem, x, u, residual, iterations, reason) -> Fix
                       False, np.full((n, n), np.nan), reason, None, {})
 
 
-def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: float | None = None,
+def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy: float | None = None,
                      free_action: bool | Sequence[str | int] = False,
-                     fixed: Sequence[str | int] = (), policy: Any = None, tol: float = 1e-12,
+                     fixed: Sequence[str | int] = (), policy: Callable[[np.ndarray], Any] | None = None,
+                     tol: float = 1e-12,
                      max_iter: int = 50, *, method: str = "auto",
                      eliminate: str | int | None = None, ground: float = 0.0,
                      step: float | Sequence[float] | None = None) -> FixedPoint:
@@ -393,7 +403,7 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
         return _failed_result(pr, x, u, res, it, f"linearization failed: {exc}")
     E = None
     invariants = None
-    if getattr(model, "conserves_energy", False):
+    if model.conserves_energy:
         try:
             E = float(model.energy(x))
             gE = energy_gradient(model, x)
@@ -421,7 +431,7 @@ def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
                            np.concatenate([a.state, a.action])) <= tol
 
 
-def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float | None = None,
+def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: float | None = None,
                       *, actions: Any = None, dedup_tol: float = DEDUP_TOL,
                       keep_failed: bool = False, **kwargs: Any) -> list[FixedPoint]:
     """Every fixed point reached from a set of starting states, deduplicated.
@@ -486,7 +496,7 @@ class Bifurcation:
     converged: bool
 
 
-def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "fold",
+def locate_bifurcation(model: Model, state_guess: Any, action: Any, kind: str = "fold",
                        parameter: str | int = 0, energy: float | None = None,
                        tol: float = 1e-10, max_iter: int = 40, *, method: str = "auto",
                        eliminate: str | int | None = None, param_step: float = 1e-6
@@ -508,7 +518,7 @@ def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "f
     p_idx = pr.free_act[0]
 
     def invariants(x):
-        if getattr(model, "conserves_energy", False):
+        if model.conserves_energy:
             g = energy_gradient(model, x)
             if np.isfinite(g).all() and np.linalg.norm(g) > 0:
                 return [g]

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from slip_envs.analysis._metrics import scaled_distance
+from slip_envs.models.base import Model
 from slip_envs.analysis.fixed_points import project_to_energy
 
 CONVERGED = "converged"
@@ -67,7 +68,7 @@ class Rollout:
         return len(self.states) - 1
 
 
-def rollout(model: Any, state: Any, action: Any = None, policy: Any = None,
+def rollout(model: Model, state: Any, action: Any = None, policy: Any = None,
             n_strides: int = DEFAULT_N_STRIDES, grounds: Sequence[float] | None = None,
             stop_tol: float | None = None) -> Rollout:
     """Run up to ``n_strides`` strides from ``state``.
@@ -169,7 +170,7 @@ class Basin:
                 "strides": self.strides.tolist(), "meta": self.meta}
 
 
-def _coord(model: Any, c: str | int) -> int:
+def _coord(model: Model, c: str | int) -> int:
     names = tuple(model.state_names)
     if isinstance(c, str):
         if c not in names:
@@ -181,7 +182,7 @@ def _coord(model: Any, c: str | int) -> int:
     return i
 
 
-def basin_line(model: Any, center: Any, values: Sequence[float], coordinate: str | int = 0,
+def basin_line(model: Model, center: Any, values: Sequence[float], coordinate: str | int = 0,
                action: Any = None, policy: Any = None, *, energy: float | None = None,
                eliminate: str | int | None = None, n_strides: int = DEFAULT_N_STRIDES,
                tol: float = DEFAULT_TOL, target: Any = None,
@@ -234,7 +235,7 @@ def basin_line(model: Any, center: Any, values: Sequence[float], coordinate: str
                  {"center": x0.tolist(), "energy": energy, "n_strides": n_strides, "tol": tol})
 
 
-def basin_grid(model: Any, center: Any, values0: Sequence[float], values1: Sequence[float],
+def basin_grid(model: Model, center: Any, values0: Sequence[float], values1: Sequence[float],
                coordinates: tuple[str | int, str | int] = (0, 1), action: Any = None,
                policy: Any = None, *, n_strides: int = DEFAULT_N_STRIDES,
                tol: float = DEFAULT_TOL, target: Any = None, target_tol: float = 1e-4) -> Basin:
@@ -317,7 +318,7 @@ def _largest(model, state, ctrl_kw, sign, h_max, n_after, resolution):
     return float(lo), bad_why
 
 
-def max_step_height(model: Any, state: Any, action: Any = None, policy: Any = None, *,
+def max_step_height(model: Model, state: Any, action: Any = None, policy: Any = None, *,
                     h_max: float = 0.5, n_after: int = 20, resolution: float = 1e-4
                     ) -> StepTolerance:
     """Largest single ground step up and down [m] survived from ``state``.
@@ -370,7 +371,7 @@ class TerrainSurvival:
                 "survived_all": self.survived_all}
 
 
-def terrain_survival(model: Any, state: Any, action: Any = None, policy: Any = None, *,
+def terrain_survival(model: Model, state: Any, action: Any = None, policy: Any = None, *,
                      roughness: float = 0.02, seeds: Sequence[int] | int = 20,
                      max_strides: int = 100, env_id: str | None = None,
                      env_kwargs: dict[str, Any] | None = None) -> TerrainSurvival:

@@ -41,6 +41,7 @@ from slip_envs.analysis._cli import jsonable
 from slip_envs.analysis._metrics import SAME_POINT_TOL, same_point, scaled_distance
 from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
 from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point
+from slip_envs.models.base import Model
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
 TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhead)
@@ -95,7 +96,7 @@ class SweepSpec:
     scan_index: int | None = 0
     n_scan: int = 24
 
-    def model(self, r: float, c: float) -> Any:  # pragma: no cover - abstract
+    def model(self, r: float, c: float) -> Model:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def action(self, r: float, c: float) -> np.ndarray:  # pragma: no cover - abstract
@@ -195,7 +196,7 @@ def _same(a: FixedPoint, b: FixedPoint) -> bool:
     return same_point(b.state, a.state, SAME_POINT_TOL)
 
 
-def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
+def _residuals(model: Model, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
     out = np.full(len(starts), np.nan)
     for i, x in enumerate(starts):
         s = model.stride(x, action)
@@ -207,7 +208,7 @@ def _residuals(model: Any, starts: np.ndarray, action: np.ndarray, idx: int) -> 
 F_ok = math.isfinite  #: a scan residual is usable (the stride succeeded)
 
 
-def _bracket_root(model: Any, u: np.ndarray, k: int, a: np.ndarray, b: np.ndarray,
+def _bracket_root(model: Model, u: np.ndarray, k: int, a: np.ndarray, b: np.ndarray,
                   fa: float, fb: float, state_of: Any) -> np.ndarray:
     """A start for Newton inside a sign-change bracket [a, b] of the scan residual:
     ``BRACKET_ITER`` Illinois (regula falsi) steps on strides alone, which leave Newton
@@ -237,7 +238,7 @@ def _bracket_root(model: Any, u: np.ndarray, k: int, a: np.ndarray, b: np.ndarra
     return state_of(a[k] + w * (b[k] - a[k]), a, b)
 
 
-def _with_edges(model: Any, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k: int,
+def _with_edges(model: Model, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k: int,
                 state_of: Any) -> tuple[list[np.ndarray], list[float]]:
     """The scan with extra points next to each edge of the stride's domain.
 
@@ -370,7 +371,7 @@ def _run_rows(spec: SweepSpec, rows: Sequence[tuple[int, float]], cols: np.ndarr
 
 
 # --- refining the edges by continuation ----------------------------------------------------
-def _counted(model: Any, counter: list[int] | None) -> Any:
+def _counted(model: Model, counter: list[int] | None) -> Any:
     if counter is not None:
         orig = model.stride
 
