@@ -27,7 +27,9 @@ _EXPORTS = {
     # continuation.py
     **{name: "continuation" for name in (
         "continue_branch", "Branch", "BranchPoint", "BranchBifurcation", "Parameter",
-        "Setting", "IteratedMap", "resolve_parameter")},
+        "Setting", "IteratedMap", "resolve_parameter", "on_branches")},
+    # figures.py
+    "build_figures": "figures", "REGISTRY": "figures",
     # sweeps.py
     "stability_map": "sweeps", "StabilityMap": "sweeps",
     # robustness.py

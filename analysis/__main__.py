@@ -10,6 +10,9 @@ Examples::
     python -m slip_envs.analysis stability-map --n-k 40 --n-beta 40 --out runs/map
     python -m slip_envs.analysis stability-map --sweep touchdown --g-tilde 0.2 --k-range 5 40
     python -m slip_envs.analysis robustness --beta 68 --roughness 0.01 --seeds 20
+    python -m slip_envs.analysis bifurcation --parameter beta --range 60 75
+    python -m slip_envs.analysis bifurcation --section touchdown --parameter k_tilde --beta 72
+    python -m slip_envs.analysis figures --out runs/figures --only seyfarth_region
 """
 from __future__ import annotations
 
@@ -22,13 +25,23 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from slip_envs.analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
-                           touchdown_angle_deg, write_json)
+from slip_envs.analysis._cli import (finite_float, int_arg, nonnegative_float, positive_float,
+                                     positive_int, touchdown_angle_deg, write_json)
 
 EXTENSIONS = ("slip_envs.analysis.hopper_maps", "slip_envs.analysis.slipper_study")  #: modules adding subcommands
 DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
 DEFAULT_SPEED = 5.0  #: default apex speed defining the energy [m/s]
 COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the range end
+#: every subcommand shows its defaults in --help
+HELP_FORMAT = argparse.ArgumentDefaultsHelpFormatter
+#: bifurcation diagrams: parameter -> (unit shown, factor from the shown unit to SI, default range)
+BIF_PARAMETERS = {
+    "apex": {"beta": ("deg", math.pi / 180.0, (60.0, 75.0)), "k": ("N/m", 1.0, (10_000.0, 40_000.0)),
+             "energy": ("J", 1.0, (1700.0, 1900.0))},
+    "touchdown": {"beta": ("deg", math.pi / 180.0, (60.0, 80.0)), "k_tilde": ("-", 1.0, (1.0, 30.0)),
+                  "g_tilde": ("-", 1.0, (0.2, 1.5))},
+}
+BIF_SCAN = 200  #: starts scanned for the gaits a bifurcation diagram starts from
 
 
 # --- argument types ----------------------------------------------------------------------
@@ -43,17 +56,17 @@ def _check_range(parser: argparse.ArgumentParser, name: str, rng: Sequence[float
 # --- shared options ---------------------------------------------------------------------------
 def _add_slip_options(p: argparse.ArgumentParser, with_k: bool = True, note: str = "") -> None:
     g = p.add_argument_group("SLIP parameters (SI units)" + note)
-    g.add_argument("--m", type=positive_float, default=80.0, help="mass [kg] (default 80)")
+    g.add_argument("--m", type=positive_float, default=80.0, help="mass [kg]")
     if with_k:
         g.add_argument("--k", type=positive_float, default=20_000.0,
-                       help="leg stiffness [N/m] (default 20000)")
-    g.add_argument("--l0", type=positive_float, default=1.0, help="leg rest length [m] (default 1)")
-    g.add_argument("--g", type=positive_float, default=9.81, help="gravity [m/s^2] (default 9.81)")
+                       help="leg stiffness [N/m]")
+    g.add_argument("--l0", type=positive_float, default=1.0, help="leg rest length [m]")
+    g.add_argument("--g", type=positive_float, default=9.81, help="gravity [m/s^2]")
     e = p.add_argument_group("energy level (apex section)" + note)
     e.add_argument("--apex-height", type=positive_float, default=DEFAULT_APEX,
-                   help="apex height defining the energy E = m g y + m v^2/2 [m] (default 1)")
+                   help="apex height defining the energy E = m g y + m v^2/2 [m]")
     e.add_argument("--speed", type=positive_float, default=DEFAULT_SPEED,
-                   help="apex speed defining the energy [m/s] (default 5)")
+                   help="apex speed defining the energy [m/s]")
     e.add_argument("--energy", type=positive_float, default=None,
                    help="total energy [J]; overrides --apex-height/--speed")
 
@@ -194,7 +207,8 @@ def _cmd_stability_map(args) -> int:
         p.error(f"--k-range must be positive, got {list(k_range)}")
     ks = np.linspace(k_range[0], k_range[1], args.n_k)
     betas = np.deg2rad(np.linspace(args.beta_range[0], args.beta_range[1], args.n_beta))
-    sm = stability_map(spec, ks, betas, workers=args.workers, progress=not args.no_progress)
+    sm = stability_map(spec, ks, betas, workers=args.workers, progress=not args.no_progress,
+                       refine=not args.no_refine)
     out = _out_dir(args.out)
     files = sm.save(out / "stability_map")
     title = ("SLIP apex map, E = %.6g J" % spec.total_energy if args.sweep == "apex"
@@ -278,84 +292,291 @@ def _cmd_robustness(args) -> int:
     return 0
 
 
+# --- bifurcation -----------------------------------------------------------------------------
+def _bif_setup(args) -> dict[str, Any]:
+    """Model factory, parameter and start of the bifurcation command."""
+    from slip_envs.analysis.continuation import Parameter, Setting
+    from slip_envs.analysis.dimensionless import source_si_params
+    from slip_envs.analysis.sweeps import SLIPApexSweep, SLIPTouchdownSweep
+    from slip_envs.models.slip import SLIPTouchdown
+
+    p = args._parser
+    table = BIF_PARAMETERS[args.section]
+    if args.parameter not in table:
+        p.error(f"--parameter for --section {args.section} must be one of {sorted(table)}, "
+                f"got {args.parameter!r}")
+    unit, factor, default = table[args.parameter]
+    lo, hi = args.range if args.range else default
+    _check_range(p, "--range", (lo, hi))
+    beta = math.radians(args.beta)
+    if args.section == "apex":
+        E = _energy(args)
+        spec = SLIPApexSweep(m=args.m, l0=args.l0, g=args.g, total_energy=E, n_scan=BIF_SCAN)
+        start = {"beta": beta, "k": args.k, "energy": E}[args.parameter]
+        name = args.parameter
+
+        def seeds() -> list[Any]:
+            from slip_envs.analysis.sweeps import solve_cell
+
+            return solve_cell(spec, args.k, beta)
+        model = spec.model(args.k, beta)
+        setting = {"model": model, "action": [beta], "energy": E}
+        coord = ("y", "apex height y [m]")
+    else:
+        spec = SLIPTouchdownSweep(g_tilde=args.g_tilde, n_scan=BIF_SCAN)
+        start = {"beta": beta, "k_tilde": args.k_tilde, "g_tilde": args.g_tilde}[args.parameter]
+        name = {"beta": "beta", "k_tilde": "k"}.get(args.parameter)
+        model = spec.model(args.k_tilde, beta)
+        if args.parameter == "g_tilde":
+            def build(g, k=args.k_tilde, b=beta):
+                return Setting(SLIPTouchdown(source_si_params(k, g), speed=1.0), [b])
+            name = Parameter("g_tilde", args.g_tilde, build, "-")
+
+        def seeds() -> list[Any]:
+            from slip_envs.analysis.sweeps import solve_cell
+
+            return solve_cell(spec, args.k_tilde, beta)
+        setting = {"model": model, "action": [beta], "energy": None}
+        coord = ("delta", "touchdown velocity angle δ [rad]")
+    if not lo * factor <= start <= hi * factor:
+        p.error(f"the start value {start / factor:g} {unit} of {args.parameter} is outside "
+                f"--range {lo:g} {hi:g}")
+    from slip_envs.analysis.fixed_points import find_fixed_point
+
+    def solve(x):
+        s = setting
+        return find_fixed_point(s["model"], x, s["action"], energy=s["energy"]).state
+
+    return {"solve": solve, "unit": unit, "factor": factor, "range": (lo * factor, hi * factor), "seeds": seeds,
+            "parameter": name, "setting": setting, "coord": coord, "start": start}
+
+
+def _cmd_bifurcation(args) -> int:
+    import matplotlib.pyplot as plt
+
+    from slip_envs.analysis import plots
+    from slip_envs.analysis.continuation import continue_branch
+    from slip_envs.analysis.continuation import on_branches
+
+    su = _bif_setup(args)
+    out = _out_dir(args.out)
+    fps = su["seeds"]()
+    if not fps:
+        args._parser.error(f"no periodic gait at the start value of {args.parameter}; try "
+                           f"another --beta, --k or --k-tilde")
+    branches = []
+    for fp in fps:
+        if on_branches(branches, su["start"], fp.state, solve=su["solve"]):
+            continue
+        br = continue_branch(su["setting"]["model"], fp.state, su["parameter"],
+                             action=su["setting"]["action"], energy=su["setting"]["energy"],
+                             bounds=su["range"], direction="both", switch=not args.no_switch,
+                             max_points=args.max_points, progress=not args.no_progress)
+        branches.append(br)
+    fig, (ax_x, ax_l) = plt.subplots(2, 1, figsize=(7.5, 7.0), sharex=True)
+    colours = plt.cm.tab10(np.arange(len(branches)) % 10)
+    scale = 1.0 / su["factor"]
+    for i, br in enumerate(branches):
+        plots.plot_branch(br, ax_state=ax_x, ax_multiplier=ax_l, colour=colours[i],
+                          label=f"branch {i + 1}", param_scale=scale)
+    from matplotlib.lines import Line2D
+
+    extra = [Line2D([], [], color="k", ls="-", label="stable"),
+             Line2D([], [], color="k", ls="--", label="unstable"),
+             *[Line2D([], [], color="k", marker=m, ls="none", label=k.replace("_", " "))
+               for k, m in plots.BIFURCATION_MARKERS.items()
+               if any(b.kind == k for br in branches for b in br.bifurcations)]]
+    h, _ = ax_x.get_legend_handles_labels()
+    ax_x.legend(handles=h + extra, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                borderaxespad=0.0)
+    ax_x.set_ylabel(su["coord"][1])
+    ax_l.set_ylabel("nontrivial multiplier λ [-]")
+    ax_l.axhline(1.0, color="0.6", lw=0.8)
+    ax_l.axhline(-1.0, color="0.6", lw=0.8)
+    ax_l.set_ylim(-3.0, 3.0)
+    ax_l.set_xlabel(f"{args.parameter} [{su['unit']}]")
+    ax_x.set_title(f"SLIP {args.section} map: branches in {args.parameter}")
+    fig.tight_layout()
+    fig.savefig(out / "bifurcation.png", dpi=plots.DPI, bbox_inches="tight")
+    plots.close(fig)
+    write_json(out / "bifurcation.json", {
+        "section": args.section, "parameter": args.parameter, "unit_shown": su["unit"],
+        "si_per_shown_unit": su["factor"], "range_si": list(su["range"]),
+        "branches": [b.to_dict() for b in branches]})
+    rows = []
+    for i, br in enumerate(branches):
+        for b in br.bifurcations + [c for ch in br.children for c in ch.bifurcations]:
+            rows.append([i + 1, b.kind, b.value * scale, b.accuracy * scale,
+                         b.point.nontrivial[0].real if b.point.nontrivial.size else math.nan])
+    print(f"{len(branches)} branch(es), {sum(len(b.points) for b in branches)} points, "
+          f"{sum(len(b.children) for b in branches)} period-2 branch(es)")
+    if rows:
+        print(_table(["branch", "kind", f"{args.parameter} [{su['unit']}]", "accuracy",
+                      "lambda"], rows))
+    print(f"wrote {out / 'bifurcation.json'}, {out / 'bifurcation.png'}")
+    return 0
+
+
+# --- figures ---------------------------------------------------------------------------------
+def _figure_names() -> list[str]:
+    from slip_envs.analysis.figures import REGISTRY
+
+    return sorted(REGISTRY)
+
+
+def _cmd_figures(args) -> int:
+    from slip_envs.analysis.figures import REGISTRY, build_figures
+
+    unknown = [n for n in (args.only or []) if n not in REGISTRY]
+    if unknown:
+        args._parser.error(f"unknown figure(s) {unknown}; expected names from "
+                           f"{sorted(REGISTRY)}")
+    out = _out_dir(args.out)
+    report = build_figures(out, args.only, quick=args.quick,
+                           echo=lambda m: print(m, file=sys.stderr if m.startswith("error")
+                                                else sys.stdout))
+    errors = {n: r["error"] for n, r in report.items() if "error" in r}
+    write_json(out / "figures.json", report)
+    if errors:
+        print(f"{len(errors)} figure(s) could not be drawn: {', '.join(errors)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 # --- parser ---------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m slip_envs.analysis",
+        prog="python -m slip_envs.analysis", formatter_class=HELP_FORMAT,
         description="Return-map analysis of the running models: periodic gaits, their "
                     "stability, stability maps and robustness. Each subcommand writes "
                     "JSON and PNG files to --out.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    fp = sub.add_parser("fixed-points", help="every SLIP periodic gait at one touchdown angle",
+    fp = sub.add_parser("fixed-points", formatter_class=HELP_FORMAT,
+                        help="every SLIP periodic gait at one touchdown angle",
                         description="Find every fixed point of the SLIP return map at one "
                                     "touchdown angle (single shooting from a grid of starts), "
                                     "with multipliers and stability. Writes fixed_points.json, "
                                     "return_map.png (with a cobweb) and multipliers.png.")
     fp.add_argument("--beta", type=_angle_deg, default=68.0,
-                    help="touchdown angle from the ground [deg] (default 68)")
+                    help="touchdown angle from the ground [deg]")
     fp.add_argument("--section", choices=("apex", "touchdown"), default="apex",
                     help="apex section on the energy level, or the touchdown section at "
-                         "touchdown speed --speed (default apex)")
+                         "touchdown speed --speed")
     fp.add_argument("--y-range", type=positive_float, nargs=2, metavar=("LO", "HI"), default=None,
-                    help="apex heights of the starts [m] (default: every admissible height)")
+                    help="apex heights of the starts [m]")
     fp.add_argument("--delta-range", type=finite_float, nargs=2, metavar=("LO", "HI"),
                     default=(0.01, 1.2), help="touchdown velocity angles of the starts [rad]")
-    fp.add_argument("--n-starts", type=positive_int, default=40, help="number of starts (default 40)")
+    fp.add_argument("--n-starts", type=positive_int, default=40, help="number of starts")
     fp.add_argument("--tol", type=positive_float, default=1e-12,
-                    help="Newton tolerance on the scaled residual (default 1e-12)")
+                    help="Newton tolerance on the scaled residual")
     _add_slip_options(fp)
     fp.add_argument("--out", default="runs/analysis/fixed_points", help="output directory")
     fp.set_defaults(func=_cmd_fixed_points, _parser=fp)
 
-    sm = sub.add_parser("stability-map", help="stability map over (k, beta)",
+    sm = sub.add_parser("stability-map", formatter_class=HELP_FORMAT,
+                        help="stability map over (k, beta)",
                         description="Sweep leg stiffness and touchdown angle, record every "
                                     "fixed point, its stability and max|lambda|. 'apex': SLIP "
                                     "k [N/m] x beta at fixed energy (Seyfarth's J-shaped region); "
                                     "'touchdown': the source's k~ x beta at fixed g~ (m = l0 = 1, "
                                     "touchdown speed 1). Writes stability_map.npz/.json/.png.")
     sm.add_argument("--sweep", choices=("apex", "touchdown"), default="apex",
-                    help="which sweep (default apex)")
+                    help="which sweep")
     sm.add_argument("--k-range", type=finite_float, nargs=2, metavar=("LO", "HI"), default=None,
                     help="stiffness range: k [N/m] for apex (default 5000 40000), k~ for "
-                         "touchdown (default 5 40)")
+                         "touchdown")
     sm.add_argument("--beta-range", type=_angle_deg, nargs=2, metavar=("LO", "HI"),
-                    default=(50.0, 80.0), help="touchdown angle range [deg] (default 50 80)")
-    sm.add_argument("--n-k", type=positive_int, default=50, help="stiffness grid points (default 50)")
-    sm.add_argument("--n-beta", type=positive_int, default=50, help="angle grid points (default 50)")
+                    default=(50.0, 80.0), help="touchdown angle range [deg]")
+    sm.add_argument("--n-k", type=positive_int, default=50, help="stiffness grid points")
+    sm.add_argument("--n-beta", type=positive_int, default=50, help="angle grid points")
     sm.add_argument("--n-scan", type=positive_int, default=24,
-                    help="starts scanned per cell to bracket fixed points (default 24)")
+                    help="starts scanned per cell to bracket fixed points")
     sm.add_argument("--g-tilde", type=positive_float, default=0.2,
-                    help="dimensionless gravity g l0/v^2 for --sweep touchdown (default 0.2)")
+                    help="dimensionless gravity g l0/v^2 for --sweep touchdown")
     sm.add_argument("--workers", type=positive_int, default=2,
-                    help="worker processes (default 2; 1 runs serially)")
+                    help="worker processes")
     sm.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sm.add_argument("--no-refine", action="store_true",
+                    help="skip refining the edges of the region with gaits by continuation "
+                         "(gaits next to a fold that the scan misses)")
     _add_slip_options(sm, with_k=False, note=", --sweep apex only")
     sm.add_argument("--out", default="runs/analysis/stability_map", help="output directory")
     sm.set_defaults(func=_cmd_stability_map, _parser=sm)
 
-    rb = sub.add_parser("robustness", help="basin, ground-step and rough-terrain robustness",
+    rb = sub.add_parser("robustness", formatter_class=HELP_FORMAT,
+                        help="basin, ground-step and rough-terrain robustness",
                         description="For the SLIP periodic gait at a fixed touchdown angle: "
                                     "the basin of attraction along the apex height on its "
                                     "energy level, the largest single ground step up and down, "
                                     "and strides survived on random terrain over seeds. Writes "
                                     "robustness.json and robustness.png.")
     rb.add_argument("--beta", type=_angle_deg, default=68.0,
-                    help="touchdown angle from the ground [deg] (default 68)")
+                    help="touchdown angle from the ground [deg]")
     rb.add_argument("--state", type=positive_float, nargs=2, metavar=("Y", "VX"), default=None,
                     help="initial guess of the periodic gait (y [m], vx [m/s])")
     rb.add_argument("--basin-n", type=positive_int, default=60,
-                    help="apex heights in the basin line (default 60)")
+                    help="apex heights in the basin line")
     rb.add_argument("--max-strides", type=positive_int, default=100,
-                    help="stride budget per run (default 100)")
+                    help="stride budget per run")
     rb.add_argument("--h-max", type=positive_float, default=0.5,
-                    help="largest ground step probed [m] (default 0.5)")
+                    help="largest ground step probed [m]")
     rb.add_argument("--roughness", type=nonnegative_float, default=0.01,
-                    help="terrain: ground heights uniform in ±roughness [m] (default 0.01)")
-    rb.add_argument("--seeds", type=positive_int, default=20, help="terrain seeds (default 20)")
+                    help="terrain: ground heights uniform in ±roughness [m]")
+    rb.add_argument("--seeds", type=positive_int, default=20, help="terrain seeds")
     _add_slip_options(rb)
     rb.add_argument("--out", default="runs/analysis/robustness", help="output directory")
     rb.set_defaults(func=_cmd_robustness, _parser=rb)
+
+    bf = sub.add_parser("bifurcation", aliases=["continuation"], formatter_class=HELP_FORMAT,
+                        help="bifurcation diagram of SLIP gaits by continuation",
+                        description="Find every SLIP periodic gait at the start value of one "
+                                    "parameter and follow each branch through the parameter's "
+                                    "range by pseudo-arclength continuation: folds and flips "
+                                    "located, period-2 branches switched onto at flips. "
+                                    "'apex': SLIP in SI units on the energy level (parameter "
+                                    "beta [deg], k [N/m] or energy [J]); 'touchdown': the "
+                                    "source's dimensionless system (m = l0 = 1, touchdown speed "
+                                    "1; beta [deg], k_tilde or g_tilde). Writes bifurcation.png "
+                                    "(state and multiplier against the parameter; stable solid, "
+                                    "unstable dashed) and bifurcation.json.")
+    bf.add_argument("--section", choices=("apex", "touchdown"), default="apex",
+                    help="which return map")
+    bf.add_argument("--parameter", default="beta",
+                    help="what varies: apex: beta, k, energy; touchdown: beta, k_tilde, g_tilde")
+    bf.add_argument("--range", type=finite_float, nargs=2, metavar=("LO", "HI"), default=None,
+                    help="parameter range in its shown unit (deg, N/m, J or -); default: apex "
+                         "beta 60 75, k 10000 40000, energy 1700 1900; touchdown beta 60 80, "
+                         "k_tilde 1 30, g_tilde 0.2 1.5")
+    bf.add_argument("--beta", type=_angle_deg, default=68.0,
+                    help="touchdown angle [deg] (the start value if it is the parameter)")
+    bf.add_argument("--k-tilde", type=positive_float, default=17.5,
+                    help="dimensionless stiffness k l0^2/(m v^2), --section touchdown")
+    bf.add_argument("--g-tilde", type=positive_float, default=0.46,
+                    help="dimensionless gravity g l0/v^2, --section touchdown")
+    bf.add_argument("--max-points", type=int_arg(2, what="max points"), default=300,
+                    help="continuation points per direction of each branch")
+    bf.add_argument("--no-switch", action="store_true",
+                    help="do not switch onto period-2 branches at flips")
+    bf.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    _add_slip_options(bf, note=", --section apex")
+    bf.add_argument("--out", default="runs/analysis/bifurcation", help="output directory")
+    bf.set_defaults(func=_cmd_bifurcation, _parser=bf)
+
+    fg = sub.add_parser("figures", formatter_class=HELP_FORMAT,
+                        help="draw the project's figures (PNG/GIF + JSON)",
+                        description="Draw the registered figures (slip_envs.analysis.figures."
+                                    "REGISTRY), each as PNG (GIF for animations) with a JSON of "
+                                    "the numbers behind it and, where the source saved numbers, "
+                                    "the source's beside the project's. A figure whose builder "
+                                    "is not installed is reported as an error (exit status 1).")
+    fg.add_argument("--out", default="runs/figures", help="output directory")
+    fg.add_argument("--only", nargs="+", metavar="NAME", default=None,
+                    help="draw only these figures (default: all); names: "
+                         + ", ".join(_figure_names()))
+    fg.add_argument("--quick", action="store_true",
+                    help="small, fast versions (for tests and a first look)")
+    fg.set_defaults(func=_cmd_figures, _parser=fg)
 
     for name in EXTENSIONS:
         try:

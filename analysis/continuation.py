@@ -112,6 +112,10 @@ COMPLEX_TOL = 1e-9
 STALL_STEP = 1e-12
 #: ... and is accepted if its residual is within this factor of ``tol``
 STALL_FACTOR = 100.0
+#: scaled distance under which a state lies on a branch (between two of its points)
+ON_BRANCH_TOL = 1e-4
+#: ... and within which an interpolated state is solved and compared (``on_branches``)
+ON_BRANCH_COARSE = 0.05
 #: a located bifurcation also needs its arclength bracket below this [scaled]
 SIGMA_TOL = 1e-7
 
@@ -455,6 +459,35 @@ class Branch:
                 "points": [p.to_dict() for p in self.points],
                 "bifurcations": [b.to_dict() for b in self.bifurcations],
                 "children": [c.to_dict() for c in self.children]}
+
+
+def on_branches(branches: Sequence[Branch], value: float, state: Any,
+                tol: float = ON_BRANCH_TOL,
+                solve: Callable[[np.ndarray], np.ndarray] | None = None) -> bool:
+    """Does one of ``branches`` pass through (``value``, ``state``)?
+
+    The branch state at ``value`` is interpolated linearly between consecutive points; it
+    matches if its scaled distance from ``state`` is <= ``tol``. Points far apart on a
+    curved branch interpolate poorly: with ``solve`` (state guess -> the fixed point at
+    ``value``), an interpolation within ``ON_BRANCH_COARSE`` is solved and compared."""
+    from slip_envs.analysis._metrics import scaled_distance
+
+    x = np.asarray(state, dtype=np.float64)
+    for br in branches:
+        vals = br.values
+        for a in range(len(vals) - 1):
+            lo, hi = sorted((vals[a], vals[a + 1]))
+            if lo <= value <= hi:
+                w = 0.0 if hi == lo else (value - vals[a]) / (vals[a + 1] - vals[a])
+                xi = (1.0 - w) * br.points[a].state + w * br.points[a + 1].state
+                d = scaled_distance(x, xi)
+                if d <= tol:
+                    return True
+                if solve is not None and d <= ON_BRANCH_COARSE:
+                    xs = np.asarray(solve(xi), dtype=np.float64)
+                    if scaled_distance(x, xs) <= tol:
+                        return True
+    return False
 
 
 # --- the continuation machinery ----------------------------------------------------------------

@@ -178,3 +178,78 @@ def plot_basin(x_values: np.ndarray, y_values: np.ndarray, converged: np.ndarray
     ax.set_title(title)
     _save(fig, path)
     return fig
+
+
+#: marker of each bifurcation kind in branch plots
+BIFURCATION_MARKERS = {"fold": "v", "flip": "s", "branch_point": "o", "neimark_sacker": "D"}
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int, bool]]:
+    """Maximal runs [a, b] of equal values of ``mask`` (b inclusive), overlapping by one
+    point so that the drawn pieces connect."""
+    out = []
+    a = 0
+    for i in range(1, len(mask) + 1):
+        if i == len(mask) or mask[i] != mask[a]:
+            out.append((a, min(i, len(mask) - 1), bool(mask[a])))
+            a = i
+    return out
+
+
+def plot_branch(branch: Any, *, ax_state: Any = None, ax_multiplier: Any = None,
+                coord: int = 0, colour: Any = None, label: str | None = None,
+                param_scale: float = 1.0, state_scale: float = 1.0,
+                markers: bool = True):
+    """A branch of :func:`slip_envs.analysis.continuation.continue_branch` on up to two Axes:
+    state coordinate ``coord`` (every point of the orbit for period n) and the nontrivial
+    multiplier of largest modulus (real part; the modulus for a complex pair, dotted)
+    against the parameter. Stable pieces solid, unstable dashed, bifurcations marked
+    (:data:`BIFURCATION_MARKERS`). The caller labels the axes with units."""
+    if not branch.points:
+        return None
+    # the located bifurcations join the points, so that the stable and unstable pieces
+    # meet exactly there
+    pts = list(branch.points)
+    for bif in sorted(branch.bifurcations, key=lambda b: b.index, reverse=True):
+        q = bif.point
+        nxt = pts[min(bif.index + 1, len(pts) - 1)]
+        q = type(q)(**{**q.__dict__, "stable": nxt.stable})  # it starts the next piece
+        pts.insert(bif.index + 1, q)
+    p = np.array([q.parameter for q in pts]) * param_scale
+    stable = np.array([q.stable for q in pts], dtype=bool)
+    if branch.period > 1 and pts[0].orbit is not None:
+        series = [np.array([q.orbit[j, coord] for q in pts]) * state_scale
+                  for j in range(pts[0].orbit.shape[0])]
+    else:
+        series = [np.array([q.state[coord] for q in pts]) * state_scale]
+    lw = 1.4 if branch.period == 1 else 0.9
+    first = True
+    for a, b, st in _runs(stable):
+        for s in series:
+            if ax_state is not None:
+                ax_state.plot(p[a:b + 1], s[a:b + 1], "-" if st else "--", color=colour, lw=lw,
+                              label=label if first else None)
+                first = False
+    if ax_multiplier is not None:
+        lam = np.array([q.nontrivial[0] if q.nontrivial.size else np.nan for q in pts])
+        cx = np.abs(lam.imag) > 0
+        y = np.where(cx, np.abs(lam), lam.real)
+        for a, b, st in _runs(stable):
+            ax_multiplier.plot(p[a:b + 1], y[a:b + 1], "-" if st else "--", color=colour, lw=lw)
+        if cx.any():
+            ax_multiplier.plot(p[cx], np.abs(lam[cx]), ":", color=colour, lw=lw)
+    if markers:
+        for bif in branch.bifurcations:
+            mk = BIFURCATION_MARKERS.get(bif.kind, "o")
+            v = bif.value * param_scale
+            if ax_state is not None:
+                ax_state.plot([v], [bif.point.state[coord] * state_scale], mk, color=colour,
+                              mec="k", ms=6, zorder=5)
+            if ax_multiplier is not None and bif.point.nontrivial.size:
+                ax_multiplier.plot([v], [bif.point.nontrivial[0].real], mk, color=colour,
+                                   mec="k", ms=6, zorder=5)
+    for child in branch.children:
+        plot_branch(child, ax_state=ax_state, ax_multiplier=ax_multiplier, coord=coord,
+                    colour=colour, param_scale=param_scale, state_scale=state_scale,
+                    markers=markers)
+    return ax_state
