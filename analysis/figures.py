@@ -78,11 +78,15 @@ SOURCE_GRAZING_MARGIN = 0.03
 SOURCE_LAMBDA_MAX = 100.0
 ROLLOUT_SEED = 0  #: seed of every rollout
 ROLLOUT_STEPS = 24  #: strides per rollout GIF (quick: QUICK_ROLLOUT_STEPS)
-QUICK_ROLLOUT_STEPS = 4
+QUICK_ROLLOUT_STEPS = 3
+#: a rollout starts this fraction of the way from the gait to the env's reset state, so
+#: that the controller's pull back to the gait shows
+ROLLOUT_PERTURBATION = 0.3
 ROLLOUT_FPS = 4  #: frames per second of the GIFs
 SEYFARTH_E_APEX = 1.0  #: apex height defining Seyfarth's energy [m]
 SEYFARTH_SPEED = 5.0  #: apex speed defining it [m/s]
 SEYFARTH_K_RANGE = (5_000.0, 40_000.0)  #: leg stiffness range [N/m]
+SEYFARTH_K_REF = 20_000.0  #: Seyfarth's runner [N/m], always among the edges
 SEYFARTH_BETA_RANGE_DEG = (50.0, 80.0)  #: touchdown angle range [deg]
 
 
@@ -316,6 +320,7 @@ def figure_slip_source_branches(out: Path, *, quick: bool = False) -> dict[str, 
     src = {key: (source_fixed_points(m) if m is not None else None) for key, m in mats.items()}
     fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex="col")
     colours = plt.cm.viridis(np.linspace(0, 0.9, max(len(betas), len(gts))))
+    done: dict[tuple[float, float], list[Any]] = {}
     data: dict[str, Any] = {"system": "SLIP touchdown section, m = l0 = 1, touchdown speed 1",
                             "k_range": list(k_range), "beta_sweep": [], "g_sweep": [],
                             "source_available": all(v is not None for v in src.values()),
@@ -326,7 +331,10 @@ def figure_slip_source_branches(out: Path, *, quick: bool = False) -> dict[str, 
         for c, v in zip(colours, values):
             beta_deg, g = (v, fixed) if key == "beta_sweep" else (fixed, v)
             beta = math.radians(beta_deg)
-            brs = source_branches(beta, g, k_range, n_seeds=4 if quick else 8, quick=quick)
+            if (beta_deg, g) not in done:  # (72 deg, 0.46) is in both sweeps
+                done[(beta_deg, g)] = source_branches(beta, g, k_range,
+                                                      n_seeds=2 if quick else 8, quick=quick)
+            brs = done[(beta_deg, g)]
             label = (f"β = {beta_deg:g}°" if key == "beta_sweep" else f"g̃ = {g:g}")
             _draw_branches(ax_x, ax_l, brs, c, label)
             entry: dict[str, Any] = {"beta_deg": beta_deg, "g_tilde": g,
@@ -393,6 +401,7 @@ def figure_slip_source_branches(out: Path, *, quick: bool = False) -> dict[str, 
 def figure_seyfarth_region(out: Path, *, quick: bool = False) -> dict[str, Any]:
     """The stable region of SLIP in (beta, k) with its edges located by continuation."""
     from slip_envs.analysis.continuation import continue_branch
+    from slip_envs.analysis.fixed_points import find_fixed_point
     from slip_envs.analysis.sweeps import SLIPApexSweep, stability_map
     from slip_envs.models.slip import SLIP, SLIPParams
 
@@ -400,22 +409,29 @@ def figure_seyfarth_region(out: Path, *, quick: bool = False) -> dict[str, Any]:
     out = Path(out)
     spec = SLIPApexSweep()
     E = spec.total_energy
-    n_map = 14 if quick else 60
-    n_edges = 4 if quick else 24
+    n_map = 10 if quick else 60
+    n_edges = 1 if quick else 24
     ks = np.linspace(*SEYFARTH_K_RANGE, n_map)
     betas = np.radians(np.linspace(*SEYFARTH_BETA_RANGE_DEG, n_map))
     sm = stability_map(spec, ks, betas, workers=1 if quick else 2, progress=not quick)
     edges = []
-    k_edges = np.linspace(SEYFARTH_K_RANGE[0] * 1.2, SEYFARTH_K_RANGE[1], n_edges)
+    # edges on rows of the map (so the two can be compared) and at Seyfarth's 20 kN/m
+    step = max(1, n_map // n_edges)
+    k_edges = sorted({*ks[1::step].tolist(), SEYFARTH_K_REF})
     lo_b, hi_b = (math.radians(v) for v in SEYFARTH_BETA_RANGE_DEG)
     for k in k_edges:
         model = SLIP(SLIPParams(m=spec.m, k=float(k), l0=spec.l0, g=spec.g))
-        # a stable gait of this k to start from: the most stable one in the map's nearest row
+        # a stable gait of this k to start from: the most stable one of the map's nearest
+        # row, solved again at this k
         row = int(np.argmin(np.abs(ks - k)))
         cand = [p for p in sm.points if p["row"] == row and p["stable"]]
         if not cand:
             continue
         best = min(cand, key=lambda p: p["max_abs"])
+        fp = find_fixed_point(model, best["state"], best["action"], energy=E)
+        if not fp.stable:
+            continue
+        best = {"state": fp.state, "action": fp.action}
         try:
             br = continue_branch(model, best["state"], "beta", action=best["action"], energy=E,
                                  bounds=(lo_b, hi_b), direction="both", switch=False,
@@ -511,7 +527,8 @@ def figure_rollouts(out: Path, *, quick: bool = False) -> dict[str, Any]:
         env = gym.make(env_id, render_mode="rgb_array")
         _, info = env.reset(seed=ROLLOUT_SEED)
         xs, policy, desc = _controller(env, np.asarray(info["state"], dtype=np.float64))
-        env.reset(seed=ROLLOUT_SEED, options={"state": xs})
+        x0 = xs + ROLLOUT_PERTURBATION * (np.asarray(info["state"], dtype=np.float64) - xs)
+        env.reset(seed=ROLLOUT_SEED, options={"state": x0})
         frames, states, failure = [], [env.unwrapped.state.tolist()], None
         for _ in range(steps):
             _, _, term, trunc, inf = env.step(policy(env.unwrapped.state))
@@ -527,10 +544,13 @@ def figure_rollouts(out: Path, *, quick: bool = False) -> dict[str, Any]:
         ax = fig.add_axes((0, 0, 1, 1))
         ax.axis("off")
         im = ax.imshow(frames[0])
+        label = ax.text(0.99, 0.02, "", transform=ax.transAxes, ha="right", va="bottom",
+                        fontsize=8, color="0.2")
 
-        def update(i, im=im, frames=frames):
+        def update(i, im=im, frames=frames, label=label):
             im.set_data(frames[i])
-            return (im,)
+            label.set_text(f"stride {i + 1} of {len(frames)}")
+            return (im, label)
 
         anim = FuncAnimation(fig, update, frames=len(frames), blit=True)
         anim.save(gif, writer=PillowWriter(fps=ROLLOUT_FPS))

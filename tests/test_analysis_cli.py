@@ -1,6 +1,7 @@
 """CLI: help, clear errors, and JSON + PNG from every subcommand (tiny sizes)."""
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import subprocess
@@ -22,13 +23,14 @@ def test_help_in_a_subprocess_lists_every_subcommand():
     r = subprocess.run([sys.executable, "-m", "slip_envs.analysis", "--help"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
-    for name in ("fixed-points", "stability-map", "robustness"):
+    for name in ("fixed-points", "stability-map", "robustness", "bifurcation", "figures"):
         assert name in r.stdout
     if importlib.util.find_spec("slip_envs.analysis.hopper_maps") is not None:
         assert "hopper-region" in r.stdout  # added by slip_envs.analysis.hopper_maps.register_cli
 
 
-@pytest.mark.parametrize("command", ["fixed-points", "stability-map", "robustness"])
+@pytest.mark.parametrize("command", ["fixed-points", "stability-map", "robustness",
+                                     "bifurcation", "figures"])
 def test_subcommand_help_documents_every_option(command, capsys):
     with pytest.raises(SystemExit) as e:
         run([command, "--help"])
@@ -40,6 +42,12 @@ def test_subcommand_help_documents_every_option(command, capsys):
         if action.option_strings and action.dest != "help":
             assert action.help, f"{command} {action.option_strings} has no help"
             assert action.option_strings[0] in out
+    # every default is shown
+    assert "(default:" in out
+    for action in sub._actions:
+        if action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
+            assert f"(default: {action.default}" in " ".join(out.split()), (
+                command, action.option_strings)
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -52,6 +60,12 @@ def test_subcommand_help_documents_every_option(command, capsys):
     (["robustness", "--beta", "40"], "no periodic gait"),
     (["robustness", "--roughness", "-1"], ">= 0"),
     (["no-such-command"], "invalid choice"),
+    (["bifurcation", "--parameter", "mass"], "--parameter for --section apex must be one of"),
+    (["bifurcation", "--range", "70", "75"], "outside --range"),
+    (["bifurcation", "--range", "75", "70"], "LO < HI"),
+    (["bifurcation", "--max-points", "1"], "integer >= 2"),
+    (["bifurcation", "--section", "touchdown", "--parameter", "energy"], "must be one of"),
+    (["figures", "--only", "nope"], "unknown figure"),
 ])
 def test_bad_options_error_clearly(argv, message, capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
@@ -177,3 +191,27 @@ def test_slipper_study_bad_options_error_clearly(argv, message, capsys, tmp_path
         run(["slipper-study", *argv, "--out", tmp_path])
     assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_bifurcation_writes_diagram_and_finds_the_edges(tmp_path, capsys):
+    assert run(["bifurcation", "--range", "65", "70", "--max-points", "80", "--no-progress",
+                "--out", tmp_path]) == 0
+    data = json.loads((tmp_path / "bifurcation.json").read_text())
+    assert data["parameter"] == "beta" and data["unit_shown"] == "deg"
+    kinds = {b["kind"]: b["value"] for br in data["branches"] for b in br["bifurcations"]}
+    import math
+
+    assert math.degrees(kinds["fold"]) == pytest.approx(66.3055, abs=1e-4)
+    assert math.degrees(kinds["flip"]) == pytest.approx(68.8536, abs=1e-4)
+    assert any(br["children"] for br in data["branches"])  # the period-2 branch
+    assert (tmp_path / "bifurcation.png").stat().st_size > 5000
+    out = capsys.readouterr().out
+    assert "fold" in out and "flip" in out
+    # the source's system in k~, through the fold at g~ = 0.46, beta = 72 deg
+    assert run(["continuation", "--section", "touchdown", "--parameter", "k_tilde", "--beta", "72",
+                "--range", "16", "19", "--no-switch", "--no-progress",
+                "--out", tmp_path / "td"]) == 0
+    data = json.loads((tmp_path / "td" / "bifurcation.json").read_text())
+    assert len(data["branches"]) == 1  # the stable and unstable gaits are one branch
+    folds = [b["value"] for b in data["branches"][0]["bifurcations"] if b["kind"] == "fold"]
+    assert folds and folds[0] == pytest.approx(17.9084, abs=1e-3)
