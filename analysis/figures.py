@@ -385,7 +385,7 @@ def figure_slip_source_branches(out: Path, *, quick: bool = False) -> dict[str, 
         extra = [Line2D([], [], color="k", ls="-", label="project, stable"),
                  Line2D([], [], color="k", ls="--", label="project, unstable"),
                  Line2D([], [], color="k", marker="o", mfc="none", ls="none",
-                        label="source, stable"),
+                        label="source, stable" + (" (saved |λ|)" if panel else "")),
                  Line2D([], [], color="k", marker="x", ls="none", label="source, unstable"),
                  Line2D([], [], color="k", marker="v", ls="none", label="fold"),
                  Line2D([], [], color="k", marker="s", ls="none", label="flip")]

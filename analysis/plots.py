@@ -62,10 +62,10 @@ def plot_multipliers(multipliers: Sequence[complex] | np.ndarray, trivial: Seque
     ax.set_xlim(-r, r)
     ax.set_ylim(-r, r)
     ax.set_aspect("equal")
-    ax.set_xlabel("Re λ")
-    ax.set_ylabel("Im λ")
+    ax.set_xlabel("Re λ [-]")
+    ax.set_ylabel("Im λ [-]")
     ax.set_title(title)
-    ax.legend(loc="upper right", fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)  # beside the axes: never over a multiplier
     _save(fig, path)
     return fig
 
@@ -104,7 +104,7 @@ def plot_return_map(x: np.ndarray, Px: np.ndarray, *, cobweb_start: float | None
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     _save(fig, path)
     return fig
 
@@ -117,7 +117,7 @@ def plot_stability_region(row_values: np.ndarray, col_values: np.ndarray, max_ab
                           row_scale: float = 1.0):
     """Stability map: colour = max|λ| of the most stable fixed point where stable.
 
-    Rows are drawn on the y axis, columns on the x axis (values multiplied by
+    Rows are drawn on the y axis, columns on the x axis (labels should carry units) (values multiplied by
     ``row_scale``/``col_scale`` for display, e.g. 180/pi for degrees). Grey marks cells
     with periodic gaits that are all unstable; white, cells with none.
     """
@@ -138,7 +138,9 @@ def plot_stability_region(row_values: np.ndarray, col_values: np.ndarray, max_ab
     if exists is not None:
         handles.append(Patch(facecolor="0.7", label="periodic gaits, all unstable"))
     handles.append(Patch(facecolor="white", edgecolor="0.5", label="no periodic gait"))
-    ax.legend(handles=handles, fontsize=7, loc="lower right", framealpha=0.9)
+    # below the axes, outside the map
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+              ncol=len(handles), framealpha=0.9)
     ax.set_xlabel(col_label)
     ax.set_ylabel(row_label)
     ax.set_title(title)
@@ -172,7 +174,7 @@ def plot_basin(x_values: np.ndarray, y_values: np.ndarray, converged: np.ndarray
                   shading="nearest")
     if fixed_point is not None:
         ax.plot([fixed_point[0]], [fixed_point[1]], "r*", ms=10, label="fixed point")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
