@@ -434,7 +434,7 @@ def _cmd_figures(args) -> int:
         args._parser.error(f"unknown figure(s) {unknown}; expected names from "
                            f"{sorted(REGISTRY)}")
     out = _out_dir(args.out)
-    report = build_figures(out, args.only, quick=args.quick,
+    report = build_figures(out, args.only, quick=args.quick, progress=not args.no_progress,
                            echo=lambda m: print(m, file=sys.stderr if m.startswith("error")
                                                 else sys.stdout))
     errors = {n: r["error"] for n, r in report.items() if "error" in r}
@@ -578,6 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
                          + ", ".join(_figure_names()))
     fg.add_argument("--quick", action="store_true",
                     help="small, fast versions (for tests and a first look)")
+    fg.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     fg.set_defaults(func=_cmd_figures, _parser=fg)
 
     for name in EXTENSIONS:

@@ -113,9 +113,11 @@ def load_builder(name: str) -> Callable[..., dict[str, Any]]:
 
 
 def build_figures(out: str | Path, names: Sequence[str] | None = None, *, quick: bool = False,
-                  echo: Callable[[str], None] | None = print) -> dict[str, dict[str, Any]]:
+                  echo: Callable[[str], None] | None = print,
+                  progress: bool = False) -> dict[str, dict[str, Any]]:
     """Draw the named figures (default: all) into ``out``. Returns name -> {"seconds",
-    "files"} or {"error"} per figure; unknown names raise ValueError before anything runs."""
+    "files"} or {"error"} per figure; unknown names raise ValueError before anything runs.
+    ``echo`` reports each figure; ``progress`` adds a bar counting figures."""
     out = Path(out)
     names = list(REGISTRY) if not names else list(dict.fromkeys(names))
     for n in names:
@@ -123,22 +125,38 @@ def build_figures(out: str | Path, names: Sequence[str] | None = None, *, quick:
             raise ValueError(f"unknown figure {n!r}; expected one of {sorted(REGISTRY)}")
     out.mkdir(parents=True, exist_ok=True)
     report: dict[str, dict[str, Any]] = {}
-    for n in names:
-        try:
-            fn = load_builder(n)
-        except MissingBuilder as exc:
-            report[n] = {"error": str(exc)}
-            if echo:
-                echo(f"error: {exc}")
-            continue
-        t0 = time.perf_counter()
-        fn(out, quick=quick)
-        dt = time.perf_counter() - t0
-        files = sorted(str(p) for p in [*out.glob(f"{n}.*"), *out.glob(f"{n}_*")])
-        report[n] = {"seconds": dt, "files": files}
-        if echo:
-            echo(f"{n}: {dt:.1f} s -> {', '.join(files)}")
+    bar = None
+    if progress:
+        from slip_envs._extras import progress_bar
+
+        bar = progress_bar(len(names), "figures", "figure")
+    try:
+        for n in names:
+            _build_one(n, out, quick, echo, report)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     return report
+
+
+def _build_one(n: str, out: Path, quick: bool, echo: Callable[[str], None] | None,
+               report: dict[str, dict[str, Any]]) -> None:
+    try:
+        fn = load_builder(n)
+    except MissingBuilder as exc:
+        report[n] = {"error": str(exc)}
+        if echo:
+            echo(f"error: {exc}")
+        return
+    t0 = time.perf_counter()
+    fn(out, quick=quick)
+    dt = time.perf_counter() - t0
+    files = sorted(str(p) for p in [*out.glob(f"{n}.*"), *out.glob(f"{n}_*")])
+    report[n] = {"seconds": dt, "files": files}
+    if echo:
+        echo(f"{n}: {dt:.1f} s -> {', '.join(files)}")
 
 
 # --- shared drawing -------------------------------------------------------------------------

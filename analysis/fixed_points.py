@@ -50,6 +50,9 @@ ENERGY_RTOL = 1e-15
 ENERGY_MAX_ITER = 60
 #: relative step of the central differences of model.energy [dimensionless]
 ENERGY_FD_STEP = 1e-6
+#: relative spacing of the three points of the parabola fitted to E along the eliminated
+#: coordinate [dimensionless] (project_to_energy)
+ENERGY_FIT_STEP = 1e-3
 #: distance (scaled like the residual) under which two fixed points are the same
 DEDUP_TOL = SAME_POINT_TOL
 
@@ -129,11 +132,25 @@ def _resolve(names: Sequence[str], items: Iterable[str | int] | str | int | None
     return sorted(set(out))
 
 
+_ABILITY_CACHE: dict[tuple[type, type], bool] = {}
+
+
+def has_ability(model: Model, protocol: type) -> bool:
+    """``isinstance(model, protocol)`` for the optional-ability protocols of
+    :mod:`slip_envs.models.base`, remembered per model class (a runtime protocol check
+    costs about as much as a stride; abilities are methods of the class)."""
+    key = (type(model), protocol)
+    hit = _ABILITY_CACHE.get(key)
+    if hit is None:
+        hit = _ABILITY_CACHE[key] = isinstance(model, protocol)
+    return hit
+
+
 def energy_gradient(model: Model, x: np.ndarray) -> np.ndarray:
     """dE/dx at a section state: the model's own if it has the ability
     (:class:`~slip_envs.models.base.HasEnergyGradient`), else central differences of
     ``model.energy`` (step ``ENERGY_FD_STEP`` relative)."""
-    if isinstance(model, HasEnergyGradient):
+    if has_ability(model, HasEnergyGradient):
         return np.asarray(model.energy_gradient(x), dtype=np.float64)
     return np.array([_energy_slope(model, x, i) for i in range(x.size)])
 
@@ -152,24 +169,52 @@ def project_to_energy(model: Model, x: np.ndarray, energy: float, index: int) ->
     """x with coordinate ``index`` changed so that E(x) = energy (NaN if impossible).
 
     Uses the model's ``with_energy`` if it has the ability
-    (:class:`~slip_envs.models.base.HasWithEnergy`), else a scalar Newton solve from the
-    current value (the slope dE/dx_index from ``energy_gradient`` or central
-    differences).
+    (:class:`~slip_envs.models.base.HasWithEnergy`). Otherwise a numerical solve from the
+    current value: E along the coordinate is fitted by a parabola through three points
+    ``ENERGY_FIT_STEP`` apart (exact when the coordinate is a velocity: kinetic energy is
+    quadratic in it) and its root nearest the current value taken; then Newton steps
+    with the parabola's slope (or ``energy_gradient``) until |E - energy| <=
+    ``ENERGY_RTOL`` max(|energy|, 1).
     """
     x = np.array(x, dtype=np.float64)
-    if isinstance(model, HasWithEnergy):
+    if has_ability(model, HasWithEnergy):
         try:
             return np.asarray(model.with_energy(x, float(energy), int(index)), dtype=np.float64)
         except ValueError:
             return np.full_like(x, np.nan)
     scale = max(abs(energy), 1.0)
-    has_grad = isinstance(model, HasEnergyGradient)
+    c0 = x[index]
+    h = ENERGY_FIT_STEP * max(abs(c0), 1.0)
+    e0 = float(model.energy(x)) - energy
+    if abs(e0) <= ENERGY_RTOL * scale:
+        return x
+    xp, xm = x.copy(), x.copy()
+    xp[index] += h
+    xm[index] -= h
+    ep, em = float(model.energy(xp)) - energy, float(model.energy(xm)) - energy
+    a = (ep - em) / (2.0 * h)  # slope at c0
+    b = (ep - 2.0 * e0 + em) / (2.0 * h * h)  # curvature / 2
+    disc = a * a - 4.0 * b * e0
+    if b != 0.0 and disc >= 0.0:
+        # the root of e0 + a d + b d^2 nearest d = 0, in the cancellation-free form
+        q = -0.5 * (a + math.copysign(math.sqrt(disc), a))
+        d = e0 / q if q != 0.0 else math.nan
+    elif a != 0.0:
+        d = -e0 / a
+    else:
+        d = math.nan
+    if math.isfinite(d):
+        x[index] = c0 + d
+    has_grad = has_ability(model, HasEnergyGradient)
     for _ in range(ENERGY_MAX_ITER):
         r = float(model.energy(x)) - energy
         if abs(r) <= ENERGY_RTOL * scale:
             return x
-        g = (float(model.energy_gradient(x)[index]) if has_grad
-             else _energy_slope(model, x, index))
+        if has_grad:
+            g = float(model.energy_gradient(x)[index])
+        else:
+            g = a + 2.0 * b * (x[index] - c0) if math.isfinite(d) else _energy_slope(
+                model, x, index)
         if g == 0.0 or not math.isfinite(g):
             x[index] += ENERGY_FD_STEP * max(abs(x[index]), 1.0)
             continue

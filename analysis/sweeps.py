@@ -13,15 +13,30 @@ multipliers and max |lambda|. Built-in sweeps (:class:`SweepSpec` subclasses):
 
 Method in each cell. The fixed points are searched on a 1-D coordinate (the apex
 height on the energy level; the touchdown angle delta): the residual P(x) - x is
-evaluated on a grid of starts ("scan"), every sign change brackets a fixed point, and
-Newton (:func:`slip_envs.analysis.fixed_points.find_fixed_point`) refines it (towards a scaled
-residual of 1e-12; a point is kept if its residual is <= ``tol``, default ``SWEEP_TOL``). Continuation: the
-fixed points of the previous cell of the row are tried first, and a bracket already
-holding a found point is skipped.
+evaluated on a grid of starts ("scan"), every sign change brackets a fixed point, a few
+Illinois (regula falsi) strides shrink the bracket, and Newton
+(:func:`slip_envs.analysis.fixed_points.find_fixed_point`) finishes it (towards a scaled
+residual of 1e-12; a point is kept if its residual is <= ``tol``, default
+``SWEEP_TOL``). Seeding (``continuation=True``): the fixed points of the previous cell of
+the row are tried as Newton starts where the scan shows no sign change but the residual
+dips towards zero (two close roots in one scan interval, next to a fold).
+
+Refinement (``refine=True``). A scan of ``n_scan`` starts misses the two gaits next to a
+fold when they lie closer together than the scan's spacing (the residual does not change
+sign between scan points): at g~ = 0.46, beta = 72 deg the default 24 starts miss the gaits
+at k~ = 17.88 and 17.90, 0.03 below the fold at k~ = 17.908. So wherever a cell has more
+fixed points than a neighbour (in one parameter), each of its gaits without a match in the
+neighbour and with a real multiplier within ``FOLD_WINDOW`` of +1 is followed by
+pseudo-arclength continuation (:func:`slip_envs.analysis.continuation.continue_branch`) in
+that parameter towards the neighbour: if the branch gets there, the neighbour has that
+gait; if it turns back at a fold in between, the cell's own gait on the other side of the
+fold is solved from the mirror image of the start (:func:`refine_segment`). New gaits
+can reveal new edges, so this repeats (``REFINE_ROUNDS``).
 
 Parallelism. Rows are split in chunks, one task per chunk, through any
 ``concurrent.futures.Executor`` (a Dask or Ray executor works unchanged); by default a
-``ProcessPoolExecutor`` with 2 workers. A tqdm bar counts rows.
+``ProcessPoolExecutor`` with 2 workers; the refinement's segments likewise. Progress bars
+count rows and segments.
 """
 from __future__ import annotations
 

@@ -1,6 +1,7 @@
 """Benchmark: a 100 x 100 SLIP stability map (k x beta at fixed energy) on 2 cores.
 
-Prints the wall time and strides/s of the compiled map, then the same map serially on
+Prints the wall time and strides/s of the compiled map (edges refined by continuation)
+and of the same map without the refinement, then the same map serially on
 a 5 x 5 subset with the scipy reference stride (DOP853, rtol = atol = 1e-12, from
 tests/reference_slip.py) in place of the compiled one, and the per-stride ratio.
 Target: the 100 x 100 map in under 30 s.
@@ -99,14 +100,24 @@ def main() -> None:
     print(f"  strides          {sm.strides:8d}   ({sm.strides / sm.wall_time:,.0f} strides/s wall, "
           f"{sm.strides / sm.cpu_time:,.0f} strides/s per worker)")
     print(f"  cells/s          {s['cells'] / sm.wall_time:8.1f}")
+    # the same map without the continuation refinement of its edges, in the same run
+    plain = stability_map(spec, ks, betas, workers=args.workers, progress=False, refine=False)
+    p = plain.summary()
+    print(f"  refinement       {sm.meta['refine_segments']:8d} segments continued, "
+          f"{sm.meta['refined_points']} gaits added ({p['fixed_points']} -> {s['fixed_points']} "
+          f"fixed points, {p['cells_with_gait']} -> {s['cells_with_gait']} cells with gait, "
+          f"{p['cells_stable']} -> {s['cells_stable']} stable)")
+    print(f"  without it       {plain.wall_time:8.2f} s wall: refinement costs "
+          f"{sm.wall_time / plain.wall_time:.2f} x")
 
     # reference: 5 x 5 subset, serial, compiled vs scipy stride
     idx = np.linspace(0, args.n - 1, args.ref_n).round().astype(int)
     sub_k, sub_b = ks[idx], betas[idx]
-    fast = stability_map(spec, sub_k, sub_b, workers=1, progress=False, continuation=False)
+    fast = stability_map(spec, sub_k, sub_b, workers=1, progress=False, continuation=False,
+                         refine=False)
     ref = stability_map(ReferenceSweep(), sub_k, sub_b, workers=1, progress=False,
-                        continuation=False)
-    print(f"{args.ref_n} x {args.ref_n} subset, serial (no continuation):")
+                        continuation=False, refine=False)
+    print(f"{args.ref_n} x {args.ref_n} subset, serial (no seeding, no refinement):")
     print(f"  compiled stride  {fast.wall_time:8.3f} s  {fast.strides:7d} strides "
           f"(+ exact linearizations)")
     print(f"  scipy reference  {ref.wall_time:8.3f} s  {ref.strides:7d} strides "
