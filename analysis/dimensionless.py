@@ -17,9 +17,12 @@ plain floats in SI units (kg, m, s, N/m) or dimensionless numbers.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # imported lazily at run time: the models are not needed for conversions
+    from slip_envs.models.slip import SLIPParams
 
 
 def _pos(name: str, value: float) -> float:
@@ -94,7 +97,7 @@ def source_gravity_from_froude(froude: float) -> float:
     return 1.0 / _pos("froude", froude)
 
 
-def source_si_params(k_tilde: float, g_tilde: float) -> Any:
+def source_si_params(k_tilde: float, g_tilde: float) -> SLIPParams:
     """SLIPParams(m=1, l0=1, k=k~, g=g~): with touchdown speed 1 this *is* the source's
     dimensionless system (mass, length and time units m, l0 and l0/v)."""
     from slip_envs.models.slip import SLIPParams
@@ -102,7 +105,7 @@ def source_si_params(k_tilde: float, g_tilde: float) -> Any:
     return SLIPParams(m=1.0, k=_pos("k_tilde", k_tilde), l0=1.0, g=_pos("g_tilde", g_tilde))
 
 
-def source_numbers(params: Any, speed: float) -> dict[str, float]:
+def source_numbers(params: SLIPParams, speed: float) -> dict[str, float]:
     """Both conventions for SLIP parameters (m, k, l0, g) at touchdown speed ``speed``."""
     m, k, l0, g = params.m, params.k, params.l0, params.g
     return {

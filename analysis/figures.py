@@ -493,15 +493,20 @@ def figure_seyfarth_region(out: Path, *, quick: bool = False) -> dict[str, Any]:
 
 # --- rollouts ---------------------------------------------------------------------------------------
 def _controller(env: Any, state0: np.ndarray) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray], dict[str, Any]]:
-    """(gait state, controller, description): the periodic gait nearest ``state0`` (the
-    action free, least-squares) and the best of held action / LQR on its linearization."""
-    from slip_envs.analysis.fixed_points import find_fixed_point
+    """(gait state, controller, description): the model's documented reference gait
+    (:class:`~slip_envs.models.base.HasNominalState`) polished, or else the periodic gait
+    nearest ``state0`` (the action free, least squares), and the better of the held
+    action and LQR on the stride map's linearization there."""
+    from slip_envs.analysis.fixed_points import find_fixed_point, has_ability
     from slip_envs.analysis.linearize import linearize
+    from slip_envs.models.base import HasNominalState
 
     model = env.unwrapped.model
     low = env.action_space.low.astype(np.float64)
     high = env.action_space.high.astype(np.float64)
     mid = 0.5 * (low + high)
+    if has_ability(model, HasNominalState):
+        state0, mid = (np.asarray(v, dtype=np.float64) for v in model.nominal_state())
     fp = find_fixed_point(model, state0, mid, free_action=True)
     xs, us = (fp.state, fp.action) if np.isfinite(fp.state).all() else (state0, mid)
     us = np.clip(us, low, high)

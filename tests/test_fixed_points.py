@@ -258,3 +258,45 @@ def test_upper_edge_is_a_period_doubling(edges):
         np.testing.assert_allclose(SLIP_MODEL.stride(a.state, [beta]).state, b.state, atol=1e-9)
         amps.append(abs(a.state[0] - b.state[0]))
     assert amps[1] < 0.6 * amps[0]
+
+
+# --- energy abilities: protocol, not attribute probes -----------------------------------------
+def test_energy_projection_fallback_matches_the_closed_form():
+    from slip_envs.analysis.fixed_points import energy_gradient, project_to_energy
+
+    model = SLIP(P_SLIP)
+    for y, vx in ((1.0, 5.0), (0.9, 5.3), (1.2, 4.0), (0.95, 5.2)):
+        x = project_to_energy(model, np.array([y, vx]), E_SLIP, 1)
+        np.testing.assert_allclose(x, model.state_from_energy(y, E_SLIP), rtol=1e-14)
+        g = energy_gradient(model, np.array([y, vx]))
+        np.testing.assert_allclose(g, [P_SLIP.m * P_SLIP.g, P_SLIP.m * vx], rtol=1e-8)
+    too_high = E_SLIP / (P_SLIP.m * P_SLIP.g) + 0.1
+    assert np.isnan(project_to_energy(model, np.array([too_high, 5.0]), E_SLIP, 1)).all()
+
+
+def test_energy_abilities_are_used_when_the_model_has_them():
+    from slip_envs.analysis.fixed_points import energy_gradient, has_ability, project_to_energy
+    from slip_envs.models.base import HasEnergyGradient, HasWithEnergy
+
+    calls = []
+
+    class WithAbilities(SLIP):
+        def energy_gradient(self, state):
+            calls.append("gradient")
+            return np.array([self.params.m * self.params.g, self.params.m * state[1]])
+
+        def with_energy(self, state, energy, index):
+            calls.append("with_energy")
+            assert index == 1
+            return self.state_from_energy(state[0], energy)
+
+    m = WithAbilities(P_SLIP)
+    assert has_ability(m, HasEnergyGradient) and has_ability(m, HasWithEnergy)
+    assert not has_ability(SLIP(P_SLIP), HasWithEnergy)
+    x = project_to_energy(m, np.array([1.0, 4.0]), E_SLIP, 1)
+    np.testing.assert_allclose(x, [1.0, 5.0], rtol=1e-14)
+    energy_gradient(m, x)
+    assert calls == ["with_energy", "gradient"]
+    fp = find_fixed_point(m, [0.94, 5.1], [BETA_68], energy=E_SLIP)
+    ref = find_fixed_point(SLIP(P_SLIP), [0.94, 5.1], [BETA_68], energy=E_SLIP)
+    np.testing.assert_allclose(fp.state, ref.state, atol=1e-10)
