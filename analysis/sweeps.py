@@ -55,8 +55,8 @@ from slip_envs.analysis._cli import jsonable
 
 from slip_envs.analysis._metrics import SAME_POINT_TOL, same_point, scaled_distance
 from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
-from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point
-from slip_envs.models.base import Model
+from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point, has_ability
+from slip_envs.models.base import HasStrideBatch, Model
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
 TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhead)
@@ -212,6 +212,12 @@ def _same(a: FixedPoint, b: FixedPoint) -> bool:
 
 
 def _residuals(model: Model, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
+    """P(x)_idx - x_idx for each start (NaN where the stride fails); in one compiled call
+    when the model has the ability (:class:`~slip_envs.models.base.HasStrideBatch`)."""
+    if len(starts) > 1 and has_ability(model, HasStrideBatch):
+        S = np.ascontiguousarray(starts, dtype=np.float64)
+        b = model.stride_batch(S, np.tile(np.asarray(action, dtype=np.float64), (len(S), 1)))
+        return np.where(b.ok, b.state[:, idx] - S[:, idx], np.nan)
     out = np.full(len(starts), np.nan)
     for i, x in enumerate(starts):
         s = model.stride(x, action)
@@ -387,13 +393,22 @@ def _run_rows(spec: SweepSpec, rows: Sequence[tuple[int, float]], cols: np.ndarr
 
 # --- refining the edges by continuation ----------------------------------------------------
 def _counted(model: Model, counter: list[int] | None) -> Any:
+    """``model`` with its strides counted in ``counter[0]`` (instance attributes wrap
+    ``stride`` and ``stride_batch``: the type, and so the abilities, are unchanged)."""
     if counter is not None:
         orig = model.stride
 
         def counted(*a, **k):
             counter[0] += 1
             return orig(*a, **k)
-        model.stride = counted  # instance attribute: type (and exact linearization) unchanged
+        model.stride = counted
+        if has_ability(model, HasStrideBatch):
+            orig_batch = model.stride_batch
+
+            def counted_batch(states, *a, **k):
+                counter[0] += len(states)
+                return orig_batch(states, *a, **k)
+            model.stride_batch = counted_batch
     return model
 
 
