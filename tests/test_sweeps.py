@@ -111,8 +111,6 @@ def test_bad_arguments():
 def test_scan_uses_stride_batch_when_the_model_has_it():
     """A model with stride_batch (the HasStrideBatch ability) gets the scan in batches, and
     the map is the same as with single strides."""
-    import math
-
     from slip_envs.models.base import HasStrideBatch, StrideBatch
     from slip_envs.models.slip import SLIP, SLIPParams
 
