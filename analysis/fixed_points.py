@@ -31,12 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
+from slip_envs.models.base import HasEnergyGradient, HasWithEnergy, Model
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4
@@ -48,8 +50,11 @@ ENERGY_RTOL = 1e-15
 ENERGY_MAX_ITER = 60
 #: relative step of the central differences of model.energy [dimensionless]
 ENERGY_FD_STEP = 1e-6
+#: relative spacing of the three points of the parabola fitted to E along the eliminated
+#: coordinate [dimensionless] (project_to_energy)
+ENERGY_FIT_STEP = 1e-3
 #: distance (scaled like the residual) under which two fixed points are the same
-DEDUP_TOL = 1e-7
+DEDUP_TOL = SAME_POINT_TOL
 
 
 @dataclass
@@ -127,46 +132,89 @@ def _resolve(names: Sequence[str], items: Iterable[str | int] | str | int | None
     return sorted(set(out))
 
 
-def scaled_residual(x: np.ndarray, Px: np.ndarray) -> float:
-    """max |P(x) - x| / max(1, max |x|) (inf if P(x) is not finite)."""
-    if not np.isfinite(Px).all():
-        return math.inf
-    return float(np.max(np.abs(Px - x)) / max(1.0, float(np.max(np.abs(x)))))
+_ABILITY_CACHE: dict[tuple[type, type], bool] = {}
 
 
-def energy_gradient(model: Any, x: np.ndarray) -> np.ndarray:
-    """dE/dx at a section state (analytic if the model offers ``energy_gradient``)."""
-    fn = getattr(model, "energy_gradient", None)
-    if callable(fn):
-        return np.asarray(fn(x), dtype=np.float64)
-    g = np.empty(x.size)
-    for i in range(x.size):
-        h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
-        e = np.zeros_like(x)
-        e[i] = h
-        g[i] = (float(model.energy(x + e)) - float(model.energy(x - e))) / (2.0 * h)
-    return g
+def has_ability(model: Model, protocol: type) -> bool:
+    """``isinstance(model, protocol)`` for the optional-ability protocols of
+    :mod:`slip_envs.models.base`, remembered per model class (a runtime protocol check
+    costs about as much as a stride; abilities are methods of the class)."""
+    key = (type(model), protocol)
+    hit = _ABILITY_CACHE.get(key)
+    if hit is None:
+        hit = _ABILITY_CACHE[key] = isinstance(model, protocol)
+    return hit
 
 
-def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> np.ndarray:
+def energy_gradient(model: Model, x: np.ndarray) -> np.ndarray:
+    """dE/dx at a section state: the model's own if it has the ability
+    (:class:`~slip_envs.models.base.HasEnergyGradient`), else central differences of
+    ``model.energy`` (step ``ENERGY_FD_STEP`` relative)."""
+    if has_ability(model, HasEnergyGradient):
+        return np.asarray(model.energy_gradient(x), dtype=np.float64)
+    return np.array([_energy_slope(model, x, i) for i in range(x.size)])
+
+
+def _energy_slope(model: Model, x: np.ndarray, i: int) -> float:
+    """dE/dx_i by a central difference of ``model.energy``."""
+    h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
+    xp = x.copy()
+    xm = x.copy()
+    xp[i] += h
+    xm[i] -= h
+    return (float(model.energy(xp)) - float(model.energy(xm))) / (2.0 * h)
+
+
+def project_to_energy(model: Model, x: np.ndarray, energy: float, index: int) -> np.ndarray:
     """x with coordinate ``index`` changed so that E(x) = energy (NaN if impossible).
 
-    Uses ``model.state_from_energy(y, E)`` for 2-D states eliminating coordinate 1 (as
-    SLIP offers), else a scalar Newton solve from the current value.
+    Uses the model's ``with_energy`` if it has the ability
+    (:class:`~slip_envs.models.base.HasWithEnergy`). Otherwise a numerical solve from the
+    current value: E along the coordinate is fitted by a parabola through three points
+    ``ENERGY_FIT_STEP`` apart (exact when the coordinate is a velocity: kinetic energy is
+    quadratic in it) and its root nearest the current value taken; then Newton steps
+    with the parabola's slope (or ``energy_gradient``) until |E - energy| <=
+    ``ENERGY_RTOL`` max(|energy|, 1).
     """
     x = np.array(x, dtype=np.float64)
-    sfe = getattr(model, "state_from_energy", None)
-    if callable(sfe) and x.size == 2 and index == 1:
+    if has_ability(model, HasWithEnergy):
         try:
-            return np.asarray(sfe(float(x[0]), float(energy)), dtype=np.float64)
+            return np.asarray(model.with_energy(x, float(energy), int(index)), dtype=np.float64)
         except ValueError:
             return np.full_like(x, np.nan)
     scale = max(abs(energy), 1.0)
+    c0 = x[index]
+    h = ENERGY_FIT_STEP * max(abs(c0), 1.0)
+    e0 = float(model.energy(x)) - energy
+    if abs(e0) <= ENERGY_RTOL * scale:
+        return x
+    xp, xm = x.copy(), x.copy()
+    xp[index] += h
+    xm[index] -= h
+    ep, em = float(model.energy(xp)) - energy, float(model.energy(xm)) - energy
+    a = (ep - em) / (2.0 * h)  # slope at c0
+    b = (ep - 2.0 * e0 + em) / (2.0 * h * h)  # curvature / 2
+    disc = a * a - 4.0 * b * e0
+    if b != 0.0 and disc >= 0.0:
+        # the root of e0 + a d + b d^2 nearest d = 0, in the cancellation-free form
+        q = -0.5 * (a + math.copysign(math.sqrt(disc), a))
+        d = e0 / q if q != 0.0 else math.nan
+    elif a != 0.0:
+        d = -e0 / a
+    else:
+        d = math.nan
+    if math.isfinite(d):
+        x[index] = c0 + d
+    has_grad = has_ability(model, HasEnergyGradient)
     for _ in range(ENERGY_MAX_ITER):
         r = float(model.energy(x)) - energy
         if abs(r) <= ENERGY_RTOL * scale:
             return x
-        g = energy_gradient(model, x)[index]
+        if has_grad:
+            g = float(model.energy_gradient(x)[index])
+        else:
+            g = a + 2.0 * b * (x[index] - c0) if math.isfinite(d) else _energy_slope(
+                model, x, index)
         if g == 0.0 or not math.isfinite(g):
             x[index] += ENERGY_FD_STEP * max(abs(x[index]), 1.0)
             continue
@@ -179,7 +227,7 @@ def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> n
     return np.full_like(x, np.nan)
 
 
-def _stride_facts(model: Any, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
+def _stride_facts(model: Model, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
     try:
         s = model.stride(x, u, ground=ground)
     except ValueError as exc:  # e.g. NaN state
@@ -224,7 +272,7 @@ class _Problem:
         self.energy = None if energy is None else float(energy)
         self.e_idx = None
         if self.energy is not None:
-            if not getattr(model, "conserves_energy", False):
+            if not model.conserves_energy:
                 raise ValueError(f"energy= needs a model that conserves energy; "
                                  f"{type(model).__name__} does not")
             if not math.isfinite(self.energy):
@@ -312,9 +360,10 @@ def _failed_result(problem: _Problem, x, u, residual, iterations, reason) -> Fix
                       False, np.full((n, n), np.nan), reason, None, {})
 
 
-def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: float | None = None,
+def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy: float | None = None,
                      free_action: bool | Sequence[str | int] = False,
-                     fixed: Sequence[str | int] = (), policy: Any = None, tol: float = 1e-12,
+                     fixed: Sequence[str | int] = (), policy: Callable[[np.ndarray], Any] | None = None,
+                     tol: float = 1e-12,
                      max_iter: int = 50, *, method: str = "auto",
                      eliminate: str | int | None = None, ground: float = 0.0,
                      step: float | Sequence[float] | None = None) -> FixedPoint:
@@ -399,7 +448,7 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
         return _failed_result(pr, x, u, res, it, f"linearization failed: {exc}")
     E = None
     invariants = None
-    if getattr(model, "conserves_energy", False):
+    if model.conserves_energy:
         try:
             E = float(model.energy(x))
             gE = energy_gradient(model, x)
@@ -423,12 +472,11 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
 
 
 def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
-    va = np.concatenate([a.state, a.action])
-    vb = np.concatenate([b.state, b.action])
-    return float(np.max(np.abs(va - vb))) / max(1.0, float(np.max(np.abs(va)))) <= tol
+    return scaled_distance(np.concatenate([b.state, b.action]),
+                           np.concatenate([a.state, a.action])) <= tol
 
 
-def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float | None = None,
+def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: float | None = None,
                       *, actions: Any = None, dedup_tol: float = DEDUP_TOL,
                       keep_failed: bool = False, **kwargs: Any) -> list[FixedPoint]:
     """Every fixed point reached from a set of starting states, deduplicated.
@@ -493,7 +541,7 @@ class Bifurcation:
     converged: bool
 
 
-def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "fold",
+def locate_bifurcation(model: Model, state_guess: Any, action: Any, kind: str = "fold",
                        parameter: str | int = 0, energy: float | None = None,
                        tol: float = 1e-10, max_iter: int = 40, *, method: str = "auto",
                        eliminate: str | int | None = None, param_step: float = 1e-6
@@ -515,7 +563,7 @@ def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "f
     p_idx = pr.free_act[0]
 
     def invariants(x):
-        if getattr(model, "conserves_energy", False):
+        if model.conserves_energy:
             g = energy_gradient(model, x)
             if np.isfinite(g).all() and np.linalg.norm(g) > 0:
                 return [g]

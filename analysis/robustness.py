@@ -24,6 +24,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from slip_envs.analysis._metrics import scaled_distance
+from slip_envs.models.base import Model
 from slip_envs.analysis.fixed_points import project_to_energy
 
 CONVERGED = "converged"
@@ -50,10 +52,6 @@ def _controller(action: Any, policy: Any):
     return lambda x: u
 
 
-def _scaled(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
-
-
 @dataclass
 class Rollout:
     """Strides from one start: ``states`` (k+1 x n) including the start, ``failure``
@@ -70,7 +68,7 @@ class Rollout:
         return len(self.states) - 1
 
 
-def rollout(model: Any, state: Any, action: Any = None, policy: Any = None,
+def rollout(model: Model, state: Any, action: Any = None, policy: Any = None,
             n_strides: int = DEFAULT_N_STRIDES, grounds: Sequence[float] | None = None,
             stop_tol: float | None = None) -> Rollout:
     """Run up to ``n_strides`` strides from ``state``.
@@ -100,7 +98,7 @@ def rollout(model: Any, state: Any, action: Any = None, policy: Any = None,
         used.append(h)
         xn = np.asarray(s.state, dtype=np.float64)
         states.append(xn)
-        if stop_tol is not None and _scaled(xn, x) <= stop_tol:
+        if stop_tol is not None and scaled_distance(xn, x) <= stop_tol:
             break
         x = xn
     return Rollout(np.array(states), failure, np.array(used))
@@ -113,9 +111,9 @@ def _outcome(model, x0, ctrl_kw, n_strides, tol, target, target_tol):
     if r.failure is not None:
         return FAILED, r.failure, r.strides, last
     if target is not None:
-        dist = _scaled(last, target)
+        dist = scaled_distance(last, target)
         return (CONVERGED if dist <= target_tol else BOUNDED), None, r.strides, last
-    if r.strides >= 1 and _scaled(r.states[-1], r.states[-2]) <= tol:
+    if r.strides >= 1 and scaled_distance(r.states[-1], r.states[-2]) <= tol:
         return CONVERGED, None, r.strides, last
     return BOUNDED, None, r.strides, last
 
@@ -172,7 +170,7 @@ class Basin:
                 "strides": self.strides.tolist(), "meta": self.meta}
 
 
-def _coord(model: Any, c: str | int) -> int:
+def _coord(model: Model, c: str | int) -> int:
     names = tuple(model.state_names)
     if isinstance(c, str):
         if c not in names:
@@ -184,7 +182,7 @@ def _coord(model: Any, c: str | int) -> int:
     return i
 
 
-def basin_line(model: Any, center: Any, values: Sequence[float], coordinate: str | int = 0,
+def basin_line(model: Model, center: Any, values: Sequence[float], coordinate: str | int = 0,
                action: Any = None, policy: Any = None, *, energy: float | None = None,
                eliminate: str | int | None = None, n_strides: int = DEFAULT_N_STRIDES,
                tol: float = DEFAULT_TOL, target: Any = None,
@@ -237,7 +235,7 @@ def basin_line(model: Any, center: Any, values: Sequence[float], coordinate: str
                  {"center": x0.tolist(), "energy": energy, "n_strides": n_strides, "tol": tol})
 
 
-def basin_grid(model: Any, center: Any, values0: Sequence[float], values1: Sequence[float],
+def basin_grid(model: Model, center: Any, values0: Sequence[float], values1: Sequence[float],
                coordinates: tuple[str | int, str | int] = (0, 1), action: Any = None,
                policy: Any = None, *, n_strides: int = DEFAULT_N_STRIDES,
                tol: float = DEFAULT_TOL, target: Any = None, target_tol: float = 1e-4) -> Basin:
@@ -320,7 +318,7 @@ def _largest(model, state, ctrl_kw, sign, h_max, n_after, resolution):
     return float(lo), bad_why
 
 
-def max_step_height(model: Any, state: Any, action: Any = None, policy: Any = None, *,
+def max_step_height(model: Model, state: Any, action: Any = None, policy: Any = None, *,
                     h_max: float = 0.5, n_after: int = 20, resolution: float = 1e-4
                     ) -> StepTolerance:
     """Largest single ground step up and down [m] survived from ``state``.
@@ -373,7 +371,7 @@ class TerrainSurvival:
                 "survived_all": self.survived_all}
 
 
-def terrain_survival(model: Any, state: Any, action: Any = None, policy: Any = None, *,
+def terrain_survival(model: Model, state: Any, action: Any = None, policy: Any = None, *,
                      roughness: float = 0.02, seeds: Sequence[int] | int = 20,
                      max_strides: int = 100, env_id: str | None = None,
                      env_kwargs: dict[str, Any] | None = None) -> TerrainSurvival:
