@@ -1,17 +1,23 @@
 """Hopper stride speed, side by side with the scipy reference, in one run.
 
-    .venv/bin/python benchmarks/bench_hopper.py [--inputs 200] [--reps 2000]
+    .venv/bin/python benchmarks/bench_hopper.py [--inputs 200] [--reps 2000] [--repeat 1]
 
-On one fixed set of liftoff states and foot placements (discrete pitch control):
+On fixed sets of liftoff states and foot placements, for each vertical model
+(``impulse``, ``spring``) and pitch control (``discrete``; ``continuous`` with
+kp = 0.4 m/rad, kd = 0.05 m s/rad):
 
-- median µs per stride of ``Hopper.stride`` in ``impulse`` mode (closed form) and in
-  ``spring`` mode (closed form + Newton liftoff, compiled with numba; warmed up first),
-  and, for spring mode, of the raw compiled kernel;
+- median µs per stride of ``Hopper.stride`` (compiled with numba, warmed up first);
 - the same strides through the scipy ``solve_ivp`` DOP853 reference (rtol = atol =
-  1e-12; the full ODE with events, from tests/test_hopper_model.py), fewer repetitions;
-- their ratio and the largest relative difference of the next state.
+  1e-12, tests/reference_hopper.py), fewer of them;
+- their ratio, and the largest error against the reference in the project's measure
+  max_i |x_i − x_ref_i| / max(|x_ref_i|, unit_i);
+- the stiff corner of spring mode with continuous control (large kd and fast landings),
+  where a fixed-rate integrator's step count explodes: the slowest stride [µs];
+- if the model has ``stride_batch`` (:class:`slip_envs.models.base.HasStrideBatch`): µs
+  per row of one batch of --batch rows, against a Python loop over ``stride``.
 
-Targets (issue 5): impulse <= 2 µs, spring <= 5 µs per stride (median).
+``--repeat R`` runs every timing R times and keeps the best (for a loaded machine).
+Targets: impulse <= 2 µs, spring <= 5 µs per stride (median, discrete control).
 """
 from __future__ import annotations
 
@@ -26,21 +32,24 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))  # the scipy reference lives there
 
-from test_hopper_model import reference_impulse, reference_spring  # noqa: E402
+from reference_hopper import reference_stride, rel_error  # noqa: E402
 
-from slip_envs.models.hopper import Hopper, HopperParams, _spring_stride  # noqa: E402
+from slip_envs.models import Hopper, HopperParams  # noqa: E402
+from slip_envs.models.base import HasStrideBatch  # noqa: E402
 
 SEED = 20240605  # fixed inputs
-REF_REPS = 1  # calls per input for the scipy reference (milliseconds each)
-TARGET_US = {"impulse": 2.0, "spring": 5.0}
+GAINS = {"kp": 0.4, "kd": 0.05}  # continuous pitch control gains [m/rad, m s/rad]
+STIFF_GAINS = {"kp": 3.0, "kd": 2.0}  # the stiff corner [m/rad, m s/rad]
+TARGET_US = {("impulse", "discrete"): 2.0, ("spring", "discrete"): 5.0}
 
 
-def make_inputs(mode: str, n: int, seed: int = SEED) -> list[tuple[np.ndarray, np.ndarray]]:
+def make_inputs(mode: str, n: int, seed: int = SEED, v_range=(0.5, 3.0)
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n):
         th, om = rng.normal(0.0, 0.1), rng.normal(0.0, 0.5)  # rad, rad/s
-        x = [th, om] if mode == "impulse" else [th, om, rng.uniform(0.5, 3.0)]  # ẏ [m/s]
+        x = [th, om] if mode == "impulse" else [th, om, rng.uniform(*v_range)]  # ẏ [m/s]
         out.append((np.array(x), np.array([rng.normal(0.0, 0.02)])))  # Δx [m]
     return out
 
@@ -56,47 +65,88 @@ def per_input_us(fn, inputs, reps: int) -> list[float]:
     return res
 
 
+def best_of(repeat: int, measure):
+    return min(measure() for _ in range(repeat))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--inputs", type=int, default=200, help="number of (state, action) inputs")
     ap.add_argument("--reps", type=int, default=2000, help="model calls per input")
     ap.add_argument("--ref-inputs", type=int, default=40, help="inputs timed for scipy")
+    ap.add_argument("--batch", type=int, default=4000, help="rows of the stride_batch timing")
+    ap.add_argument("--repeat", type=int, default=1, help="repeat each timing, keep the best")
     args = ap.parse_args(argv)
 
-    rows = []
+    rows, batch_rows = [], []
     ok_all = True
     for mode in ("impulse", "spring"):
-        p = HopperParams(vertical=mode, f=20.0)
-        model = Hopper(p)
-        inputs = make_inputs(mode, args.inputs)
-        for x, u in inputs[:5]:  # warm up numba (compiled or cached) and the caches
-            model.stride(x, u)
-        t_model = statistics.median(per_input_us(model.stride, inputs, args.reps))
-        t_kernel = float("nan")
-        if mode == "spring":
-            pars = (0.0, p.omega_n, p.zeta, p.g, p.f / p.m, p.m, p.I)
+        for control in ("discrete", "continuous"):
+            gains = GAINS if control == "continuous" else {}
+            p = HopperParams(vertical=mode, f=20.0, pitch_control=control, **gains)
+            model = Hopper(p)
+            inputs = make_inputs(mode, args.inputs)
+            for x, u in inputs[:5]:  # warm up numba (compiled or cached)
+                model.stride(x, u)
+            reps = args.reps if control == "discrete" or mode == "impulse" else args.reps // 10
+            t_model = best_of(args.repeat, lambda: statistics.median(
+                per_input_us(model.stride, inputs, max(reps, 1))))
+            sub = inputs[:args.ref_inputs]
 
-            def kernel(x, u):
-                return _spring_stride(x[0], x[1], x[2], u[0], *pars)
-            kin = [((float(x[0]), float(x[1]), float(x[2])), (float(u[0]),)) for x, u in inputs]
-            t_kernel = statistics.median(per_input_us(kernel, kin, args.reps))
-        ref_fn = ((lambda x, u: reference_impulse(p, x, u[0])) if mode == "impulse"
-                  else (lambda x, u: reference_spring(p, x, u[0])[0]))
-        sub = inputs[:args.ref_inputs]
-        t_ref = statistics.median(per_input_us(ref_fn, sub, REF_REPS))
-        diff = max(float(np.max(np.abs(model.stride(x, u).state - ref_fn(x, u))
-                                / np.maximum(np.abs(ref_fn(x, u)), 1e-3))) for x, u in sub[:10])
-        ok = t_model <= TARGET_US[mode]
-        ok_all &= ok
-        rows.append((mode, t_model, t_kernel, t_ref, t_ref / t_model, diff, TARGET_US[mode], ok))
+            def ref_fn(x, u, p=p):
+                return reference_stride(p, x, float(u[0]))
+            t_ref = statistics.median(per_input_us(ref_fn, sub, 1))
+            err = max(rel_error(p, model.stride(x, u).state, ref_fn(x, u).state)
+                      for x, u in sub)
+            target = TARGET_US.get((mode, control), float("nan"))
+            ok = not t_model > target
+            ok_all &= ok
+            rows.append((mode, control, t_model, t_ref, t_ref / t_model, err, target, ok))
+            if isinstance(model, HasStrideBatch):
+                X = np.array([x for x, _ in make_inputs(mode, args.batch)])
+                U = np.array([u for _, u in make_inputs(mode, args.batch)])
+                model.stride_batch(X[:4], U[:4])  # warm up
+
+                def t_batch():
+                    t0 = time.perf_counter_ns()
+                    model.stride_batch(X, U)
+                    return (time.perf_counter_ns() - t0) / len(X) / 1e3
+                tb = best_of(max(args.repeat, 3), t_batch)
+                n_loop = min(len(X), 500)
+                loop = [(X[i], U[i]) for i in range(n_loop)]
+                tl = best_of(args.repeat, lambda: sum(per_input_us(model.stride, loop, 1))
+                             / n_loop)
+                batch_rows.append((mode, control, tb, tl, tl / tb))
+
+    # the stiff corner: spring mode, continuous control with large gains, fast landings
+    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", **STIFF_GAINS)
+    model = Hopper(p)
+    stiff = make_inputs("spring", 20, v_range=(5.0, 20.0))
+    model.stride(*stiff[0])
+    t_stiff = per_input_us(model.stride, stiff, 1)
+    outcomes = {}
+    for x, u in stiff:
+        outcomes[str(model.stride(x, u).failure)] = outcomes.get(
+            str(model.stride(x, u).failure), 0) + 1
 
     print(f"Hopper.stride vs scipy solve_ivp DOP853 (rtol=atol=1e-12), median µs per stride, "
-          f"{args.inputs} inputs x {args.reps} calls (scipy: {args.ref_inputs} x {REF_REPS})")
-    print(f"{'mode':<8} {'model µs':>9} {'kernel µs':>10} {'scipy µs':>10} {'ratio':>9} "
-          f"{'max rel diff':>13} {'target µs':>10}  result")
-    for mode, tm, tk, tr, ratio, diff, target, ok in rows:
-        print(f"{mode:<8} {tm:>9.3f} {tk:>10.3f} {tr:>10.1f} {ratio:>8.0f}x {diff:>13.2e} "
+          f"{args.inputs} inputs x {args.reps} calls (continuous spring: x {args.reps // 10}; "
+          f"scipy: {args.ref_inputs} x 1), best of {args.repeat}")
+    print(f"{'mode':<8} {'pitch':<11} {'model µs':>9} {'scipy µs':>10} {'ratio':>9} "
+          f"{'max error':>10} {'target µs':>10}  result")
+    for mode, control, tm, tr, ratio, err, target, ok in rows:
+        print(f"{mode:<8} {control:<11} {tm:>9.3f} {tr:>10.1f} {ratio:>8.0f}x {err:>10.2e} "
               f"{target:>10.1f}  {'PASS' if ok else 'FAIL'}")
+    print(f"stiff corner (spring, continuous, kp = {STIFF_GAINS['kp']}, kd = "
+          f"{STIFF_GAINS['kd']}, f = 50 N, ẏ in [5, 20] m/s, 20 strides): slowest "
+          f"{max(t_stiff):.1f} µs, median {statistics.median(t_stiff):.1f} µs; outcomes "
+          f"{outcomes}")
+    if batch_rows:
+        print(f"stride_batch, {args.batch} rows in one call (numba prange, "
+              f"{os.cpu_count()} cores) vs a Python loop over stride, µs per row")
+        print(f"{'mode':<8} {'pitch':<11} {'batch µs':>9} {'loop µs':>9} {'speed-up':>9}")
+        for mode, control, tb, tl, sp in batch_rows:
+            print(f"{mode:<8} {control:<11} {tb:>9.3f} {tl:>9.3f} {sp:>8.1f}x")
     return 0 if ok_all else 1
 
 

@@ -1,0 +1,293 @@
+"""Compiled pitch kernels of the hopper (notes §2.2-2.3), shared by both vertical models.
+
+The pitch obeys θ̈ = −F(t) Δx / I in stance and θ̈ = 0 in flight (notes eq. 8). With the
+foot placement Δx = u + kp θ + kd θ̇ (u the action; kp = kd = 0 for discrete control)
+the stance is the linear ODE
+
+    d/dt (θ, θ̇, 1) = Â(t) (θ, θ̇, 1),   Â(t) = [[0, 1, 0], [−a kp, −a kd, −a u], [0, 0, 0]],
+
+with a(t) = F(t)/I. Everything here acts on such *affine* 3×3 matrices [[B, c], [0, 0]],
+stored as 6-tuples ``(b11, b12, b21, b22, c1, c2)``.
+
+* :func:`expm_affine`: the exact flow e^Ω of a constant Ω (scaling and squaring of a
+  Taylor series, to round-off). The impulse model's stance (F = f constant) is one such
+  flow (notes eqs. 27-33).
+* :func:`pitch_phase`: the spring model's stance, where F(t) varies. Sixth-order Magnus
+  steps (three Gauss-Legendre nodes; Blanes, Casas & Ros, BIT 40, 2000) with step
+  doubling: each step is compared with two half steps, the difference estimates the
+  error (relative to max(|x|, unit)), the result is Richardson-extrapolated, and the
+  step size adapts. Each Magnus step is an exact matrix exponential, so the stiff
+  decay of θ̇ when a·kd is large (the foot-placement derivative gain times a stance
+  force of hundreds of newtons) costs no stability limit, unlike an explicit scheme.
+  The work is bounded: beyond :data:`MAGNUS_MAX_STEPS` attempted steps per phase the
+  phase fails (``integration_failed``), never a silent inaccurate success.
+
+Results are named tuples (:class:`PitchPhase`).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK
+
+#: matrix exponential: scale Ω until its inf-norm is at most this [-] ...
+EXPM_SCALE_NORM = 0.5
+#: ... then sum this many Taylor terms (error < 0.5**15/15! ~ 2e-17 relative) [-]
+EXPM_TAYLOR_TERMS = 14
+#: Magnus steps: local error tolerance, relative to max(|θ|, 1 rad) and
+#: max(|θ̇|, sqrt(g/l0)) [-]
+MAGNUS_TOL = 1e-12
+#: Magnus steps: at most this many attempted (accepted + rejected) steps per stance phase
+#: [-]; beyond it the phase is integration_failed (bounded work, ~1 µs per step)
+MAGNUS_MAX_STEPS = 1000
+#: first step size, as a fraction of the phase duration [-]
+MAGNUS_FIRST_STEP = 0.25
+#: step-size control: safety factor, largest growth and largest shrink per step [-]
+STEP_SAFETY = 0.9
+STEP_GROW_MAX = 4.0
+STEP_SHRINK_MIN = 0.1
+#: order of the step-doubling error estimate (sixth-order steps: error ~ h^7) [-]
+MAGNUS_ERROR_ORDER = 7.0
+#: Richardson factor of step doubling for a sixth-order method, 2^6 − 1 [-]
+RICHARDSON = 63.0
+
+_SQRT15 = math.sqrt(15.0)
+#: Gauss-Legendre nodes on [0, 1] (three points) [-]
+GAUSS_1 = 0.5 - _SQRT15 / 10.0
+GAUSS_3 = 0.5 + _SQRT15 / 10.0
+
+
+class ForceProfile(NamedTuple):
+    """One stance phase's leg force F(t) = mass (−ω² z − 2σ ż) + f_on [N], with the leg
+    compression z(t) = z_rest + e^{−σt}(amp_cos cos ω_d t + amp_sin sin ω_d t) [m],
+    t [s] from the start of the phase."""
+
+    z_rest: float  #: the phase's equilibrium compression [m]
+    amp_cos: float  #: [m]
+    amp_sin: float  #: [m]
+    sigma: float  #: decay rate ζ ω_n [1/s]
+    omega_d: float  #: damped frequency ω_n sqrt(1 − ζ²) [rad/s]
+    omega2: float  #: ω_n² [1/s²]
+    mass: float  #: body mass [kg]
+    f_on: float  #: actuator force in this phase [N]
+
+
+class PitchLaw(NamedTuple):
+    """θ̈ = −F (u + kp θ + kd θ̇) / I in stance."""
+
+    inertia: float  #: I [kg m²]
+    u: float  #: constant foot-placement offset (the action) [m]
+    kp: float  #: [m/rad]
+    kd: float  #: [m s/rad]
+    unit_rate: float  #: the natural unit of θ̇ in the error test, sqrt(g/l0) [1/s]
+
+
+class PitchPhase(NamedTuple):
+    """Result of :func:`pitch_phase`."""
+
+    code: int  #: CODE_OK or CODE_INTEGRATION_FAILED
+    theta: float  #: θ at the end of the phase [rad] (NaN on failure)
+    theta_dot: float  #: θ̇ at the end of the phase [rad/s] (NaN on failure)
+    steps: int  #: attempted Magnus steps (accepted + rejected) [-]
+    t_reached: float  #: time integrated before the end or the failure [s]
+
+
+class Pitch(NamedTuple):
+    """θ, θ̇ [rad, rad/s]."""
+
+    theta: float
+    theta_dot: float
+
+
+@njit(cache=True)
+def force(t: float, fp: ForceProfile) -> float:
+    """F(t) [N] of one stance phase (see :class:`ForceProfile`)."""
+    e = math.exp(-fp.sigma * t)
+    c = math.cos(fp.omega_d * t)
+    s = math.sin(fp.omega_d * t)
+    z = fp.z_rest + e * (fp.amp_cos * c + fp.amp_sin * s)
+    zd = e * ((fp.amp_sin * fp.omega_d - fp.sigma * fp.amp_cos) * c
+              - (fp.amp_cos * fp.omega_d + fp.sigma * fp.amp_sin) * s)
+    return fp.mass * (-fp.omega2 * z - 2.0 * fp.sigma * zd) + fp.f_on
+
+
+@njit(cache=True)
+def expm_affine(b11: float, b12: float, b21: float, b22: float, c1: float, c2: float
+                ) -> tuple[float, float, float, float, float, float]:
+    """e^Ω for Ω = [[B, c], [0, 0]] (2×2 B, 2-vector c), returned in the same 6-tuple
+    form (the 2×2 block e^B and the last column ∫_0^1 e^{sB} ds c).
+
+    Taylor series (Horner form) after scaling Ω by 2^-j to inf-norm <= 0.5, then j
+    squarings. Exact to round-off; non-finite input gives non-finite output.
+    """
+    norm = max(abs(b11) + abs(b12) + abs(c1), abs(b21) + abs(b22) + abs(c2))
+    j = 0
+    if norm > EXPM_SCALE_NORM:
+        j = int(math.ceil(math.log2(norm / EXPM_SCALE_NORM)))
+        if j > 2100:  # inf or NaN norm: propagate NaN
+            return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+        s = 0.5 ** j
+        b11 *= s
+        b12 *= s
+        b21 *= s
+        b22 *= s
+        c1 *= s
+        c2 *= s
+    elif not norm == norm:
+        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+    # E = I + Ω/1 (I + Ω/2 (I + ... (I + Ω/N))), on [[E, f], [0, 1]]
+    e11, e12, e21, e22, f1, f2 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
+    for k in range(EXPM_TAYLOR_TERMS, 0, -1):
+        r = 1.0 / k
+        n11 = (b11 * e11 + b12 * e21) * r + 1.0
+        n12 = (b11 * e12 + b12 * e22) * r
+        n21 = (b21 * e11 + b22 * e21) * r
+        n22 = (b21 * e12 + b22 * e22) * r + 1.0
+        g1 = (b11 * f1 + b12 * f2 + c1) * r
+        g2 = (b21 * f1 + b22 * f2 + c2) * r
+        e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    for _ in range(j):
+        n11 = e11 * e11 + e12 * e21
+        n12 = e11 * e12 + e12 * e22
+        n21 = e21 * e11 + e22 * e21
+        n22 = e21 * e12 + e22 * e22
+        g1 = e11 * f1 + e12 * f2 + f1
+        g2 = e21 * f1 + e22 * f2 + f2
+        e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    return e11, e12, e21, e22, f1, f2
+
+
+@njit(cache=True)
+def apply_affine(e: tuple[float, float, float, float, float, float], theta: float,
+                 theta_dot: float) -> Pitch:
+    """[[E, f], [0, 1]] applied to (θ, θ̇, 1)."""
+    return Pitch(e[0] * theta + e[1] * theta_dot + e[4], e[2] * theta + e[3] * theta_dot + e[5])
+
+
+@njit(cache=True)
+def constant_stance_flow(duration: float, accel: float, law_u: float, kp: float, kd: float
+                         ) -> tuple[float, float, float, float, float, float]:
+    """e^{Â duration} for a constant a = F/I = ``accel`` [1/(m s²)]: the stance of the
+    impulse model (notes eqs. 27-33; eqs. 9-10 when kp = kd = 0)."""
+    return expm_affine(0.0, duration, -duration * accel * kp, -duration * accel * kd,
+                       0.0, -duration * accel * law_u)
+
+
+@njit(cache=True)
+def _scaled_generator(t: float, h: float, fp: ForceProfile, law: PitchLaw
+                      ) -> tuple[float, float, float, float, float, float]:
+    """h Â(t) as a 6-tuple."""
+    a = force(t, fp) / law.inertia
+    return 0.0, h, -h * a * law.kp, -h * a * law.kd, 0.0, -h * a * law.u
+
+
+@njit(cache=True)
+def _comm(x: tuple[float, float, float, float, float, float],
+          y: tuple[float, float, float, float, float, float]
+          ) -> tuple[float, float, float, float, float, float]:
+    """The commutator [X, Y] = XY − YX of two affine generators."""
+    return (x[1] * y[2] - y[1] * x[2],
+            x[0] * y[1] + x[1] * y[3] - y[0] * x[1] - y[1] * x[3],
+            x[2] * y[0] + x[3] * y[2] - y[2] * x[0] - y[3] * x[2],
+            x[2] * y[1] - y[2] * x[1],
+            x[0] * y[4] + x[1] * y[5] - y[0] * x[4] - y[1] * x[5],
+            x[2] * y[4] + x[3] * y[5] - y[2] * x[4] - y[3] * x[5])
+
+
+@njit(cache=True)
+def _lin(x: tuple[float, float, float, float, float, float], a: float,
+         y: tuple[float, float, float, float, float, float], b: float
+         ) -> tuple[float, float, float, float, float, float]:
+    """a X + b Y."""
+    return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2],
+            a * x[3] + b * y[3], a * x[4] + b * y[4], a * x[5] + b * y[5])
+
+
+@njit(cache=True)
+def magnus6_step(t: float, h: float, theta: float, theta_dot: float, fp: ForceProfile,
+                 law: PitchLaw) -> Pitch:
+    """One sixth-order Magnus step from time t over h (three Gauss-Legendre nodes)."""
+    a_1 = _scaled_generator(t + GAUSS_1 * h, h, fp, law)
+    a_2 = _scaled_generator(t + 0.5 * h, h, fp, law)
+    a_3 = _scaled_generator(t + GAUSS_3 * h, h, fp, law)
+    # the Magnus expansion in the Legendre basis of the generator on the step
+    alpha1 = a_2
+    alpha2 = _lin(a_3, _SQRT15 / 3.0, a_1, -_SQRT15 / 3.0)
+    alpha3 = _lin(_lin(a_3, 10.0 / 3.0, a_2, -20.0 / 3.0), 1.0, a_1, 10.0 / 3.0)
+    c_1 = _comm(alpha1, alpha2)
+    c_2 = _lin(_comm(alpha1, _lin(alpha3, 2.0, c_1, 1.0)), -1.0 / 60.0, alpha1, 0.0)
+    left = _lin(_lin(alpha1, -20.0, alpha3, -1.0), 1.0, c_1, 1.0)
+    omega = _lin(_lin(alpha1, 1.0, alpha3, 1.0 / 12.0), 1.0,
+                 _comm(left, _lin(alpha2, 1.0, c_2, 1.0)), 1.0 / 240.0)
+    e = expm_affine(omega[0], omega[1], omega[2], omega[3], omega[4], omega[5])
+    return apply_affine(e, theta, theta_dot)
+
+
+@njit(cache=True)
+def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfile,
+                law: PitchLaw, sample_t: np.ndarray, out_theta: np.ndarray,
+                out_theta_dot: np.ndarray) -> PitchPhase:
+    """Integrate the stance pitch ODE over one phase of ``duration`` [s].
+
+    Adaptive sixth-order Magnus steps with step doubling (module docstring). If
+    ``sample_t`` (sorted times in [0, duration]) is non-empty, (θ, θ̇) at those times
+    are written to ``out_theta``/``out_theta_dot`` (dense output: one extra Magnus step
+    from the last accepted point, so the step sequence and the end state do not
+    depend on the samples).
+    """
+    nan = math.nan
+    t = 0.0
+    th = theta
+    om = theta_dot
+    h = duration * MAGNUS_FIRST_STEP
+    steps = 0
+    k = 0  # next sample
+    n_samples = sample_t.size
+    while k < n_samples and sample_t[k] <= 0.0:
+        out_theta[k] = th
+        out_theta_dot[k] = om
+        k += 1
+    while t < duration:
+        if steps >= MAGNUS_MAX_STEPS:
+            return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
+        steps += 1
+        last = t + h >= duration
+        if last:
+            h = duration - t
+        big = magnus6_step(t, h, th, om, fp, law)
+        half = magnus6_step(t, 0.5 * h, th, om, fp, law)
+        two = magnus6_step(t + 0.5 * h, 0.5 * h, half.theta, half.theta_dot, fp, law)
+        d_th = (two.theta - big.theta) / RICHARDSON
+        d_om = (two.theta_dot - big.theta_dot) / RICHARDSON
+        err = max(abs(d_th) / max(1.0, abs(two.theta)),
+                  abs(d_om) / max(law.unit_rate, abs(two.theta_dot)))
+        if not err < math.inf:  # NaN or inf: the numbers overflowed
+            return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
+        if err <= MAGNUS_TOL:
+            t_new = duration if last else t + h
+            while k < n_samples and sample_t[k] < t_new:
+                s = magnus6_step(t, sample_t[k] - t, th, om, fp, law)
+                out_theta[k] = s.theta
+                out_theta_dot[k] = s.theta_dot
+                k += 1
+            th = two.theta + d_th
+            om = two.theta_dot + d_om
+            t = t_new
+            grow = STEP_GROW_MAX
+            if err > 0.0:
+                grow = min(STEP_GROW_MAX,
+                           STEP_SAFETY * (MAGNUS_TOL / err) ** (1.0 / MAGNUS_ERROR_ORDER))
+            h *= grow
+        else:
+            h *= max(STEP_SHRINK_MIN,
+                     STEP_SAFETY * (MAGNUS_TOL / err) ** (1.0 / MAGNUS_ERROR_ORDER))
+    while k < n_samples:
+        out_theta[k] = th
+        out_theta_dot[k] = om
+        k += 1
+    return PitchPhase(CODE_OK, th, om, steps, duration)
+

@@ -1,0 +1,140 @@
+"""Independent slow reference for the hopper (tests and benchmarks only, never the product).
+
+The full ODE (y, ẏ, θ, θ̇) of notes §2 is integrated with scipy's DOP853 at
+rtol = atol = 1e-12, every event located by its event finder, in world coordinates
+(the hip height y, the leg force F = k (y_td − y) − b ẏ + f_on), a different
+formulation from the model's closed forms and compiled pitch integrator. It knows the
+failure vocabulary of docs/models.md: the first event in time decides the outcome.
+
+``reference_stride(params, state, u, ground)`` returns a :class:`RefStride`.
+``rel_error(params, x, x_ref)`` is the accuracy measure of the project's contract:
+max_i |x_i − x_ref_i| / max(|x_ref_i|, unit_i) with the natural units 1 rad,
+sqrt(g/l0) [1/s] and sqrt(g l0) [m/s].
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+RTOL = ATOL = 1e-12
+#: the leg collapses (``fell``) at this fraction of the rest length [-]
+COLLAPSE_FRACTION = 0.05
+#: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
+STANCE_CAP_DAMPED_PERIODS = 3.0
+
+
+@dataclass
+class RefStride:
+    """failure (None or a name), next state (NaN on failure), t_flight, t_stance [s]."""
+
+    failure: str | None
+    state: np.ndarray
+    t_flight: float
+    t_stance: float
+
+
+def _dx(p, u: float, th: float, om: float) -> float:
+    return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
+
+
+def _solve(fun, t_end, q0, events=None):
+    return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
+                     events=events)
+
+
+def reference_impulse(p, state, u: float) -> RefStride:
+    """Impulse mode: flight for T − α (F = 0), then F = f for α (time-based switches)."""
+    alpha = p.contact_time
+    T = p.f * alpha / (p.m * p.g)
+    v_lo = 0.5 * p.g * (T - alpha)
+
+    def fun(F):
+        def rhs(t, q):  # q = (y, ẏ, θ, θ̇)
+            return [q[1], F / p.m - p.g, q[3], -F * _dx(p, u, q[2], q[3]) / p.I]
+        return rhs
+
+    th, om = state
+    s1 = _solve(fun(0.0), T - alpha, [p.l0, v_lo, th, om])
+    s2 = _solve(fun(p.f), alpha, s1.y[:, -1])
+    q = s2.y[:, -1]
+    return RefStride(None, np.array([q[2], q[3]]), T - alpha, alpha)
+
+
+def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
+    """Spring mode (notes §2.1, §4.1): flight to the ground, passive stance to maximum
+    compression, actuated stance to rest length; fell / no_liftoff / no_flight /
+    no_touchdown by events, the first in time."""
+    th, om, v0 = (float(v) for v in state)
+    nan = math.nan
+    fail = np.full(3, nan)
+    if not v0 > 0.0:
+        return RefStride("no_flight", fail, nan, nan)
+    k, b = p.m * p.omega_n ** 2, 2.0 * p.m * p.zeta * p.omega_n
+    y_td = p.l0 + ground  # hip height at touchdown and liftoff [m]
+    y_fell = ground + COLLAPSE_FRACTION * p.l0
+    t_cap = STANCE_CAP_DAMPED_PERIODS * 2.0 * math.pi / (
+        p.omega_n * math.sqrt(1.0 - p.zeta ** 2))
+
+    def rhs(f_on, stance):
+        def fun(t, q):
+            F = k * (y_td - q[0]) - b * q[1] + f_on if stance else 0.0
+            return [q[1], F / p.m - p.g, q[3], -F * _dx(p, u, q[2], q[3]) / p.I]
+        return fun
+
+    def ev_touch(t, q):
+        return q[0] - y_td
+    ev_touch.terminal, ev_touch.direction = True, -1
+
+    def ev_maxc(t, q):
+        return q[1]
+    ev_maxc.terminal, ev_maxc.direction = True, 1
+
+    def ev_lift(t, q):
+        return q[0] - y_td
+    ev_lift.terminal, ev_lift.direction = True, 1
+
+    def ev_fell(t, q):
+        return q[0] - y_fell
+    ev_fell.terminal, ev_fell.direction = True, -1
+
+    apex = p.l0 + 0.5 * v0 * v0 / p.g
+    if not apex > y_td:  # the foot would start below the ground, or touch at rest
+        return RefStride("no_touchdown", fail, nan, nan)
+    s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om], ev_touch)
+    t_f = s1.t_events[0][0]
+    q = s1.y_events[0][0]
+    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])
+    if s2.t_events[1].size:
+        return RefStride("fell", fail, nan, s2.t_events[1][0])
+    t_c = s2.t_events[0][0]
+    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell])
+    if s3.t_events[1].size:
+        return RefStride("fell", fail, nan, t_c + s3.t_events[1][0])
+    if not s3.t_events[0].size:
+        return RefStride("no_liftoff", fail, nan, t_cap)
+    q = s3.y_events[0][0]
+    if not q[1] > 0.0:
+        return RefStride("no_flight", fail, nan, t_c + s3.t_events[0][0])
+    return RefStride(None, np.array([q[2], q[3], q[1]]), t_f, t_c + s3.t_events[0][0])
+
+
+def reference_stride(p, state, u: float, ground: float = 0.0) -> RefStride:
+    """The reference stride of either vertical model."""
+    if p.vertical == "impulse":
+        return reference_impulse(p, state, u)
+    return reference_spring(p, state, u, ground)
+
+
+def units(p) -> np.ndarray:
+    """Natural units of the section coordinates (θ [rad], θ̇ [1/s], ẏ [m/s])."""
+    return np.array([1.0, math.sqrt(p.g / p.l0), math.sqrt(p.g * p.l0)])
+
+
+def rel_error(p, x, x_ref) -> float:
+    """max_i |x_i − x_ref_i| / max(|x_ref_i|, unit_i) (the project's accuracy measure)."""
+    x, x_ref = np.asarray(x, dtype=float), np.asarray(x_ref, dtype=float)
+    u = units(p)[:x.size]
+    return float(np.max(np.abs(x - x_ref) / np.maximum(np.abs(x_ref), u)))
