@@ -24,6 +24,8 @@ RTOL = ATOL = 1e-12
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
 STANCE_CAP_DAMPED_PERIODS = 3.0
+#: at least this many reference steps from liftoff to apex [-]
+FLIGHT_SAMPLES = 200
 
 
 @dataclass
@@ -40,9 +42,9 @@ def _dx(p, u: float, th: float, om: float) -> float:
     return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
 
 
-def _solve(fun, t_end, q0, events=None):
+def _solve(fun, t_end, q0, events=None, max_step=math.inf):
     return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
-                     events=events)
+                     events=events, max_step=max_step)
 
 
 def reference_impulse(p, state, u: float) -> RefStride:
@@ -103,7 +105,10 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
     apex = p.l0 + 0.5 * v0 * v0 / p.g
     if not apex > y_td:  # the foot would start below the ground, or touch at rest
         return RefStride("no_touchdown", fail, nan, nan)
-    s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om], ev_touch)
+    # flight: steps short enough to see a touchdown just below the apex (the ballistic
+    # arc is integrated exactly by any step, so the event finder needs the sampling)
+    s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om], ev_touch,
+                max_step=v0 / p.g / FLIGHT_SAMPLES)
     t_f = s1.t_events[0][0]
     q = s1.y_events[0][0]
     s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])

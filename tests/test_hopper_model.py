@@ -6,81 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from slip_envs.models.base import FAILURES, Model
 from slip_envs.models.hopper import Hopper, HopperParams
 
-RTOL = ATOL = 1e-12  # the scipy reference's tolerances
-
-
-# ---------------------------------------------------------------------------------
-# the independent reference: the full ODE (y, ẏ, θ, θ̇) with solve_ivp and events
-# ---------------------------------------------------------------------------------
-def _dx_of(p: HopperParams, u: float, th: float, om: float) -> float:
-    return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
-
-
-def reference_impulse(p: HopperParams, state, u: float) -> np.ndarray:
-    """Impulse mode: flight for T − α (F = 0), then F = f for α, integrated numerically."""
-    T = p.f * p.contact_time / (p.m * p.g)
-    th, om = state
-
-    def flight(t, q):
-        return [q[1], 0.0]
-
-    def stance(t, q):
-        return [q[1], -p.f * _dx_of(p, u, q[0], q[1]) / p.I]
-
-    s1 = solve_ivp(flight, (0.0, T - p.contact_time), [th, om], method="DOP853", rtol=RTOL,
-                   atol=ATOL)
-    s2 = solve_ivp(stance, (0.0, p.contact_time), s1.y[:, -1], method="DOP853", rtol=RTOL,
-                   atol=ATOL)
-    return s2.y[:, -1]
-
-
-def reference_spring(p: HopperParams, state, u: float, ground: float = 0.0):
-    """Spring mode: (y, ẏ, θ, θ̇) through flight, passive stance to ẏ = 0, actuated stance
-    to y = l0 + ground. Returns (next state, t_flight, t_stance) or (failure, ...)."""
-    th, om, v0 = state
-    k, b = p.m * p.omega_n ** 2, 2.0 * p.m * p.zeta * p.omega_n
-    y_td = p.l0 + ground
-
-    def force(q, f_on):
-        return k * (y_td - q[0]) - b * q[1] + f_on
-
-    def rhs(f_on, stance):
-        def fun(t, q):
-            F = force(q, f_on) if stance else 0.0
-            return [q[1], F / p.m - p.g, q[3], -F * _dx_of(p, u, q[2], q[3]) / p.I]
-        return fun
-
-    def ev_touch(t, q):
-        return q[0] - y_td
-    ev_touch.terminal, ev_touch.direction = True, -1
-
-    def ev_maxc(t, q):
-        return q[1]
-    ev_maxc.terminal, ev_maxc.direction = True, 1
-
-    def ev_lift(t, q):
-        return q[0] - y_td
-    ev_lift.terminal, ev_lift.direction = True, 1
-
-    q = [p.l0, v0, th, om]
-    s1 = solve_ivp(rhs(0.0, False), (0.0, 100.0), q, method="DOP853", rtol=RTOL, atol=ATOL,
-                   events=ev_touch)
-    if s1.status != 1:
-        return "no_touchdown", math.nan, math.nan
-    s2 = solve_ivp(rhs(0.0, True), (0.0, 10.0), s1.y_events[0][0], method="DOP853", rtol=RTOL,
-                   atol=ATOL, events=ev_maxc)
-    s3 = solve_ivp(rhs(p.f, True), (0.0, 10.0), s2.y_events[0][0], method="DOP853", rtol=RTOL,
-                   atol=ATOL, events=ev_lift)
-    if s3.status != 1:
-        return "no_liftoff", math.nan, math.nan
-    qf = s3.y_events[0][0]
-    return (np.array([qf[2], qf[3], qf[1]]), s1.t_events[0][0],
-            s2.t_events[0][0] + s3.t_events[0][0])
+from reference_hopper import reference_impulse, reference_spring
 
 
 # ---------------------------------------------------------------------------------
@@ -154,7 +84,7 @@ def test_impulse_stride_matches_scipy_reference():
         x = rng.normal(0.0, 0.3, 2)
         u = rng.normal(0.0, 0.1)
         got = Hopper(p).stride(x, [u]).state
-        np.testing.assert_allclose(got, reference_impulse(p, x, u), rtol=1e-10, atol=1e-11)
+        np.testing.assert_allclose(got, reference_impulse(p, x, u).state, rtol=1e-10, atol=1e-11)
 
 
 def test_impulse_continuous_stride_matches_scipy_reference():
@@ -165,7 +95,7 @@ def test_impulse_continuous_stride_matches_scipy_reference():
         x = rng.normal(0.0, 0.3, 2)
         u = rng.normal(0.0, 0.05)
         got = Hopper(p).stride(x, [u]).state
-        np.testing.assert_allclose(got, reference_impulse(p, x, u), rtol=1e-10, atol=1e-11)
+        np.testing.assert_allclose(got, reference_impulse(p, x, u).state, rtol=1e-10, atol=1e-11)
 
 
 def test_impulse_rejects_uneven_ground_and_bad_inputs():
@@ -196,20 +126,20 @@ def test_impulse_rejects_uneven_ground_and_bad_inputs():
 def test_spring_stride_matches_scipy_reference(f, state, u, ground):
     p = HopperParams(vertical="spring", f=f)
     s = Hopper(p).stride(np.array(state), [u], ground=ground)
-    ref, t_f, t_s = reference_spring(p, state, u, ground)
-    assert s.failure is None
-    np.testing.assert_allclose(s.state, ref, rtol=1e-9, atol=1e-10)
-    assert s.t_flight == pytest.approx(t_f, rel=1e-10)
-    assert s.t_stance == pytest.approx(t_s, rel=1e-9)
+    ref = reference_spring(p, state, u, ground)
+    assert s.failure is None and ref.failure is None
+    np.testing.assert_allclose(s.state, ref.state, rtol=1e-9, atol=1e-10)
+    assert s.t_flight == pytest.approx(ref.t_flight, rel=1e-10)
+    assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
 
 
 def test_spring_continuous_stride_matches_scipy_reference():
     p = HopperParams(vertical="spring", f=20.0, pitch_control="continuous", kp=0.4, kd=0.05)
     state = (0.1, -0.3, 1.4)
     s = Hopper(p).stride(np.array(state), [0.01])
-    ref, _, t_s = reference_spring(p, state, 0.01)
-    np.testing.assert_allclose(s.state, ref, rtol=1e-8, atol=1e-9)
-    assert s.t_stance == pytest.approx(t_s, rel=1e-9)
+    ref = reference_spring(p, state, 0.01)
+    np.testing.assert_allclose(s.state, ref.state, rtol=1e-9, atol=1e-10)
+    assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
 
 
 def test_spring_failures():
@@ -221,9 +151,9 @@ def test_spring_failures():
     weak = Hopper(HopperParams(vertical="spring", f=0.0))
     s = weak.stride([0.0, 0.0, 0.5], [0.0])  # a passive leg rebounds from 1 m/s, not 0.5
     assert s.failure == "no_liftoff" and np.isnan(s.state).all()
-    assert reference_spring(weak.params, (0.0, 0.0, 0.5), 0.0)[0] == "no_liftoff"
+    assert reference_spring(weak.params, (0.0, 0.0, 0.5), 0.0).failure == "no_liftoff"
     assert weak.stride([0.0, 0.0, 1.0], [0.0]).failure is None
-    assert isinstance(reference_spring(weak.params, (0.0, 0.0, 1.0), 0.0)[0], np.ndarray)
+    assert reference_spring(weak.params, (0.0, 0.0, 1.0), 0.0).failure is None
     for s in (model.stride([0.0, 0.0, 0.0], [0.0]), weak.stride([0.0, 0.0, 0.5], [0.0])):
         assert s.failure in FAILURES
 

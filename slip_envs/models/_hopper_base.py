@@ -109,6 +109,14 @@ class HopperParams:
         if not 0.0 <= self.zeta < 1.0:
             raise ValueError(f"HopperParams.zeta must be in [0, 1) (underdamped leg), "
                              f"got {self.zeta!r}")
+        try:
+            self._check_derived()
+        except OverflowError:  # float ** float overflows with an exception, not inf
+            raise ValueError("HopperParams: the parameters overflow a derived constant "
+                             "(T, f/m, omega_n^2, ...); use less extreme values") from None
+
+    def _check_derived(self) -> None:
+        """The derived constants the model uses must be finite (and > 0)."""
         weight = self.m * self.g
         _finite_derived("HopperParams", **{"m*g": weight})
         if self.vertical == "impulse":
@@ -116,17 +124,19 @@ class HopperParams:
                 raise ValueError(
                     f"HopperParams.f must exceed m*g = {weight!r} N in 'impulse' mode "
                     f"(period T = f*alpha/(m*g) must exceed the contact time), got {self.f!r}")
-            T = self.f * self.contact_time / weight
+            alpha = self.contact_time
+            T = self.f * alpha / weight
             _finite_derived("HopperParams", **{
-                "the period T = f*alpha/(m*g)": T, "the flight time T - alpha": T - self.contact_time,
-                "f/I": self.f / self.I, "f*alpha^2": self.f * self.contact_time ** 2})
+                "the period T = f*alpha/(m*g)": T, "the flight time T - alpha": T - alpha,
+                "f/I": self.f / self.I, "f*alpha^2/I": self.f * alpha * alpha / self.I,
+                "the liftoff speed g*(T - alpha)/2": 0.5 * self.g * (T - alpha)})
         else:
             if self.f < 0.0:
                 raise ValueError(f"HopperParams.f must be >= 0 in 'spring' mode, got {self.f!r}")
+            w2 = self.omega_n * self.omega_n
             _finite_derived("HopperParams", **{
-                "omega_n^2": self.omega_n ** 2, "g/omega_n^2": self.g / self.omega_n ** 2,
-                "m*omega_n^2*l0": self.m * self.omega_n ** 2 * self.l0,
-                "the damped period": self.damped_period})
+                "omega_n^2": w2, "g/omega_n^2": self.g / w2, "m*omega_n^2*l0": self.m * w2 * self.l0,
+                "the damped period": self.damped_period, "sqrt(g/l0)": math.sqrt(self.g / self.l0)})
             if not math.isfinite(self.f / self.m):
                 raise ValueError(f"HopperParams: f/m = {self.f / self.m!r} must be finite")
 

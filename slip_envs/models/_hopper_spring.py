@@ -199,8 +199,8 @@ def crossing(fp: ForceProfile, target: float, lo: float, hi: float, rising: bool
             hi = t
         if dh != 0.0 and (dh > 0.0) == rising:
             step = h / dh
-            if abs(step) <= NEWTON_RTOL * scale:
-                return Crossing(True, t - step)
+            if abs(step) <= NEWTON_RTOL * scale:  # (kept in the bracket against round-off)
+                return Crossing(True, min(max(t - step, lo), hi))
             t_new = t - step
         else:
             t_new = 0.5 * (lo + hi)
@@ -247,19 +247,16 @@ def spring_vertical(v0: float, ground: float, leg: SpringLeg) -> SpringVertical:
         c = crossing(fp1, leg.z_collapse, 0.0, t_c, False, half)
         code = CODE_FELL if c.converged else CODE_INTEGRATION_FAILED
         return SpringVertical(code, t_f, v_td, nan, nan, nan, c.t, nan)
-    # actuated phase: z = z2 + u0 e^{−σt}(cos + (σ/ω_d) sin), extremum after half
+    # actuated phase: z = z2 + u0 e^{−σt}(cos + (σ/ω_d) sin), first peak after half
     fp2 = actuated_motion(z_c, leg)
     z_next = fp2.z_rest - fp2.amp_cos * math.exp(-leg.sigma * half)
-    if not fp2.amp_cos < 0.0:  # at or below its equilibrium: the leg sinks or stays
-        if z_next <= leg.z_collapse:
-            c = crossing(fp2, leg.z_collapse, 0.0, half, False, half)
-            code = CODE_FELL if c.converged else CODE_INTEGRATION_FAILED
-            return SpringVertical(code, t_f, v_td, t_c, z_c, nan, t_c + c.t, nan)
+    # (z_c lies below the passive equilibrium −g/ω², hence below z2 for f >= 0: the leg
+    # rises from maximum compression, and its lowest point in stance is z_c)
+    if not (fp2.amp_cos < 0.0 and z_next > 0.0):
+        if z_next == 0.0:  # rest length reached at rest
+            return SpringVertical(CODE_NO_FLIGHT, t_f, v_td, t_c, z_c, half, t_c + half, nan)
+        # the rebound peaks below rest length, every later peak lower: no liftoff ever
         return SpringVertical(CODE_NO_LIFTOFF, t_f, v_td, t_c, z_c, nan, leg.t_cap, nan)
-    if z_next < 0.0:  # the rebound peaks below rest length: it never lifts off
-        return SpringVertical(CODE_NO_LIFTOFF, t_f, v_td, t_c, z_c, nan, leg.t_cap, nan)
-    if z_next == 0.0:  # rest length reached at rest
-        return SpringVertical(CODE_NO_FLIGHT, t_f, v_td, t_c, z_c, half, t_c + half, nan)
     c = crossing(fp2, 0.0, 0.0, half, True, half)
     if not c.converged:
         return SpringVertical(CODE_INTEGRATION_FAILED, t_f, v_td, t_c, z_c, nan, nan, nan)

@@ -1,0 +1,203 @@
+"""Regression tests for the hopper findings (issues 10 and 14): finite energy or a named
+failure, bounded pitch integration, non-real input rejected everywhere, the failure
+vocabulary of docs/models.md with the first event in time. Each test failed on the
+code before the split (see the commit message of the hopper branch)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from reference_hopper import reference_spring, rel_error
+
+from slip_envs.models import Hopper, HopperParams
+from slip_envs.models._hopper_pitch import MAGNUS_MAX_STEPS
+from slip_envs.models.hopper import COLLAPSE_FRACTION, STANCE_CAP_DAMPED_PERIODS
+
+SPRING = HopperParams(vertical="spring", f=20.0)
+CONTINUOUS = dict(pitch_control="continuous", kp=0.4, kd=0.05)
+
+
+# ---------------------------------------------------------------------------------
+# energy: finite, or the stride fails
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs, state", [
+    ({}, [0.0, 1e160]),
+    (CONTINUOUS, [0.0, 1e160]),
+    ({"vertical": "spring"}, [0.0, 1e160, 1.0]),
+    ({"vertical": "spring", **CONTINUOUS}, [0.0, 1e160, 1.0]),
+])
+def test_energy_overflow_is_integration_failed(kwargs, state):
+    """½ I θ̇² overflows for θ̇ = 1e160 rad/s although the state is finite: the rule is
+    that a successful stride reports finite numbers only, so this stride fails."""
+    s = Hopper(HopperParams(**kwargs)).stride(np.array(state), [0.0])
+    assert s.failure == "integration_failed"
+    assert np.isnan(s.state).all() and math.isnan(s.t_flight)
+
+
+@pytest.mark.parametrize("kwargs, state", [({}, [0.0, 1e150]),
+                                           ({"vertical": "spring"}, [0.0, 1e150, 1.0])])
+def test_huge_but_representable_state_succeeds_with_finite_energy(kwargs, state):
+    model = Hopper(HopperParams(**kwargs))
+    s = model.stride(np.array(state), [0.0])
+    assert s.failure is None
+    assert math.isfinite(s.info["energy"]) and s.info["energy"] == pytest.approx(
+        0.5 * model.params.I * 1e300, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------
+# continuous pitch control in spring stance: bounded work, accurate or failed
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("kp, kd, f, v", [(3.0, 2.0, 50.0, 20.0), (1.0, 10.0, 100.0, 30.0),
+                                          (0.0, 20.0, 100.0, 25.0)])
+def test_stiff_continuous_spring_stride_is_bounded_and_accurate(kp, kd, f, v):
+    """The fixed-rate RK4 took up to 0.2 s on these strides (200 000 steps per phase).
+    The Magnus integrator takes at most MAGNUS_MAX_STEPS per phase and agrees with a
+    tight scipy reference (rtol = atol = 1e-13: at 1e-12 DOP853 itself is off by 2e-8
+    in θ̇ when kd F/I ~ 1e4 /s makes the pitch rate stiff)."""
+    import reference_hopper
+
+    p = HopperParams(vertical="spring", f=f, pitch_control="continuous", kp=kp, kd=kd)
+    x = np.array([0.1, -0.3, v])
+    s = Hopper(p).stride(x, [0.01])
+    assert s.failure is None
+    assert 0 < s.info["pitch_steps"] <= 2 * MAGNUS_MAX_STEPS
+    old = reference_hopper.RTOL, reference_hopper.ATOL
+    reference_hopper.RTOL = reference_hopper.ATOL = 1e-13
+    try:
+        ref = reference_spring(p, x, 0.01)
+    finally:
+        reference_hopper.RTOL, reference_hopper.ATOL = old
+    assert ref.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-9
+
+
+def test_continuous_spring_beyond_the_step_bound_is_integration_failed():
+    """kp = 1e6 m/rad: the stance pitch oscillates at sqrt(F kp / I) ~ 3e4 rad/s, some
+    5000 radians per stance, more than MAGNUS_MAX_STEPS steps can follow to 1e-12. The
+    old RK4 capped its step count and returned a wrong success; now the stride fails."""
+    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", kp=1e6, kd=0.0)
+    s = Hopper(p).stride(np.array([0.1, -0.3, 5.0]), [0.01])
+    assert s.failure == "integration_failed"
+    assert s.info["pitch_steps"] == MAGNUS_MAX_STEPS
+    assert 0.0 <= s.t_stance < 0.5 and np.isnan(s.state).all()
+
+
+# ---------------------------------------------------------------------------------
+# non-real input rejected everywhere
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("ground", [True, np.bool_(True), "0.1", 1j, None, [0.1], math.nan,
+                                    np.array([0.0, 0.1])])
+@pytest.mark.parametrize("vertical", ["impulse", "spring"])
+def test_bad_ground_rejected(vertical, ground):
+    """ground=True was taken as 1 m in spring mode."""
+    model = Hopper(HopperParams(vertical=vertical))
+    x = np.zeros(2) if vertical == "impulse" else np.array([0.0, 0.0, 2.0])
+    with pytest.raises(ValueError, match="ground"):
+        model.stride(x, [0.0], ground=ground)
+
+
+@pytest.mark.parametrize("bad", [[True, 0.0, 2.0], ["0", 0.0, 2.0], [0.0, 1j, 2.0],
+                                 np.array([0, 0, 2], dtype=complex), np.array([True, False, True]),
+                                 np.array([0.0, 0.0, 2.0], dtype=object)])
+def test_non_real_states_rejected(bad):
+    with pytest.raises(ValueError, match="state"):
+        Hopper(SPRING).stride(bad, [0.0])
+
+
+@pytest.mark.parametrize("bad", [[True], np.array([True]), ["0.1"], [1j], np.array([0.1j])])
+def test_non_real_actions_rejected(bad):
+    for model in (Hopper(), Hopper(SPRING)):
+        x = np.zeros(len(model.state_names)) + (0.0 if len(model.state_names) == 2 else 1.0)
+        with pytest.raises(ValueError, match="action"):
+            model.stride(x, bad)
+
+
+def test_int_inputs_are_converted():
+    for model in (Hopper(), Hopper(SPRING), Hopper(HopperParams(vertical="spring", **CONTINUOUS))):
+        n = len(model.state_names)
+        xi = np.array([0, 1, 2][:n], dtype=np.int32)
+        a = model.stride(xi, np.array([0], dtype=np.int64), ground=0)
+        b = model.stride(xi.astype(float), np.array([0.0]), ground=0.0)
+        np.testing.assert_array_equal(a.state, b.state)
+        assert a.failure == b.failure
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"m": 10 ** 400}, {"kp": 1j}, {"f": "20"}, {"zeta": True}, {"I": np.bool_(True)},
+    {"f": 1e200, "contact_time": 1e200},  # T = f α/(m g) overflows
+    {"m": 1e-300, "g": 1e-300},  # m g underflows to 0
+    {"vertical": "spring", "omega_n": 1e200},  # ω_n² overflows
+    {"vertical": "spring", "f": 1e300, "m": 1e-10},  # f/m overflows
+])
+def test_bad_or_overflowing_params_raise_value_error(kwargs):
+    with pytest.raises(ValueError):
+        HopperParams(**kwargs)
+
+
+def test_params_store_floats_and_from_period_checks_types():
+    p = HopperParams(m=2, I=np.float32(0.5), f=np.int64(40))
+    assert all(type(getattr(p, k)) is float for k in ("m", "I", "f", "g"))
+    for bad in ((True, 0.4), (0.3, True), ("0.3", 0.4), (10 ** 400, 0.4)):
+        with pytest.raises(ValueError):
+            HopperParams.from_period(*bad)
+
+
+# ---------------------------------------------------------------------------------
+# the failure vocabulary, first event in time
+# ---------------------------------------------------------------------------------
+def test_touchdown_at_rest_is_no_touchdown():
+    """The apex exactly at the next touchdown height: the foot meets the ground with
+    zero approach speed, a massless leg cannot load (rule b). g = 8, ẏ = 4 gives an
+    exact apex 1 m above liftoff."""
+    p = HopperParams(vertical="spring", g=8.0)
+    s = Hopper(p).stride([0.0, 0.0, 4.0], [0.0], ground=1.0)
+    assert s.failure == "no_touchdown" and math.isnan(s.t_stance)
+    assert Hopper(p).stride([0.0, 0.0, 4.0], [0.0], ground=1.0 - 1e-9).failure is None
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_leg_collapse_is_fell_at_the_collapse_time(continuous):
+    """Landing at 40 m/s compresses a 30 rad/s leg by more than l0: the leg collapses
+    (length 5 % of l0) before maximum compression. The old model hopped on with the body
+    below the ground."""
+    p = HopperParams(vertical="spring", f=20.0, **(CONTINUOUS if continuous else {}))
+    x = np.array([0.0, 0.0, 40.0])
+    s = Hopper(p).stride(x, [0.0])
+    ref = reference_spring(p, x, 0.0)
+    assert s.failure == ref.failure == "fell"
+    assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-10)
+    assert math.isnan(s.info["t_max_compression"]) and np.isnan(s.state).all()
+    assert COLLAPSE_FRACTION == 0.05
+
+
+def test_no_liftoff_stance_time_is_exactly_the_cap():
+    weak = Hopper(HopperParams(vertical="spring", f=0.0))
+    s = weak.stride([0.0, 0.0, 0.5], [0.0])
+    assert s.failure == "no_liftoff"
+    cap = STANCE_CAP_DAMPED_PERIODS * weak.params.damped_period
+    assert s.t_stance == pytest.approx(cap, rel=1e-15) and s.t_stance == weak.stance_time_cap
+    ref = reference_spring(weak.params, (0.0, 0.0, 0.5), 0.0)
+    assert ref.failure == "no_liftoff" and ref.t_stance == pytest.approx(cap)
+    # known facts are kept: the maximum compression was reached
+    assert s.info["t_max_compression"] > 0 and s.info["z_c"] < 0
+
+
+@pytest.mark.parametrize("v0", [0.0, -1.0])
+def test_no_flight_at_the_section(v0):
+    s = Hopper(SPRING).stride([0.0, 0.0, v0], [0.0])
+    assert s.failure == reference_spring(SPRING, (0.0, 0.0, v0), 0.0).failure == "no_flight"
+    assert math.isnan(s.t_stance) and math.isnan(s.t_flight)
+
+
+def test_touchdown_below_the_apex_on_raised_ground_matches_reference():
+    """A raised ground just below the apex: a slow touchdown, the reference agrees."""
+    p = SPRING
+    v0 = 2.0
+    ground = 0.999 * v0 * v0 / (2 * p.g)
+    x = np.array([0.1, 0.2, v0])
+    s = Hopper(p).stride(x, [0.01], ground=ground)
+    ref = reference_spring(p, x, 0.01, ground)
+    assert s.failure == ref.failure
+    if ref.failure is None:
+        assert rel_error(p, s.state, ref.state) < 1e-9
