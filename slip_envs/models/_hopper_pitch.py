@@ -20,7 +20,8 @@ stored as 6-tuples ``(b11, b12, b21, b22, c1, c2)``.
   decay of θ̇ when a·kd is large (the foot-placement derivative gain times a stance
   force of hundreds of newtons) costs no stability limit, unlike an explicit scheme.
   The work is bounded: beyond :data:`MAGNUS_MAX_STEPS` attempted steps per phase the
-  phase fails (``integration_failed``), never a silent inaccurate success.
+  phase fails (``integration_failed``), never a silent inaccurate success. A trial
+  step whose numbers overflow is rejected and shrunk like any other.
 
 Results are named tuples (:class:`PitchPhase`).
 """
@@ -122,14 +123,15 @@ def expm_affine(b11: float, b12: float, b21: float, b22: float, c1: float, c2: f
     form (the 2×2 block e^B and the last column ∫_0^1 e^{sB} ds c).
 
     Taylor series (Horner form) after scaling Ω by 2^-j to inf-norm <= 0.5, then j
-    squarings. Exact to round-off; non-finite input gives non-finite output.
+    squarings: exact to round-off (relative error ~ 2^j eps, the usual growth of
+    squaring); non-finite input gives NaN.
     """
     norm = max(abs(b11) + abs(b12) + abs(c1), abs(b21) + abs(b22) + abs(c2))
+    if not norm < math.inf:  # inf or NaN entries
+        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
     j = 0
     if norm > EXPM_SCALE_NORM:
         j = int(math.ceil(math.log2(norm / EXPM_SCALE_NORM)))
-        if j > 2100:  # inf or NaN norm: propagate NaN
-            return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
         s = 0.5 ** j
         b11 *= s
         b12 *= s
@@ -137,8 +139,6 @@ def expm_affine(b11: float, b12: float, b21: float, b22: float, c1: float, c2: f
         b22 *= s
         c1 *= s
         c2 *= s
-    elif not norm == norm:
-        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
     # E = I + Ω/1 (I + Ω/2 (I + ... (I + Ω/N))), on [[E, f], [0, 1]]
     e11, e12, e21, e22, f1, f2 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
     for k in range(EXPM_TAYLOR_TERMS, 0, -1):
@@ -265,8 +265,9 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         d_om = (two.theta_dot - big.theta_dot) / RICHARDSON
         err = max(abs(d_th) / max(1.0, abs(two.theta)),
                   abs(d_om) / max(law.unit_rate, abs(two.theta_dot)))
-        if not err < math.inf:  # NaN or inf: the numbers overflowed
-            return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
+        if not err < math.inf:  # NaN or inf: the trial step overflowed: shrink it
+            h *= STEP_SHRINK_MIN
+            continue
         if err <= MAGNUS_TOL:
             t_new = duration if last else t + h
             while k < n_samples and sample_t[k] < t_new:
