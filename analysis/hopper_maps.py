@@ -47,6 +47,8 @@ I_SOURCE = 0.5
 MARGINAL_TOL = 1e-9
 #: the four control types of the source's study
 CONTROLS = ("discrete_p", "discrete_pd", "continuous_p", "continuous_pd")
+#: how control_map evaluates the continuous maps
+METHODS = ("expm", "closed", "cayley")
 
 
 # ---------------------------------------------------------------------------------
@@ -148,6 +150,37 @@ def continuous_pd_map(kp: Any, kd: Any, s: PitchSetup) -> np.ndarray:
     return scipy.linalg.expm(A * s.alpha) @ _flight_shear(s)
 
 
+#: |δ| below which sinh(δ)/δ is summed as its series 1 + δ²/6 + δ⁴/120 (error < 1e-18) [-]
+SINHC_SERIES_BELOW = 1e-3
+
+
+def expm2(X: np.ndarray) -> np.ndarray:
+    """e^X of (..., 2, 2) real matrices by the Cayley–Hamilton form (vectorised):
+    e^X = e^μ [cosh δ I + (sinh δ / δ)(X − μ I)], μ = tr X / 2, δ² = μ² − det X
+    (complex δ for a rotation). Agrees with ``scipy.linalg.expm`` to round-off and is
+    ~10⁴ times faster on large grids."""
+    X = np.asarray(X, dtype=float)
+    mu = 0.5 * (X[..., 0, 0] + X[..., 1, 1])
+    det = X[..., 0, 0] * X[..., 1, 1] - X[..., 0, 1] * X[..., 1, 0]
+    delta = np.sqrt((mu * mu - det).astype(complex))
+    small = np.abs(delta) < SINHC_SERIES_BELOW
+    d2 = delta * delta
+    safe = np.where(small, 1.0, delta)
+    sinhc = np.where(small, 1.0 + d2 / 6.0 + d2 * d2 / 120.0, np.sinh(safe) / safe)
+    c = np.real(np.exp(mu) * np.cosh(delta))
+    k = np.real(np.exp(mu) * sinhc)
+    eye = np.eye(2)
+    return c[..., None, None] * eye + k[..., None, None] * (X - mu[..., None, None] * eye)
+
+
+def continuous_pd_map_fast(kp: Any, kd: Any, s: PitchSetup) -> np.ndarray:
+    """:func:`continuous_pd_map` through :func:`expm2` instead of scipy (for large grids)."""
+    K, C = gains_to_KC(kp, kd, s.f, s.I)
+    K, C = np.broadcast_arrays(K, C)
+    A = _mat(np.zeros_like(K), np.ones_like(K), -2.0 * K, -2.0 * C)
+    return expm2(A * s.alpha) @ _flight_shear(s)
+
+
 def continuous_p_map(kp: Any, s: PitchSetup) -> np.ndarray:
     """Continuous P in stance: M = e^{Aα} [[1, T − α], [0, 1]], A = [[0, 1], [−2K, 0]]
     (eqs. 27-31), by ``scipy.linalg.expm``."""
@@ -212,20 +245,25 @@ def continuous_pd_map_closed(kp: Any, kd: Any, s: PitchSetup) -> np.ndarray:
 def control_map(control: str, kp: Any, kd: Any, s: PitchSetup, method: str = "expm") -> np.ndarray:
     """The pitch map of one of :data:`CONTROLS` (kd ignored by the P types).
 
-    ``method`` ("expm" or "closed") selects how the continuous maps are evaluated.
+    ``method`` selects how the continuous maps are evaluated: "expm" (scipy), "closed"
+    (the notes' expanded forms) or "cayley" (:func:`expm2`, fast on large grids).
     """
     if control not in CONTROLS:
         raise ValueError(f"control must be one of {CONTROLS}, got {control!r}")
-    if method not in ("expm", "closed"):
-        raise ValueError(f"method must be 'expm' or 'closed', got {method!r}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     kp, kd = np.broadcast_arrays(np.asarray(kp, dtype=float), np.asarray(kd, dtype=float))
     if control == "discrete_p":
         return discrete_p_map(kp, s)
     if control == "discrete_pd":
         return discrete_pd_map(kp, kd, s)
     if control == "continuous_p":
-        return continuous_p_map(kp, s) if method == "expm" else continuous_p_map_closed(kp, s)
-    return continuous_pd_map(kp, kd, s) if method == "expm" else continuous_pd_map_closed(kp, kd, s)
+        kd = np.zeros_like(kd)
+        if method == "closed":
+            return continuous_p_map_closed(kp, s)
+    elif method == "closed":
+        return continuous_pd_map_closed(kp, kd, s)
+    return continuous_pd_map(kp, kd, s) if method == "expm" else continuous_pd_map_fast(kp, kd, s)
 
 
 # ---------------------------------------------------------------------------------
@@ -595,8 +633,9 @@ def register_cli(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--g", type=positive_float, default=G_DEFAULT, help="gravity [m/s^2]")
     p.add_argument("--controls", nargs="+", choices=CONTROLS, default=list(CONTROLS),
                    help="control types to compute")
-    p.add_argument("--method", choices=("expm", "closed"), default="expm",
-                   help="continuous maps by scipy expm or the notes' expanded closed forms")
+    p.add_argument("--method", choices=METHODS, default="cayley",
+                   help="continuous maps by scipy expm, the notes' expanded closed forms, or "
+                        "the fast 2x2 Cayley-Hamilton exponential")
     p.add_argument("--out", default="runs/hopper_region", help="output directory")
     p.set_defaults(func=_run_region, _region_parser=p)
     return p
@@ -631,3 +670,409 @@ def _run_region(args: argparse.Namespace) -> int:
     for ext in ("png", "npz", "json"):
         print(f"wrote {paths[ext]}")
     return 0
+
+
+# ---------------------------------------------------------------------------------
+# the notes' hopper figures (``python -m slip_envs.analysis figures`` imports these)
+# ---------------------------------------------------------------------------------
+#: the source's stability study (walkerModels, Vertical Hopper/stableParmSearchVerticalHopper.m):
+#: duty factor α/T, gains kp, kd in [0, 1] [m/rad, m s/rad], periods swept in [0.1, 2] s
+REGION_DUTY = 0.4
+REGION_GAIN_MAX = 1.0
+REGION_PERIODS = (0.25, 0.5, 1.0, 2.0)  #: periods drawn [s]
+REGION_N = {False: 201, True: 41}  #: grid points per gain axis, full and quick
+#: notes §4.1, the Cham hopper: forces of Figs. 6-9 [N], the GRF force of Fig. 4 [N],
+#: the drop (the foot 0.3 m above the ground, at rest) [m]
+CHAM_FORCES = (1.0, 10.0, 50.0, 100.0)
+CHAM_GRF_FORCE = 10.0
+CHAM_DROP_HEIGHT = 0.3
+#: the notes' captions: period [s] (None where the caption gives none)
+CHAM_NOTES = {
+    1.0: (None, "Fig. 6: phase portrait (stable spiral), period 0 s"),
+    10.0: (0.27, "Fig. 7: stable limit cycle, period 0.27 s (closer to the damped natural "
+                 "period ~0.3295 s)"),
+    50.0: (0.859, "Fig. 8: stable limit cycle, period 0.859 s"),
+    100.0: (None, "Fig. 9: no stable limit cycle evolved (might be bifurcation)"),
+}
+CHAM_NOTES_DAMPED_PERIOD = 0.3295  #: the notes' "damped natural period" [s]
+#: strides simulated from the drop (full, quick), and the GRF window from release [s]
+CHAM_STRIDES = {False: 40, True: 12}
+CHAM_GRF_WINDOW = 1.5
+#: a drop "has settled" when its liftoff speed is within this fraction of the cycle's [-]
+CHAM_SETTLED = (1e-2, 1e-3)
+CHAM_SETTLE_MAX_STRIDES = 500  #: strides searched for the settling (no record: fast) [-]
+FIGURE_DPI = 110  #: resolution of the figures [dots per inch]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _finish(fig: Any, out: Any, name: str, data: dict[str, Any]) -> dict[str, Any]:
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / f"{name}.png", dpi=FIGURE_DPI, bbox_inches="tight")
+    _pyplot().close(fig)
+    write_json(out / f"{name}.json", data, indent=1)
+    return data
+
+
+def _region_numbers(T: float, region: StabilityRegion, kp: np.ndarray) -> dict[str, Any]:
+    """The numbers behind one period's panels, with the notes' closed forms beside them."""
+    s = region.setup
+    summary = {row["control"]: row for row in region.summary()}
+    kp_db, kd_db = deadbeat_pd_gains(s)
+    K_db = 1.0 / (2.0 * s.alpha * s.T)
+    M_db = discrete_pd_map(kp_db, kd_db, s)
+    i, j = np.unravel_index(np.argmin(region.max_abs["discrete_pd"]),
+                            region.max_abs["discrete_pd"].shape)
+    K, _ = gains_to_KC(kp, 0.0, s.f, s.I)
+    det_p = np.linalg.det(discrete_p_map(kp, s))
+    det_cp = np.linalg.det(control_map("continuous_p", kp, 0.0, s, method="cayley"))
+    return {
+        "T": T, "alpha": s.alpha, "f": s.f,
+        "controls": summary,
+        "deadbeat_discrete_pd": {
+            "notes_closed_form": {"K": K_db, "C": (2.0 - s.alpha ** 2 * K_db) / (2.0 * s.alpha),
+                                  "kp": kp_db, "kd": kd_db,
+                                  "in_gain_range": bool(0 <= kp_db <= REGION_GAIN_MAX
+                                                        and 0 <= kd_db <= REGION_GAIN_MAX)},
+            "project_at_closed_form": {
+                "trace": float(np.trace(M_db)), "det": float(np.linalg.det(M_db)),
+                "max_abs_M_squared": float(np.max(np.abs(M_db @ M_db))),
+                "max_abs_eigenvalue": float(max_abs_eig2(M_db)),
+                "note": "M is nilpotent (M^2 = 0): its double eigenvalue 0 is computed as "
+                        "~sqrt(eps), the usual sensitivity of a Jordan block"},
+            "project_grid_minimum": {"kp": float(region.kp[i]), "kd": float(region.kd[j]),
+                                     "max_abs": float(region.max_abs["discrete_pd"][i, j])},
+        },
+        "discrete_p_det": {
+            "notes": "det M = 1 + alpha K (2T - alpha) > 1 for K > 0: never stable",
+            "notes_closed_form_min_over_kp": float(np.min(1.0 + s.alpha * K * (2 * s.T - s.alpha))),
+            "project_min_over_kp": float(np.min(det_p)),
+            "project_max_abs_difference": float(np.max(np.abs(
+                det_p - (1.0 + s.alpha * K * (2 * s.T - s.alpha))))),
+        },
+        "continuous_p_det": {
+            "notes": "det M = 1 (eq. 31: e^{A alpha} with tr A = 0, times a shear): at best "
+                     "marginal",
+            "project_max_abs_det_minus_1": float(np.max(np.abs(det_cp - 1.0))),
+        },
+    }
+
+
+def figure_hopper_regions(out: Any, *, quick: bool = False) -> dict[str, Any]:
+    """The hopper's pitch stability regions (notes §2.2-2.3; the source's study).
+
+    For each period T in :data:`REGION_PERIODS` at duty factor α/T = 0.4, with m = 1 kg,
+    I = 0.5 kg m² and f = (T/α) m g: max |λ| of the pitch map over kp, kd in [0, 1],
+    coloured where the map is stable (max |λ| < 1 − MARGINAL_TOL), for discrete PD
+    (eq. 19) and continuous PD (eq. 33) control, with the deadbeat discrete-PD gains of
+    the closed form marked. The P controls have no stable gain at all: their max |λ|
+    along kp is drawn as curves (discrete P: det M > 1; continuous P: det M = 1).
+
+    Writes ``out/hopper_regions.png`` and ``.json`` and returns the JSON dict: ``setup``
+    (m, I, g, duty, gain range, grid size) and ``periods``, one entry per T with
+    ``controls`` (stable_fraction, min_max_abs and its gains per control type),
+    ``deadbeat_discrete_pd`` (the notes' closed form K = 1/(2αT), C = (2 − α²K)/(2α)
+    beside the project's max |λ| there and its grid minimum), ``discrete_p_det`` and
+    ``continuous_p_det`` (the notes' determinants beside the computed ones).
+    ``quick=True``: a 41 × 41 grid instead of 201 × 201.
+    """
+    plt = _pyplot()
+    n = REGION_N[bool(quick)]
+    kp = np.linspace(0.0, REGION_GAIN_MAX, n)
+    kd = np.linspace(0.0, REGION_GAIN_MAX, n)
+    regions = [stability_region(T, REGION_DUTY, kp, kd, method="cayley") for T in REGION_PERIODS]
+    data = {"figure": "hopper_regions",
+            "source": "notes §2.2-2.3 (eqs. 11, 19, 31, 33); the source code (walkerModels, "
+                      "Vertical Hopper/stableParmSearchVerticalHopper.m)",
+            "setup": {"m": M_SOURCE, "I": I_SOURCE, "g": G_DEFAULT, "duty": REGION_DUTY,
+                      "f_rule": "f = (T/alpha) m g", "kp_range": [0.0, REGION_GAIN_MAX],
+                      "kd_range": [0.0, REGION_GAIN_MAX], "n": n, "marginal_tol": MARGINAL_TOL},
+            "periods": [_region_numbers(T, r, kp) for T, r in zip(REGION_PERIODS, regions)]}
+
+    n_t = len(REGION_PERIODS)
+    fig = plt.figure(figsize=(3.1 * n_t + 1.2, 9.6), constrained_layout=True)
+    grid = fig.add_gridspec(3, n_t)
+    extent = (0.0, REGION_GAIN_MAX, 0.0, REGION_GAIN_MAX)
+    im = None
+    for row, control in enumerate(("discrete_pd", "continuous_pd")):
+        for col, (T, r) in enumerate(zip(REGION_PERIODS, regions)):
+            ax = fig.add_subplot(grid[row, col])
+            shown = np.where(r.stable[control], r.max_abs[control], np.nan).T
+            im = ax.imshow(shown, origin="lower", extent=extent, aspect="equal", vmin=0.0,
+                           vmax=1.0, cmap="viridis")
+            ax.set_title(f"{control.replace('_', ' ')}, T = {T:g} s\n(α = {r.setup.alpha:g} s, "
+                         f"f = {r.setup.f:.3g} N): stable {100 * r.stable[control].mean():.1f} %",
+                         fontsize=8)
+            ax.set_xlabel("kp [m/rad]", fontsize=8)
+            ax.set_ylabel("kd [m s/rad]", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if control == "discrete_pd":
+                kp_db, kd_db = deadbeat_pd_gains(r.setup)
+                if kp_db <= REGION_GAIN_MAX and kd_db <= REGION_GAIN_MAX:
+                    ax.plot(kp_db, kd_db, "x", color="tab:red", ms=8, mew=2,
+                            label="deadbeat gains\n(closed form)")
+                if col == 0:  # the region lies below kd = 0.5 at every period drawn
+                    ax.legend(loc="upper left", fontsize=6, framealpha=0.9)
+    fig.colorbar(im, ax=fig.axes, shrink=0.6, label="max |λ| (stable gains only)")
+    colors = plt.get_cmap("plasma")(np.linspace(0.0, 0.85, n_t))
+    for col_span, control, style, what in ((slice(0, n_t // 2), "discrete_p", "-",
+                                            "det M = 1 + αK(2T − α) > 1: never stable"),
+                                           (slice(n_t // 2, n_t), "continuous_p", "--",
+                                            "det M = 1: at best marginal")):
+        ax = fig.add_subplot(grid[2, col_span])
+        for k, ((T, r), c) in enumerate(zip(zip(REGION_PERIODS, regions), colors)):
+            # curves that coincide (|λ| = 1 exactly where continuous P is marginal) stay
+            # distinguishable by their staggered markers
+            ax.plot(r.kp, r.max_abs[control][:, 0], style, color=c, lw=1.4, label=f"T = {T:g} s",
+                    marker="osv^"[k % 4], ms=4, markevery=(k * max(1, n // 40), max(4, n // 10)))
+        ax.axhline(1.0, color="k", lw=0.8, ls=":", label="|λ| = 1")
+        ax.set_xlabel("kp [m/rad] (kd unused)", fontsize=8)
+        ax.set_ylabel("max |λ| [-]", fontsize=8)
+        ax.set_title(f"{control.replace('_', ' ')}: {what}", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=n_t + 1, fontsize=7)
+    fig.suptitle(f"Hopper pitch stability regions (notes §2.2-2.3): duty α/T = {REGION_DUTY:g}, "
+                 f"m = {M_SOURCE:g} kg, I = {I_SOURCE:g} kg m², f = (T/α) m g", fontsize=10)
+    return _finish(fig, out, "hopper_regions", data)
+
+
+# ---- the Cham spring hopper (notes §4.1) -------------------------------------------
+@dataclass
+class DropRun:
+    """The strides of a spring hopper released from rest with its foot at the drop height
+    (liftoff-section states, trajectories with time from the release)."""
+
+    states: list[np.ndarray]
+    periods: list[float]
+    failure: str | None
+    t: np.ndarray  #: time from the release [s]
+    y: np.ndarray  #: COM height above the ground [m]
+    y_dot: np.ndarray  #: [m/s]
+    F: np.ndarray  #: leg force [N]
+    t_liftoff: list[float]  #: release to each liftoff [s]
+
+
+def cham_drop(params: Any, n_strides: int, drop_height: float = CHAM_DROP_HEIGHT) -> DropRun:
+    """Simulate ``n_strides`` strides (or until one fails) from the notes' drop: at rest,
+    foot ``drop_height`` above the ground, so the first touchdown is at speed
+    sqrt(2 g h). The record of a failed stride (no_liftoff) is kept up to the stance
+    time cap: the leg settling on its spring."""
+    from slip_envs.models.hopper import Hopper
+
+    model = Hopper(params)
+    v_drop = math.sqrt(2.0 * params.g * drop_height)
+    t_rise = v_drop / params.g  # the first stride starts at a virtual liftoff this early
+    x = np.array([0.0, 0.0, v_drop])
+    zero = np.zeros(1)
+    t0 = -t_rise
+    ts, ys, yds, Fs, states, periods, lifts = [], [], [], [], [x], [], []
+    failure = None
+    for _ in range(n_strides):
+        s = model.stride(x, zero, record=True)
+        tr = s.trajectory
+        if tr is not None:
+            keep = tr.t + t0 >= 0.0
+            ts.append(tr.t[keep] + t0)
+            ys.append(tr["y"][keep])
+            yds.append(tr["y_dot"][keep])
+            Fs.append(tr["F"][keep])
+        if s.failure is not None:
+            failure = s.failure
+            break
+        t0 += s.period
+        lifts.append(t0)
+        periods.append(s.period)
+        x = s.state
+        states.append(x)
+    cat = (lambda a: np.concatenate(a) if a else np.zeros(0))
+    return DropRun(states, periods, failure, cat(ts), cat(ys), cat(yds), cat(Fs), lifts)
+
+
+def _drop_settling(params: Any, y_dot_cycle: float) -> dict[str, Any]:
+    """How many strides [-] and how long from the release [s] the drop needs to come
+    within each tolerance of CHAM_SETTLED of the cycle's liftoff speed (None if not
+    within CHAM_SETTLE_MAX_STRIDES)."""
+    from slip_envs.models.hopper import Hopper
+
+    model = Hopper(params)
+    v_drop = math.sqrt(2.0 * params.g * CHAM_DROP_HEIGHT)
+    x, t = np.array([0.0, 0.0, v_drop]), -v_drop / params.g
+    out: dict[str, Any] = {f"{tol:g}": None for tol in CHAM_SETTLED}
+    for k in range(1, CHAM_SETTLE_MAX_STRIDES + 1):
+        s = model.stride(x, np.zeros(1))
+        if s.failure is not None:
+            break
+        x, t = s.state, t + s.period
+        for tol in CHAM_SETTLED:
+            if out[f"{tol:g}"] is None and abs(x[2] - y_dot_cycle) <= tol * y_dot_cycle:
+                out[f"{tol:g}"] = {"strides": k, "t_release": t}
+        if all(v is not None for v in out.values()):
+            break
+    return out
+
+
+def _cham_case(f: float, quick: bool) -> tuple[dict[str, Any], DropRun, Any]:
+    """The numbers of one force: the project's cycle (if any) and the drop's transient."""
+    from slip_envs.models.hopper import Hopper, HopperParams
+
+    p = HopperParams(vertical="spring", f=f)
+    run = cham_drop(p, CHAM_STRIDES[bool(quick)])
+    notes_period, caption = CHAM_NOTES.get(f, (None, ""))
+    case: dict[str, Any] = {"f": f, "notes": {"period": notes_period, "caption": caption}}
+    cycle_traj = None
+    try:
+        cycle = spring_limit_cycle(p)
+    except ValueError:
+        cycle = None
+    if cycle is None:
+        z_eq = (f / p.m - p.g) / p.omega_n ** 2  # static compression on the actuated leg
+        case["project"] = {
+            "stable_cycle": False,
+            "why": f"f = {f:g} N is below the no-hopping threshold f* = m g (1 - exp(-zeta pi "
+                   f"/ sqrt(1 - zeta^2))) = {spring_threshold_force(p):.6g} N",
+            "drop_strides_before_no_liftoff": len(run.periods), "drop_failure": run.failure,
+            "rest_height": p.l0 + z_eq, "rest_compression": z_eq}
+        return case, run, None
+    _, A, _ = Hopper(p).linearize(np.array([0.0, 0.0, cycle.y_dot]), np.zeros(1))
+    s = Hopper(p).stride(np.array([0.0, 0.0, cycle.y_dot]), np.zeros(1), record=True)
+    cycle_traj = s.trajectory
+    settle = _drop_settling(p, cycle.y_dot)
+    case["project"] = {
+        "stable_cycle": True, "period": cycle.period, "t_stance": cycle.t_stance,
+        "t_flight": cycle.t_flight, "y_dot_liftoff": cycle.y_dot,
+        "apex_above_l0": cycle.y_dot ** 2 / (2 * p.g),
+        "multiplier_central_difference": cycle.multiplier,
+        "multiplier_exact": float(A[2, 2]), "other_fixed_points": cycle.candidates,
+        "drop_settles_within": settle,
+        "drop_periods": run.periods}
+    if notes_period is not None:
+        case["project"]["relative_difference_to_notes"] = cycle.period / notes_period - 1.0
+    return case, run, cycle_traj
+
+
+CHAM_100N_FINDING = (
+    "The notes' caption says no stable limit cycle evolves at f = 100 N. The stated model "
+    "(m = 1 kg, omega_n = 30 rad/s, zeta = 0.15, actuator on from maximum compression to "
+    "liftoff) has one: a single fixed point of the liftoff-speed map, period {period:.4f} s, "
+    "multiplier {mult:.4f} (|lambda| < 1: stable; exact derivative and central difference "
+    "agree), liftoff speed {v:.4f} m/s, apex {apex:.2f} m above rest length. From the notes' "
+    "drop (0.3 m) the hops grow towards it: within 1 % after {n2} strides ({t2:.1f} s), within "
+    "0.1 % after {n3} strides ({t3:.1f} s). A simulation a few seconds long (about as long as "
+    "the other figures' cycles need) shows an unfinished transient of growing, open loops, "
+    "which reads as 'no stable cycle'; the notes' simulator (SCS, with its own ground-contact "
+    "model) also differs from the stated model. The project does not reproduce the caption.")
+
+
+def figure_cham_hopper(out: Any, *, quick: bool = False) -> dict[str, Any]:
+    """The Cham spring hopper of notes §4.1 (m = 1 kg, ω_n = 30 rad/s, ζ = 0.15, l0 = 1 m,
+    released at rest with the foot 0.3 m above the ground).
+
+    Panels: the ground reaction force over time at f = 10 N (notes Fig. 4) and the phase
+    portraits (y, ẏ) at f = 1, 10, 50 and 100 N (notes Figs. 6-9): the drop's transient
+    and, where it exists, the stable limit cycle (the fixed point of the liftoff-speed
+    map), with the periods of the project and the notes.
+
+    Writes ``out/cham_hopper.png`` and ``.json`` and returns the JSON dict: ``params``,
+    ``threshold_force`` (closed form f* = m g (1 − exp(−ζπ/sqrt(1 − ζ²)))),
+    ``damped_period`` (project 2π/(ω_n sqrt(1 − ζ²)) and the notes' figure), ``cases``
+    keyed by the force in N (each with ``notes`` period and caption and ``project``:
+    the cycle's period, stance and flight times, liftoff speed, multiplier, how fast the
+    drop settles, or why there is no cycle), ``grf`` (t [s], F [N] at 10 N from the
+    release, with its peak) and ``finding_100N``. ``quick=True`` simulates 12 strides
+    per force instead of 40.
+    """
+    from slip_envs.models.hopper import HopperParams
+
+    plt = _pyplot()
+    p = HopperParams(vertical="spring")
+    cases, runs, cycles = {}, {}, {}
+    for f in CHAM_FORCES:
+        cases[f"{f:g}"], runs[f], cycles[f] = _cham_case(f, quick)
+    grf_run = runs[CHAM_GRF_FORCE] if CHAM_GRF_FORCE in runs else cham_drop(
+        HopperParams(vertical="spring", f=CHAM_GRF_FORCE), CHAM_STRIDES[bool(quick)])
+    window = grf_run.t <= CHAM_GRF_WINDOW
+    c100 = cases[f"{100.0:g}"]["project"]
+    settle = c100.get("drop_settles_within", {})
+    s2, s3 = settle.get(f"{CHAM_SETTLED[0]:g}"), settle.get(f"{CHAM_SETTLED[1]:g}")
+    finding = (CHAM_100N_FINDING.format(period=c100["period"], mult=c100["multiplier_exact"],
+                                        v=c100["y_dot_liftoff"], apex=c100["apex_above_l0"],
+                                        n2=s2["strides"] if s2 else -1,
+                                        t2=s2["t_release"] if s2 else math.nan,
+                                        n3=s3["strides"] if s3 else -1,
+                                        t3=s3["t_release"] if s3 else math.nan)
+               if c100.get("stable_cycle") else "no stable cycle at 100 N in the project either")
+    data = {
+        "figure": "cham_hopper", "source": "notes §4.1, Figs. 4 and 6-9",
+        "params": {"m": p.m, "omega_n": p.omega_n, "zeta": p.zeta, "l0": p.l0, "g": p.g,
+                   "drop_height": CHAM_DROP_HEIGHT, "strides_simulated": CHAM_STRIDES[bool(quick)]},
+        "threshold_force": {"closed_form": spring_threshold_force(p),
+                            "formula": "f* = m g (1 - exp(-zeta pi / sqrt(1 - zeta^2)))"},
+        "damped_period": {"project": p.damped_period, "notes": CHAM_NOTES_DAMPED_PERIOD,
+                          "formula": "2 pi / (omega_n sqrt(1 - zeta^2))"},
+        "cases": cases,
+        "grf": {"f": CHAM_GRF_FORCE, "t": grf_run.t[window].tolist(),
+                "F": grf_run.F[window].tolist(), "peak": float(np.max(grf_run.F[window])),
+                "liftoffs": [t for t in grf_run.t_liftoff if t <= CHAM_GRF_WINDOW]},
+        "finding_100N": finding,
+    }
+
+    fig = plt.figure(figsize=(13.0, 8.0), constrained_layout=True)
+    grid = fig.add_gridspec(2, 3)
+    ax = fig.add_subplot(grid[0, 0:2])
+    ax.plot(grf_run.t[window], grf_run.F[window], color="tab:blue", lw=1.2, label="leg force F")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.axhline(p.m * p.g, color="tab:gray", ls=":", lw=1.0, label="body weight m g")
+    ax.set_xlabel("time from release [s]")
+    ax.set_ylabel("ground reaction force [N]")
+    ax.set_title(f"f = {CHAM_GRF_FORCE:g} N (notes Fig. 4): the damper's jump at touchdown, "
+                 "the actuator's +f at maximum compression; liftoff at rest length (the "
+                 "damper may pull just before)", fontsize=9)
+    ax.set_ylim(top=1.3 * float(np.max(grf_run.F[window])))  # room for the legend
+    ax.legend(loc="upper right", fontsize=8, framealpha=0.9, ncol=2)
+    slots = [grid[0, 2], grid[1, 0], grid[1, 1], grid[1, 2]]
+    for slot, f in zip(slots, CHAM_FORCES):
+        ax = fig.add_subplot(slot)
+        run, cyc, case = runs[f], cycles[f], cases[f"{f:g}"]
+        ax.plot(run.y, run.y_dot, color="tab:blue", lw=0.6, alpha=0.55,
+                label="drop from 0.3 m (transient)")
+        ax.plot(run.y[:1], run.y_dot[:1], "o", color="tab:blue", ms=4)
+        if cyc is not None:
+            ax.plot(cyc["y"], cyc["y_dot"], color="tab:red", lw=2.2, ls="--",
+                    label="stable limit cycle")
+            pr = case["project"]
+            notes_t = case["notes"]["period"]
+            title = (f"f = {f:g} N: project T = {pr['period']:.4f} s, |λ| = "
+                     f"{pr['multiplier_exact']:.3f}\nnotes: "
+                     + (f"T = {notes_t:g} s" if notes_t is not None
+                        else case["notes"]["caption"].split(": ", 1)[1]))
+            settled = pr["drop_settles_within"].get(f"{CHAM_SETTLED[0]:g}")
+            if notes_t is None and settled:  # the caption the project does not reproduce
+                title += (f"\nproject: stable; the drop is within 1 % of it after "
+                          f"{settled['strides']} hops ({settled['t_release']:.1f} s)")
+        else:
+            title = (f"f = {f:g} N < f* = {data['threshold_force']['closed_form']:.3g} N: no "
+                     f"hopping,\nsettles on the spring (notes: stable spiral)")
+        ax.axvline(p.l0, color="0.5", lw=0.6, ls=":", label="touchdown / liftoff height")
+        ax.set_title(title, fontsize=8)
+        ax.set_xlabel("COM height y [m]")
+        ax.set_ylabel("vertical velocity ẏ [m/s]")
+    handles, labels = ax.get_legend_handles_labels()
+    for other in fig.axes[1:]:
+        for h, lab in zip(*other.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle("Cham's spring hopper (notes §4.1): m = 1 kg, ω_n = 30 rad/s, ζ = 0.15, "
+                 "released at rest 0.3 m above the ground", fontsize=10)
+    return _finish(fig, out, "cham_hopper", data)

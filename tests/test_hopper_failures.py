@@ -201,3 +201,27 @@ def test_touchdown_below_the_apex_on_raised_ground_matches_reference():
     assert s.failure == ref.failure
     if ref.failure is None:
         assert rel_error(p, s.state, ref.state) < 1e-9
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_record_of_a_failed_stance_runs_to_the_failure_event(continuous):
+    """record=True keeps what is known: a no_liftoff stance is drawn up to the cap (the leg
+    settling towards its static compression (f/m − g)/ω_n²), a collapse up to the
+    collapse; strides without a stance have no trajectory."""
+    kw = CONTINUOUS if continuous else {}
+    weak = Hopper(HopperParams(vertical="spring", f=0.0, **kw))
+    s = weak.stride([0.0, 0.1, 0.5], [0.01], record=True)
+    tr = s.trajectory
+    assert s.failure == "no_liftoff" and tr is not None
+    assert tr.events["no_liftoff"] == pytest.approx(tr.events["touchdown"] + s.t_stance)
+    assert tr.t[-1] == pytest.approx(tr.events["no_liftoff"])
+    assert "liftoff" not in tr.events and np.isfinite(tr.q).all()
+    p = weak.params
+    z_eq = -p.g / p.omega_n ** 2
+    # after three damped periods the oscillation about z_eq has decayed by e^{-ζ ω_n t}
+    decay = math.exp(-p.zeta * p.omega_n * (s.t_stance - s.info["t_max_compression"]))
+    assert abs(tr["y"][-1] - (p.l0 + z_eq)) <= 1.01 * decay * abs(s.info["z_c"] - z_eq)
+    f = Hopper(HopperParams(vertical="spring", **kw)).stride([0.0, 0.0, 40.0], [0.0], record=True)
+    assert f.failure == "fell"
+    assert f.trajectory["y"][-1] == pytest.approx(COLLAPSE_FRACTION * p.l0, abs=1e-12)
+    assert Hopper(SPRING).stride([0.0, 0.0, -1.0], [0.0], record=True).trajectory is None

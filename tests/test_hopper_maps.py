@@ -325,3 +325,105 @@ def test_cli_bad_values(argv, tmp_path, capsys):
         args.func(args)
     assert exc.value.code == 2
     assert "error" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------
+# the fast 2x2 exponential and the figures of the notes (quick mode)
+# ---------------------------------------------------------------------------------
+def test_expm2_equals_scipy_expm():
+    import scipy.linalg
+
+    rng = np.random.default_rng(21)
+    X = rng.normal(0.0, 3.0, (60, 2, 2))
+    X[:20] = np.array([[0.0, 1.0], [-1e-14, 0.0]])  # δ ~ 0: the series branch
+    X[20:40] = np.array([[-2.0, 1.0], [-1.0, -2.0]])  # complex δ (a damped rotation)
+    got = hm.expm2(X)
+    ref = np.array([scipy.linalg.expm(x) for x in X])
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-13)
+    s = hm.source_setup(0.5, 0.4)
+    kp, kd = np.meshgrid(np.linspace(0, 1, 7), np.linspace(0, 1, 7), indexing="ij")
+    np.testing.assert_allclose(hm.control_map("continuous_pd", kp, kd, s, method="cayley"),
+                               hm.control_map("continuous_pd", kp, kd, s, method="expm"),
+                               rtol=1e-12, atol=1e-13)
+
+
+def test_figure_hopper_regions_quick(tmp_path):
+    data = hm.figure_hopper_regions(tmp_path, quick=True)
+    assert (tmp_path / "hopper_regions.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "hopper_regions.json").read_text()) == json.loads(
+        json.dumps(data))
+    assert data["setup"]["m"] == 1.0 and data["setup"]["I"] == 0.5 and data["setup"]["duty"] == 0.4
+    assert len(data["periods"]) >= 3
+    for row in data["periods"]:
+        T, alpha, f = row["T"], row["alpha"], row["f"]
+        assert alpha == pytest.approx(0.4 * T) and f == pytest.approx(9.81 / 0.4)
+        # notes §2.2.3 deadbeat: K = 1/(2 α T), C = (2 − α² K)/(2α); kp = 2 I K/f
+        K = 1 / (2 * alpha * T)
+        C = (2 - alpha ** 2 * K) / (2 * alpha)
+        db = row["deadbeat_discrete_pd"]
+        assert db["notes_closed_form"]["kp"] == pytest.approx(2 * 0.5 * K / f, rel=1e-12)
+        assert db["notes_closed_form"]["kd"] == pytest.approx(2 * 0.5 * C / f, rel=1e-12)
+        at = db["project_at_closed_form"]
+        assert abs(at["trace"]) < 1e-12 and abs(at["det"]) < 1e-12
+        assert at["max_abs_M_squared"] < 1e-12
+        # P control is never asymptotically stable (discrete: det > 1; continuous: det = 1)
+        assert row["controls"]["discrete_p"]["stable_fraction"] == 0.0
+        assert row["controls"]["continuous_p"]["stable_fraction"] == 0.0
+        assert row["discrete_p_det"]["project_max_abs_difference"] < 1e-12
+        assert row["continuous_p_det"]["project_max_abs_det_minus_1"] < 1e-12
+        # the stable fractions recounted independently on the same 41 x 41 grid: the
+        # notes' expanded closed forms (eqs. 19, 33) and numpy eigenvalues
+        gains = np.linspace(0.0, 1.0, 41)
+        s = hm.source_setup(T, 0.4)
+        KP, KD = np.meshgrid(gains, gains, indexing="ij")
+        for control, M in (("discrete_pd", hm.discrete_pd_map(KP, KD, s)),
+                           ("continuous_pd", hm.continuous_pd_map_closed(KP, KD, s))):
+            ok = np.isfinite(M).all(axis=(-1, -2))
+            lam = np.abs(np.linalg.eigvals(np.where(ok[..., None, None], M, 0.0))).max(axis=-1)
+            stable = ok & (lam < 1 - hm.MARGINAL_TOL)
+            assert row["controls"][control]["stable_fraction"] == pytest.approx(
+                stable.mean(), abs=1.5 / stable.size)  # one border point may round apart
+
+
+def test_figure_cham_hopper_quick(tmp_path):
+    """The numbers behind the Cham figure against closed forms and the independent scipy
+    reference: the no-hopping threshold, the damped period, each cycle's period and
+    multiplier, and the 100 N cycle the notes' caption denies."""
+    import math
+
+    from reference_hopper import reference_spring
+
+    data = hm.figure_cham_hopper(tmp_path, quick=True)
+    assert (tmp_path / "cham_hopper.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "cham_hopper.json").read_text()) == json.loads(
+        json.dumps(data))
+    zeta, w, g = 0.15, 30.0, 9.81
+    f_star = g * (1 - math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)))
+    assert data["threshold_force"]["closed_form"] == pytest.approx(f_star, rel=1e-14)
+    assert data["damped_period"]["project"] == pytest.approx(
+        2 * math.pi / (w * math.sqrt(1 - zeta ** 2)), rel=1e-14)
+    assert set(data["cases"]) == {"1", "10", "50", "100"}
+    low = data["cases"]["1"]["project"]
+    assert low["stable_cycle"] is False and low["drop_failure"] == "no_liftoff"
+    assert low["rest_compression"] == pytest.approx((1.0 - g) / w ** 2)
+    p_of = {f: HopperParams(vertical="spring", f=float(f)) for f in ("10", "50", "100")}
+    for f, p in p_of.items():
+        pr = data["cases"][f]["project"]
+        assert pr["stable_cycle"] is True and 0.0 < pr["multiplier_exact"] < 1.0
+        v = pr["y_dot_liftoff"]
+        ref = reference_spring(p, (0.0, 0.0, v), 0.0)
+        assert ref.failure is None and ref.state[2] == pytest.approx(v, rel=1e-9)  # a cycle
+        assert pr["period"] == pytest.approx(ref.t_flight + ref.t_stance, rel=1e-9)
+        h = 1e-5 * v
+        slope = (reference_spring(p, (0, 0, v + h), 0.0).state[2]
+                 - reference_spring(p, (0, 0, v - h), 0.0).state[2]) / (2 * h)
+        assert pr["multiplier_exact"] == pytest.approx(slope, abs=1e-6)
+    assert data["cases"]["100"]["project"]["period"] == pytest.approx(1.600, abs=5e-4)
+    assert data["cases"]["100"]["project"]["multiplier_exact"] == pytest.approx(0.674, abs=5e-4)
+    assert data["cases"]["10"]["notes"]["period"] == 0.27
+    assert "1.6002 s" in data["finding_100N"] and "0.6737" in data["finding_100N"]
+    grf = data["grf"]
+    t, F = np.array(grf["t"]), np.array(grf["F"])
+    assert t[0] >= 0.0 and np.all(np.diff(t) >= 0) and grf["peak"] == F.max()
+    # released from rest 0.3 m up: no force until the touchdown at sqrt(2 h/g)
+    assert np.all(F[t < math.sqrt(2 * 0.3 / g) - 1e-9] == 0.0)

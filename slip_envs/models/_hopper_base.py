@@ -39,6 +39,18 @@ def _param(owner: str, name: str, value: Any) -> float:
                          f"too large for a float ({value!r:.40}...)") from None
 
 
+def compiled_entry(dispatcher: Any, *example_args: Any) -> Any:
+    """The compiled function of a numba ``dispatcher`` for float arguments, called
+    without the dispatcher's per-call type resolution (~0.3-0.6 µs of the ~3 µs of a
+    stride). Compiles (or loads from the cache) with ``example_args`` first; falls back
+    to the dispatcher itself if numba offers no entry point."""
+    dispatcher(*example_args)
+    try:
+        return dispatcher.overloads[dispatcher.signatures[-1]].entry_point
+    except (AttributeError, IndexError, KeyError):  # pragma: no cover - numba internals
+        return dispatcher
+
+
 def _finite_derived(owner: str, **values: float) -> None:
     """ValueError if a derived constant overflowed (or underflowed to 0) [any unit]."""
     for name, v in values.items():
@@ -273,18 +285,33 @@ class Hopper:
         real vector of the right length. Exact float64 arrays take a fast path."""
         if type(state) is np.ndarray and state.shape == self._shape and state.dtype.char == _F64:
             x = state.tolist()
-            if all(map(math.isfinite, x)):
-                return x
+            total = sum(x)
+            if total - total == 0.0:  # all finite (NaN/inf, or a sum that overflows:
+                return x              # real_array below tells them apart)
         return real_array(state, "state", self._shape, self.state_names).tolist()
 
     def _read_action(self, action: Any) -> float:
+        """The action Δx [m] as a float (real_array rules; a scalar is accepted)."""
         if type(action) is np.ndarray and action.shape == (1,) and action.dtype.char == _F64:
             u = action.item()
-            if math.isfinite(u):
+            if u - u == 0.0:
                 return u
         elif type(action) is float and math.isfinite(action):
             return action
         return float(real_array(action, "action", (1,), self.action_names)[0])
+
+    def _read(self, state: Any, action: Any) -> tuple[list[float], float]:
+        """(state, action) of a stride: :meth:`_read_state` and :meth:`_read_action`, with
+        their fast paths inlined (this runs once per stride)."""
+        if (type(state) is np.ndarray and state.shape == self._shape
+                and state.dtype.char == _F64 and type(action) is np.ndarray
+                and action.shape == (1,) and action.dtype.char == _F64):
+            x = state.tolist()
+            u = action.item()
+            total = sum(x) + u
+            if total - total == 0.0:
+                return x, u
+        return self._read_state(state), self._read_action(action)
 
     def _read_ground(self, ground: Any) -> float:
         if type(ground) is float and math.isfinite(ground):

@@ -139,16 +139,15 @@ class ImpulseHopper(Hopper):
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One stride from liftoff to liftoff (module docstring); ``ground`` must be 0."""
-        th, om = self._read_state(state)
-        u = self._read_action(action)
+        (th, om), u = self._read(state, action)
         if type(ground) is not float or ground != 0.0:
             if self._read_ground(ground) != 0.0:
                 raise ValueError(f"'impulse' mode is flat by construction: ground must be 0, "
                                  f"got {ground!r}")
-        pm = self.pitch_map
+        m11, m12, m21, m22, b1, b2 = self.pitch_map  # the AffineMap fields, in order
         # the arithmetic of impulse_row, in Python (bit-identical, no call overhead)
-        th1 = pm.m11 * th + pm.m12 * om + pm.b1 * u
-        om1 = pm.m21 * th + pm.m22 * om + pm.b2 * u
+        th1 = m11 * th + m12 * om + b1 * u
+        om1 = m21 * th + m22 * om + b2 * u
         energy = self._energy_0 + self._half_I * om1 * om1
         if th1 - th1 == 0.0 and energy - energy == 0.0:
             out = Stride(np.array((th1, om1)), None, self._alpha, self._tf,

@@ -50,7 +50,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from slip_envs.models._hopper_base import Hopper, HopperParams
+from slip_envs.models._hopper_base import Hopper, HopperParams, compiled_entry
 from slip_envs.models._hopper_pitch import (
     ForceProfile,
     PitchLaw,
@@ -168,20 +168,20 @@ def actuated_motion(z_c: float, leg: SpringLeg) -> ForceProfile:
                         leg.omega2, leg.mass, leg.f)
 
 
-@njit(cache=True)
-def leg_z(t: float, fp: ForceProfile) -> float:
-    """Compression z(t) [m] of a stance phase."""
-    return fp.z_rest + math.exp(-fp.sigma * t) * (fp.amp_cos * math.cos(fp.omega_d * t)
-                                                  + fp.amp_sin * math.sin(fp.omega_d * t))
+class LegState(NamedTuple):
+    z: float  #: compression [m]
+    z_dot: float  #: compression rate [m/s]
 
 
 @njit(cache=True)
-def leg_zdot(t: float, fp: ForceProfile) -> float:
-    """Compression rate ż(t) [m/s] of a stance phase."""
+def leg_state(t: float, fp: ForceProfile) -> LegState:
+    """z(t) and ż(t) together (one exp, cos and sin)."""
+    e = math.exp(-fp.sigma * t)
     c = math.cos(fp.omega_d * t)
     s = math.sin(fp.omega_d * t)
-    return math.exp(-fp.sigma * t) * ((fp.amp_sin * fp.omega_d - fp.sigma * fp.amp_cos) * c
-                                      - (fp.amp_cos * fp.omega_d + fp.sigma * fp.amp_sin) * s)
+    return LegState(fp.z_rest + e * (fp.amp_cos * c + fp.amp_sin * s),
+                    e * ((fp.amp_sin * fp.omega_d - fp.sigma * fp.amp_cos) * c
+                         - (fp.amp_cos * fp.omega_d + fp.sigma * fp.amp_sin) * s))
 
 
 @njit(cache=True)
@@ -191,8 +191,9 @@ def crossing(fp: ForceProfile, target: float, lo: float, hi: float, rising: bool
     Newton safeguarded by bisection; converged after a step below NEWTON_RTOL·scale."""
     t = 0.5 * (lo + hi)
     for _ in range(NEWTON_MAX_ITER):
-        h = leg_z(t, fp) - target
-        dh = leg_zdot(t, fp)
+        q = leg_state(t, fp)
+        h = q.z - target
+        dh = q.z_dot
         if (h < 0.0) == rising:
             lo = t
         else:
@@ -242,7 +243,7 @@ def spring_vertical(v0: float, ground: float, leg: SpringLeg) -> SpringVertical:
     if x <= 0.0:
         x += math.pi
     t_c = x / leg.omega_d
-    z_c = leg_z(t_c, fp1)
+    z_c = leg_state(t_c, fp1).z
     if z_c <= leg.z_collapse:
         c = crossing(fp1, leg.z_collapse, 0.0, t_c, False, half)
         code = CODE_FELL if c.converged else CODE_INTEGRATION_FAILED
@@ -260,7 +261,7 @@ def spring_vertical(v0: float, ground: float, leg: SpringLeg) -> SpringVertical:
     c = crossing(fp2, 0.0, 0.0, half, True, half)
     if not c.converged:
         return SpringVertical(CODE_INTEGRATION_FAILED, t_f, v_td, t_c, z_c, nan, nan, nan)
-    v_lo = leg_zdot(c.t, fp2)
+    v_lo = leg_state(c.t, fp2).z_dot
     if not v_lo > 0.0:
         return SpringVertical(CODE_NO_FLIGHT, t_f, v_td, t_c, z_c, c.t, t_c + c.t, nan)
     return SpringVertical(CODE_OK, t_f, v_td, t_c, z_c, c.t, t_c + c.t, v_lo)
@@ -366,7 +367,7 @@ def spring_batch(states: np.ndarray, actions: np.ndarray, grounds: np.ndarray, l
 
 
 # Python entry points: compiled results cross into Python as plain tuples (numba boxes a
-# plain tuple ~3x faster than a named tuple) and are named again there with ``_make``.
+# plain tuple ~3x faster than a named tuple) and are named again there (_named_row).
 @njit(cache=True)
 def _discrete_entry(theta: float, theta_dot: float, v0: float, dx: float, ground: float,
                     g: float, omega_n: float, zeta: float, f: float, m: float, l0: float,
@@ -377,10 +378,15 @@ def _discrete_entry(theta: float, theta_dot: float, v0: float, dx: float, ground
 
 @njit(cache=True)
 def _continuous_entry(theta: float, theta_dot: float, v0: float, dx: float, ground: float,
-                      leg: SpringLeg, inertia: float, kp: float, kd: float, unit_rate: float
-                      ) -> tuple:
-    return continuous_row(theta, theta_dot, v0, ground, leg,
+                      g: float, omega_n: float, zeta: float, f: float, m: float, l0: float,
+                      inertia: float, kp: float, kd: float, unit_rate: float) -> tuple:
+    return continuous_row(theta, theta_dot, v0, ground, spring_leg(g, omega_n, zeta, f, m, l0),
                           PitchLaw(inertia, dx, kp, kd, unit_rate))[:]
+
+
+#: a compiled row's plain tuple named again (SpringRow._make without its checks)
+def _named_row(raw: tuple) -> SpringRow:
+    return tuple.__new__(SpringRow, raw)
 
 
 @njit(cache=True)
@@ -395,9 +401,13 @@ class _SpringBase(Hopper):
     """The shared part of both spring-mode classes: state (θ, θ̇, ẏ) at liftoff [rad,
     rad/s, m/s]; the vertical motion; batches; records; the vertical fixed point.
 
-    ``stride(state, action, ground=0.0)``: ``ground`` is the next stance's ground
-    height relative to the last one [m]. Besides the shared keys, ``Stride.info`` holds
-    t_max_compression [s], the compression z_c [m] and liftoff_force [N].
+    ``stride(state, action, ground=0.0, record=False)``: ``ground`` is the next stance's
+    ground height relative to the last one [m]. Besides the shared keys, ``Stride.info``
+    holds t_max_compression [s], the compression z_c [m], liftoff_force [N] and
+    pitch_steps [-] (Magnus steps of continuous control; 0 for discrete). With
+    ``record=True`` the trajectory also covers failed strides whose stance began
+    (``fell``: up to the collapse; ``no_liftoff``: up to the stance time cap, the leg
+    settling on its spring).
     """
 
     state_names = ("theta", "theta_dot", "y_dot")
@@ -409,6 +419,8 @@ class _SpringBase(Hopper):
         #: the stance gains of Δx(t) = u + kp θ + kd θ̇ (0 for discrete control)
         self._kp, self._kd = (p.kp, p.kd) if p.pitch_control == "continuous" else (0.0, 0.0)
         self._unit_rate = math.sqrt(p.g / p.l0)  # natural unit of θ̇ [1/s]
+        kernel, self._consts = self._entry_and_consts()
+        self._entry = compiled_entry(kernel, 0.0, 0.0, 1.0, 0.0, 0.0, *self._consts)
 
     @property
     def stance_time_cap(self) -> float:
@@ -418,27 +430,42 @@ class _SpringBase(Hopper):
     def _liftoff_speed_of(self, x: list[float]) -> float:
         return x[2]
 
-    def _row(self, x: list[float], u: float, ground: float) -> SpringRow:
+    def _entry_and_consts(self) -> tuple[Any, tuple[float, ...]]:
+        """The compiled stride of this pitch control, and its constant arguments after
+        (θ, θ̇, ẏ, Δx, ground)."""
         raise NotImplementedError
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"params": self.params}  # compiled entry points do not pickle
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["params"])
+
+    def _row(self, x: list[float], u: float, ground: float) -> SpringRow:
+        """The compiled stride from checked inputs."""
+        return _named_row(self._entry(x[0], x[1], x[2], u, ground, *self._consts))
 
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One stride from liftoff to liftoff; see the module docstring."""
-        x = self._read_state(state)
-        u = self._read_action(action)
-        g = self._read_ground(ground)
-        r = self._row(x, u, g)
+        x, u = self._read(state, action)
+        if type(ground) is not float or ground - ground != 0.0:  # not a finite float
+            ground = self._read_ground(ground)
+        r = _named_row(self._entry(x[0], x[1], x[2], u, ground, *self._consts))
         info = {"dx": u, "energy": r.energy, "impulse": r.impulse,
                 "impulse_moment": r.impulse_moment, "apex_height": r.apex_height,
                 "stride_length": 0.0, "t_max_compression": r.t_max_compression,
                 "z_c": r.z_c, "liftoff_force": r.liftoff_force, "pitch_steps": r.pitch_steps}
         if r.code != CODE_OK:
-            return Stride(np.full(3, math.nan), FAILURE_CODES[r.code], r.t_stance, math.nan,
-                          info)
+            out = Stride(np.full(3, math.nan), FAILURE_CODES[r.code], r.t_stance, math.nan,
+                         info)
+            if record and r.code in (CODE_FELL, CODE_NO_LIFTOFF):
+                out.trajectory = self._record(x, u, ground)
+            return out
         out = Stride(np.array((r.theta, r.theta_dot, r.y_dot)), None, r.t_stance, r.t_flight,
                      info)
         if record:
-            out.trajectory = self._record(x, u, g)
+            out.trajectory = self._record(x, u, ground)
         return out
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
@@ -510,30 +537,46 @@ class _SpringBase(Hopper):
         return np.array([0.0, 0.0, self.vertical_fixed_point()]), np.zeros(1)
 
     # ---- trajectories (record=True) ---------------------------------------------------
-    def _pitch_in_stance(self, th_td: float, om: float, u: float, vert: SpringVertical,
-                         taus: tuple[np.ndarray, np.ndarray]
+    def _stance_phases(self, vert: SpringVertical) -> list[tuple[ForceProfile, float, float]]:
+        """(force profile, duration [s], start after touchdown [s]) of each stance phase
+        that happened, up to liftoff or the failure event (none if no stance began)."""
+        leg = self.leg
+        if vert.code == CODE_FELL and math.isnan(vert.t_c):  # collapsed while compressing
+            return [(passive_motion(vert.v_td, leg), vert.t_stance, 0.0)]
+        if math.isnan(vert.t_c) or math.isnan(vert.t_stance):
+            return []
+        return [(passive_motion(vert.v_td, leg), vert.t_c, 0.0),
+                (actuated_motion(vert.z_c, leg), vert.t_stance - vert.t_c if math.isnan(vert.t_rise)
+                 else vert.t_rise, vert.t_c)]
+
+    def _pitch_in_stance(self, th_td: float, om: float, u: float, v_td: float,
+                         phases: list[tuple[ForceProfile, np.ndarray, float]]
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """θ, θ̇ [rad, rad/s] at the sample times ``tau`` of each stance phase."""
         raise NotImplementedError
 
-    def _record(self, x: list[float], u: float, ground: float) -> Trajectory:
+    def _record(self, x: list[float], u: float, ground: float) -> Trajectory | None:
+        """Dense samples of the stride up to liftoff or, for a failure in stance (fell,
+        no_liftoff), up to the failure event (no_liftoff: the stance time cap, the leg
+        settling on its spring); None if no stance began."""
         p = self.params
         th, om, v0 = x
-        leg = self.leg
         vert = self.vertical(v0, ground)
+        phases = self._stance_phases(vert)
+        if not phases:
+            return None
         t_f = vert.t_flight
         t1 = np.linspace(0.0, t_f, N_RECORD_FLIGHT)
         ts, ys, yds, ths, oms = [t1], [p.l0 + v0 * t1 - 0.5 * p.g * t1 ** 2], [v0 - p.g * t1], \
             [th + om * t1], [np.full_like(t1, om)]
         Fs, dxs, phase = [np.zeros_like(t1)], [], [np.zeros(t1.size)]
-        th_td = th + om * t_f
-        profiles = (passive_motion(vert.v_td, leg), actuated_motion(vert.z_c, leg))
-        taus = (np.linspace(0.0, vert.t_c, N_RECORD_STANCE),
-                np.linspace(0.0, vert.t_rise, N_RECORD_STANCE))
-        pitch = self._pitch_in_stance(th_td, om, u, vert, taus)
-        for fp, tau, t0, (th2, om2) in zip(profiles, taus, (0.0, vert.t_c), pitch):
+        sampled = [(fp, np.linspace(0.0, dur, N_RECORD_STANCE), t0) for fp, dur, t0 in phases]
+        pitch = self._pitch_in_stance(th + om * t_f, om, u, vert.v_td, sampled)
+        for (fp, tau, t0), (th2, om2) in zip(sampled, pitch):
+            motion = [leg_state(s, fp) for s in tau]
             ts.append(t_f + t0 + tau)
-            ys.append(ground + p.l0 + np.array([leg_z(s, fp) for s in tau]))
-            yds.append(np.array([leg_zdot(s, fp) for s in tau]))
+            ys.append(ground + p.l0 + np.array([q.z for q in motion]))
+            yds.append(np.array([q.z_dot for q in motion]))
             Fs.append(np.array([force(s, fp) for s in tau]))
             ths.append(th2)
             oms.append(om2)
@@ -544,11 +587,14 @@ class _SpringBase(Hopper):
         t = np.concatenate(ts)
         cols = (np.zeros_like(t), np.concatenate(ys), np.concatenate(ths), np.concatenate(yds),
                 np.concatenate(oms), np.concatenate(Fs), np.concatenate(dxs))
+        events = {"touchdown": t_f}
+        if not math.isnan(vert.t_c):
+            events["max_compression"] = t_f + vert.t_c
+        events["liftoff" if vert.code == CODE_OK else FAILURE_CODES[vert.code]] = \
+            t_f + vert.t_stance
         return Trajectory(t, np.column_stack(cols),
                           ("x", "y", "theta", "y_dot", "theta_dot", "F", "dx"),
-                          np.concatenate(phase), foot=(dx_td, float(ground)),
-                          events={"touchdown": t_f, "max_compression": t_f + vert.t_c,
-                                  "liftoff": t_f + vert.t_stance})
+                          np.concatenate(phase), foot=(dx_td, float(ground)), events=events)
 
 
 class SpringHopper(_SpringBase):
@@ -556,24 +602,23 @@ class SpringHopper(_SpringBase):
 
     modes = (("spring", "discrete"),)
 
-    def _row(self, x: list[float], u: float, ground: float) -> SpringRow:
+    def _entry_and_consts(self) -> tuple[Any, tuple[float, ...]]:
         p = self.params
-        return SpringRow._make(_discrete_entry(x[0], x[1], x[2], u, ground, p.g, p.omega_n,
-                                               p.zeta, p.f, p.m, p.l0, p.I))
+        return _discrete_entry, (p.g, p.omega_n, p.zeta, p.f, p.m, p.l0, p.I)
 
-    def _pitch_in_stance(self, th_td: float, om: float, u: float, vert: SpringVertical,
-                         taus: tuple[np.ndarray, np.ndarray]
+    def _pitch_in_stance(self, th_td: float, om: float, u: float, v_td: float,
+                         phases: list[tuple[ForceProfile, np.ndarray, float]]
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
         """θ, θ̇ from the impulses of m ÿ = F − m g since touchdown (time tt)."""
         p = self.params
         out = []
-        for fp, tau, t0 in zip((passive_motion(vert.v_td, self.leg),
-                                actuated_motion(vert.z_c, self.leg)), taus, (0.0, vert.t_c)):
-            z = np.array([leg_z(s, fp) for s in tau])
-            zd = np.array([leg_zdot(s, fp) for s in tau])
+        for fp, tau, t0 in phases:
+            motion = [leg_state(s, fp) for s in tau]
+            z = np.array([q.z for q in motion])
+            zd = np.array([q.z_dot for q in motion])
             tt = t0 + tau
-            imp = p.m * (zd + vert.v_td) + p.m * p.g * tt
-            mom = p.m * (z + vert.v_td * tt) + 0.5 * p.m * p.g * tt ** 2
+            imp = p.m * (zd + v_td) + p.m * p.g * tt
+            mom = p.m * (z + v_td * tt) + 0.5 * p.m * p.g * tt ** 2
             out.append((th_td + om * tt - u * mom / p.I, om - u * imp / p.I))
         return out
 
@@ -648,23 +693,21 @@ class SpringHopperContinuous(_SpringBase):
 
     modes = (("spring", "continuous"),)
 
-    def _row(self, x: list[float], u: float, ground: float) -> SpringRow:
-        return SpringRow._make(_continuous_entry(x[0], x[1], x[2], u, ground, self.leg,
-                                                 self.params.I, self._kp, self._kd,
-                                                 self._unit_rate))
+    def _entry_and_consts(self) -> tuple[Any, tuple[float, ...]]:
+        p = self.params
+        return _continuous_entry, (p.g, p.omega_n, p.zeta, p.f, p.m, p.l0, p.I, self._kp,
+                                   self._kd, self._unit_rate)
 
-    def _pitch_in_stance(self, th_td: float, om: float, u: float, vert: SpringVertical,
-                         taus: tuple[np.ndarray, np.ndarray]
+    def _pitch_in_stance(self, th_td: float, om: float, u: float, v_td: float,
+                         phases: list[tuple[ForceProfile, np.ndarray, float]]
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
         """The same Magnus steps as the stride, with dense output at the sample times."""
         law = PitchLaw(self.params.I, u, self._kp, self._kd, self._unit_rate)
         out = []
         th, o = th_td, om
-        for fp, tau, dur in zip((passive_motion(vert.v_td, self.leg),
-                                 actuated_motion(vert.z_c, self.leg)), taus,
-                                (vert.t_c, vert.t_rise)):
+        for fp, tau, _ in phases:
             a, b = np.empty(tau.size), np.empty(tau.size)
-            res = pitch_phase(th, o, dur, fp, law, tau, a, b)
+            res = pitch_phase(th, o, float(tau[-1]), fp, law, tau, a, b)
             th, o = res.theta, res.theta_dot
             out.append((a, b))
         return out
