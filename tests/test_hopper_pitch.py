@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 
 from slip_envs.models._hopper_pitch import (
     MAGNUS_MAX_STEPS,
+    Affine,
     ForceProfile,
     PitchLaw,
     constant_stance_flow,
@@ -24,8 +25,8 @@ from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK
 UNIT_RATE = math.sqrt(9.81)  # sqrt(g/l0) with l0 = 1 m [1/s]
 
 
-def _full(e) -> np.ndarray:
-    return np.array([[e[0], e[1], e[4]], [e[2], e[3], e[5]], [0.0, 0.0, 1.0]])
+def _full(e: Affine) -> np.ndarray:
+    return np.array([[e.b11, e.b12, e.c1], [e.b21, e.b22, e.c2], [0.0, 0.0, 1.0]])
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 30.0, 1e3])
@@ -36,15 +37,15 @@ def test_expm_affine_equals_scipy(scale):
         if scale >= 30.0:  # stay finite: a stiff decaying block and a rotation
             b[:4] = (-abs(b[0]), b[1] * 0.1, -b[1] * 0.1, -abs(b[3]))
         ref = scipy.linalg.expm(np.array([[b[0], b[1], b[4]], [b[2], b[3], b[5]], [0, 0, 0]]))
-        got = _full(expm_affine(*b))
+        got = _full(expm_affine(Affine(*b)))
         err = np.max(np.abs(got - ref)) / max(1.0, np.max(np.abs(ref)))
         # squaring j ~ log2(norm) times grows round-off ~ norm eps, in both codes
         assert err < 1e-13 * max(1.0, scale / 30.0), err
 
 
 def test_expm_affine_propagates_non_finite():
-    assert all(math.isnan(v) for v in expm_affine(math.inf, 0.0, 0.0, 0.0, 0.0, 0.0))
-    assert all(math.isnan(v) for v in expm_affine(math.nan, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert all(math.isnan(v) for v in expm_affine(Affine(math.inf, 0.0, 0.0, 0.0, 0.0, 0.0)))
+    assert all(math.isnan(v) for v in expm_affine(Affine(math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)))
 
 
 def _profile(z_rest, amp_cos, amp_sin, f_on, zeta=0.15, omega=30.0, m=1.0) -> ForceProfile:
@@ -66,8 +67,8 @@ def test_constant_force_phase_equals_the_exact_flow():
     fp = _profile(0.0, 0.0, 0.0, 25.0)
     law = PitchLaw(0.5, 0.02, 1.5, 0.3, UNIT_RATE)
     e = constant_stance_flow(0.12, 25.0 / 0.5, law.u, law.kp, law.kd)
-    th_ref = e[0] * 0.1 + e[1] * -0.4 + e[4]
-    om_ref = e[2] * 0.1 + e[3] * -0.4 + e[5]
+    th_ref = e.b11 * 0.1 + e.b12 * -0.4 + e.c1
+    om_ref = e.b21 * 0.1 + e.b22 * -0.4 + e.c2
     r = pitch_phase(0.1, -0.4, 0.12, fp, law, np.empty(0), np.empty(0), np.empty(0))
     assert r.code == CODE_OK
     assert r.theta == pytest.approx(th_ref, rel=1e-13, abs=1e-15)
@@ -119,7 +120,7 @@ def test_constant_force_is_exact_in_one_step_whatever_the_rate():
     r = pitch_phase(0.1, 0.0, 0.2, fp, law, np.empty(0), np.empty(0), np.empty(0))
     e = constant_stance_flow(0.2, 200.0, 0.0, 1e3, 0.0)
     assert r.code == CODE_OK and r.steps < 10
-    assert r.theta == pytest.approx(e[0] * 0.1, rel=1e-12, abs=1e-13)
+    assert r.theta == pytest.approx(e.b11 * 0.1, rel=1e-12, abs=1e-13)
 
 
 def test_step_bound_gives_integration_failed():

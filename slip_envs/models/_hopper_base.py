@@ -18,7 +18,6 @@ from slip_envs.models.base import (
     CODE_OK,
     FAILURE_CODES,
     Stride,
-    StrideBatch,
     real_array,
     real_scalar,
 )
@@ -147,7 +146,8 @@ class HopperParams:
                 raise ValueError(f"HopperParams.f must be >= 0 in 'spring' mode, got {self.f!r}")
             w2 = self.omega_n * self.omega_n
             _finite_derived("HopperParams", **{
-                "omega_n^2": w2, "g/omega_n^2": self.g / w2, "m*omega_n^2*l0": self.m * w2 * self.l0,
+                "omega_n^2": w2, "g/omega_n^2": self.g / w2,
+                "m*omega_n^2*l0": self.m * w2 * self.l0,
                 "the damped period": self.damped_period, "sqrt(g/l0)": math.sqrt(self.g / self.l0)})
             if not math.isfinite(self.f / self.m):
                 raise ValueError(f"HopperParams: f/m = {self.f / self.m!r} must be finite")
@@ -346,11 +346,6 @@ class Hopper:
             return Stride(np.array(state), None, t_stance, t_flight, info)
         return Stride(np.full(len(state), math.nan), FAILURE_CODES[code], t_stance,
                       math.nan, info)
-
-    @staticmethod
-    def _batch_result(state: np.ndarray, code: np.ndarray, t_stance: np.ndarray,
-                      t_flight: np.ndarray, info: dict[str, np.ndarray]) -> StrideBatch:
-        return StrideBatch(state, code, t_stance, t_flight, info)
 
     def __repr__(self) -> str:
         return f"Hopper({self.params!r})"

@@ -115,9 +115,9 @@ class ImpulseHopper(Hopper):
         if p.pitch_control == "discrete":  # notes eqs. 9-10
             return AffineMap(1.0, self._T, 0.0, 1.0, -0.5 * p.f * self._alpha ** 2 / p.I,
                              -p.f * self._alpha / p.I)
-        e11, e12, e21, e22, f1, f2 = constant_stance_flow(self._alpha, p.f / p.I, 1.0, p.kp, p.kd)
-        tf = self._tf
-        return AffineMap(e11, e11 * tf + e12, e21, e21 * tf + e22, f1, f2)
+        e = constant_stance_flow(self._alpha, p.f / p.I, 1.0, p.kp, p.kd)
+        tf = self._tf  # the stance flow after the flight shear [[1, T − α], [0, 1]]
+        return AffineMap(e.b11, e.b11 * tf + e.b12, e.b21, e.b21 * tf + e.b22, e.c1, e.c2)
 
     # ---- constants -------------------------------------------------------------------
     @property

@@ -7,7 +7,7 @@ the stance is the linear ODE
     d/dt (θ, θ̇, 1) = Â(t) (θ, θ̇, 1),   Â(t) = [[0, 1, 0], [−a kp, −a kd, −a u], [0, 0, 0]],
 
 with a(t) = F(t)/I. Everything here acts on such *affine* 3×3 matrices [[B, c], [0, 0]],
-stored as 6-tuples ``(b11, b12, b21, b22, c1, c2)``.
+stored as :class:`Affine` named tuples (b11, b12, b21, b22, c1, c2).
 
 * :func:`expm_affine`: the exact flow e^Ω of a constant Ω (scaling and squaring of a
   Taylor series, to round-off). The impulse model's stance (F = f constant) is one such
@@ -97,6 +97,18 @@ class PitchPhase(NamedTuple):
     t_reached: float  #: time integrated before the end or the failure [s]
 
 
+class Affine(NamedTuple):
+    """The affine 3×3 matrix [[b11, b12, c1], [b21, b22, c2], [0, 0, 0]] (a generator),
+    or [[b11, b12, c1], [b21, b22, c2], [0, 0, 1]] (a flow e^Ω)."""
+
+    b11: float
+    b12: float
+    b21: float
+    b22: float
+    c1: float
+    c2: float
+
+
 class Pitch(NamedTuple):
     """θ, θ̇ [rad, rad/s]."""
 
@@ -117,28 +129,23 @@ def force(t: float, fp: ForceProfile) -> float:
 
 
 @njit(cache=True)
-def expm_affine(b11: float, b12: float, b21: float, b22: float, c1: float, c2: float
-                ) -> tuple[float, float, float, float, float, float]:
-    """e^Ω for Ω = [[B, c], [0, 0]] (2×2 B, 2-vector c), returned in the same 6-tuple
-    form (the 2×2 block e^B and the last column ∫_0^1 e^{sB} ds c).
+def expm_affine(o: Affine) -> Affine:
+    """e^Ω for Ω = [[B, c], [0, 0]] (2×2 B, 2-vector c): the 2×2 block e^B and the last
+    column ∫_0^1 e^{sB} ds c.
 
     Taylor series (Horner form) after scaling Ω by 2^-j to inf-norm <= 0.5, then j
     squarings: exact to round-off (relative error ~ 2^j eps, the usual growth of
     squaring); non-finite input gives NaN.
     """
-    norm = max(abs(b11) + abs(b12) + abs(c1), abs(b21) + abs(b22) + abs(c2))
+    nan = math.nan
+    norm = max(abs(o.b11) + abs(o.b12) + abs(o.c1), abs(o.b21) + abs(o.b22) + abs(o.c2))
     if not norm < math.inf:  # inf or NaN entries
-        return math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+        return Affine(nan, nan, nan, nan, nan, nan)
     j = 0
     if norm > EXPM_SCALE_NORM:
         j = int(math.ceil(math.log2(norm / EXPM_SCALE_NORM)))
-        s = 0.5 ** j
-        b11 *= s
-        b12 *= s
-        b21 *= s
-        b22 *= s
-        c1 *= s
-        c2 *= s
+    s = 0.5 ** j
+    b11, b12, b21, b22, c1, c2 = o.b11 * s, o.b12 * s, o.b21 * s, o.b22 * s, o.c1 * s, o.c2 * s
     # E = I + Ω/1 (I + Ω/2 (I + ... (I + Ω/N))), on [[E, f], [0, 1]]
     e11, e12, e21, e22, f1, f2 = 1.0, 0.0, 0.0, 1.0, 0.0, 0.0
     for k in range(EXPM_TAYLOR_TERMS, 0, -1):
@@ -158,53 +165,49 @@ def expm_affine(b11: float, b12: float, b21: float, b22: float, c1: float, c2: f
         g1 = e11 * f1 + e12 * f2 + f1
         g2 = e21 * f1 + e22 * f2 + f2
         e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
-    return e11, e12, e21, e22, f1, f2
+    return Affine(e11, e12, e21, e22, f1, f2)
 
 
 @njit(cache=True)
-def apply_affine(e: tuple[float, float, float, float, float, float], theta: float,
-                 theta_dot: float) -> Pitch:
-    """[[E, f], [0, 1]] applied to (θ, θ̇, 1)."""
-    return Pitch(e[0] * theta + e[1] * theta_dot + e[4], e[2] * theta + e[3] * theta_dot + e[5])
+def apply_affine(e: Affine, theta: float, theta_dot: float) -> Pitch:
+    """The flow [[E, f], [0, 1]] applied to (θ, θ̇, 1)."""
+    return Pitch(e.b11 * theta + e.b12 * theta_dot + e.c1,
+                 e.b21 * theta + e.b22 * theta_dot + e.c2)
 
 
 @njit(cache=True)
 def constant_stance_flow(duration: float, accel: float, law_u: float, kp: float, kd: float
-                         ) -> tuple[float, float, float, float, float, float]:
+                         ) -> Affine:
     """e^{Â duration} for a constant a = F/I = ``accel`` [1/(m s²)]: the stance of the
     impulse model (notes eqs. 27-33; eqs. 9-10 when kp = kd = 0)."""
-    return expm_affine(0.0, duration, -duration * accel * kp, -duration * accel * kd,
-                       0.0, -duration * accel * law_u)
+    return expm_affine(Affine(0.0, duration, -duration * accel * kp, -duration * accel * kd,
+                              0.0, -duration * accel * law_u))
 
 
 @njit(cache=True)
-def _scaled_generator(t: float, h: float, fp: ForceProfile, law: PitchLaw
-                      ) -> tuple[float, float, float, float, float, float]:
-    """h Â(t) as a 6-tuple."""
+def _scaled_generator(t: float, h: float, fp: ForceProfile, law: PitchLaw) -> Affine:
+    """h Â(t)."""
     a = force(t, fp) / law.inertia
-    return 0.0, h, -h * a * law.kp, -h * a * law.kd, 0.0, -h * a * law.u
+    return Affine(0.0, h, -h * a * law.kp, -h * a * law.kd, 0.0, -h * a * law.u)
 
 
 @njit(cache=True)
-def _comm(x: tuple[float, float, float, float, float, float],
-          y: tuple[float, float, float, float, float, float]
-          ) -> tuple[float, float, float, float, float, float]:
-    """The commutator [X, Y] = XY − YX of two affine generators."""
-    return (x[1] * y[2] - y[1] * x[2],
-            x[0] * y[1] + x[1] * y[3] - y[0] * x[1] - y[1] * x[3],
-            x[2] * y[0] + x[3] * y[2] - y[2] * x[0] - y[3] * x[2],
-            x[2] * y[1] - y[2] * x[1],
-            x[0] * y[4] + x[1] * y[5] - y[0] * x[4] - y[1] * x[5],
-            x[2] * y[4] + x[3] * y[5] - y[2] * x[4] - y[3] * x[5])
+def _comm(x: Affine, y: Affine) -> Affine:
+    """The commutator [X, Y] = XY − YX of two affine generators:
+    ([Bx, By], Bx cy − By cx)."""
+    return Affine(x.b12 * y.b21 - y.b12 * x.b21,
+                  x.b11 * y.b12 + x.b12 * y.b22 - y.b11 * x.b12 - y.b12 * x.b22,
+                  x.b21 * y.b11 + x.b22 * y.b21 - y.b21 * x.b11 - y.b22 * x.b21,
+                  x.b21 * y.b12 - y.b21 * x.b12,
+                  x.b11 * y.c1 + x.b12 * y.c2 - y.b11 * x.c1 - y.b12 * x.c2,
+                  x.b21 * y.c1 + x.b22 * y.c2 - y.b21 * x.c1 - y.b22 * x.c2)
 
 
 @njit(cache=True)
-def _lin(x: tuple[float, float, float, float, float, float], a: float,
-         y: tuple[float, float, float, float, float, float], b: float
-         ) -> tuple[float, float, float, float, float, float]:
+def _lin(x: Affine, a: float, y: Affine, b: float) -> Affine:
     """a X + b Y."""
-    return (a * x[0] + b * y[0], a * x[1] + b * y[1], a * x[2] + b * y[2],
-            a * x[3] + b * y[3], a * x[4] + b * y[4], a * x[5] + b * y[5])
+    return Affine(a * x.b11 + b * y.b11, a * x.b12 + b * y.b12, a * x.b21 + b * y.b21,
+                  a * x.b22 + b * y.b22, a * x.c1 + b * y.c1, a * x.c2 + b * y.c2)
 
 
 @njit(cache=True)
@@ -223,8 +226,7 @@ def magnus6_step(t: float, h: float, theta: float, theta_dot: float, fp: ForcePr
     left = _lin(_lin(alpha1, -20.0, alpha3, -1.0), 1.0, c_1, 1.0)
     omega = _lin(_lin(alpha1, 1.0, alpha3, 1.0 / 12.0), 1.0,
                  _comm(left, _lin(alpha2, 1.0, c_2, 1.0)), 1.0 / 240.0)
-    e = expm_affine(omega[0], omega[1], omega[2], omega[3], omega[4], omega[5])
-    return apply_affine(e, theta, theta_dot)
+    return apply_affine(expm_affine(omega), theta, theta_dot)
 
 
 @njit(cache=True)

@@ -68,6 +68,7 @@ from slip_envs.models.base import (
     Stride,
     StrideBatch,
     Trajectory,
+    real_scalar,
 )
 
 #: the leg collapses (``fell``) when its length is at most this fraction of l0 [-]
@@ -486,10 +487,10 @@ class _SpringBase(Hopper):
                                            "liftoff_force", "apex_height")}
         p = self.params
         law = PitchLaw(p.I, 0.0, self._kp, self._kd, self._unit_rate)  # u: each row's action
-        spring_batch(X, U, G, self.leg, law, p.pitch_control == "continuous", state, code, arrays["t_stance"],
-                     arrays["t_flight"], arrays["t_max_compression"], arrays["z_c"],
-                     arrays["impulse"], arrays["impulse_moment"], arrays["energy"],
-                     arrays["liftoff_force"], arrays["apex_height"], steps)
+        spring_batch(X, U, G, self.leg, law, p.pitch_control == "continuous", state, code,
+                     arrays["t_stance"], arrays["t_flight"], arrays["t_max_compression"],
+                     arrays["z_c"], arrays["impulse"], arrays["impulse_moment"],
+                     arrays["energy"], arrays["liftoff_force"], arrays["apex_height"], steps)
         info = {"dx": U[:, 0].copy(), "stride_length": np.zeros(n), "pitch_steps": steps,
                 **{k: arrays[k] for k in ("energy", "impulse", "impulse_moment",
                                           "apex_height", "t_max_compression", "z_c",
@@ -500,7 +501,8 @@ class _SpringBase(Hopper):
     def vertical(self, y_dot: float, ground: float = 0.0) -> SpringVertical:
         """The vertical motion of a stride from liftoff speed ``y_dot`` [m/s] (the pitch
         does not affect it): :class:`SpringVertical`."""
-        return SpringVertical._make(_vertical_entry(float(y_dot), float(ground), self.leg))
+        return SpringVertical._make(_vertical_entry(real_scalar(y_dot, "y_dot"),
+                                                    real_scalar(ground, "ground"), self.leg))
 
     def vertical_fixed_point(self) -> float:
         """The liftoff speed ẏ* [m/s] of the stable vertical limit cycle on flat ground
@@ -640,7 +642,8 @@ class SpringHopper(_SpringBase):
         d_imp = m * (d.v_lo + d.v_td) + m * g * d.t_stance
         d_mom = m * (d.v_td * t_s + vert.v_td * d.t_stance) + m * g * t_s * d.t_stance
         imp, mom = r.impulse, r.impulse_moment
-        A = np.array([[1.0, vert.t_flight + t_s, om * (d.t_flight + d.t_stance) - u * d_mom / inertia],
+        dtheta_dv = om * (d.t_flight + d.t_stance) - u * d_mom / inertia
+        A = np.array([[1.0, vert.t_flight + t_s, dtheta_dv],
                       [0.0, 1.0, -u * d_imp / inertia],
                       [0.0, 0.0, d.v_lo]])
         B = np.array([[-mom / inertia], [-imp / inertia], [0.0]])
