@@ -14,7 +14,9 @@ kp = 0.4 m/rad, kd = 0.05 m s/rad):
 - the stiff corner of spring mode with continuous control (large kd and fast landings),
   where a fixed-rate integrator's step count explodes: the slowest stride [µs];
 - if the model has ``stride_batch`` (:class:`slip_envs.models.base.HasStrideBatch`): µs
-  per row of one batch of --batch rows, against a Python loop over ``stride``.
+  per row of one batch of --batch rows (on numba's threads and on one thread: on a
+  machine shared with other jobs parallel threads wait for each other), against a
+  Python loop over ``stride``.
 
 ``--repeat R`` runs every timing R times and keeps the best (for a loaded machine).
 Targets: impulse <= 2 µs, spring <= 5 µs per stride (median, discrete control).
@@ -27,6 +29,7 @@ import statistics
 import sys
 import time
 
+import numba
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -112,18 +115,24 @@ def main(argv: list[str] | None = None) -> int:
                     model.stride_batch(X, U)
                     return (time.perf_counter_ns() - t0) / len(X) / 1e3
                 tb = best_of(max(args.repeat, 3), t_batch)
+                threads = numba.get_num_threads()
+                numba.set_num_threads(1)  # the kernel alone, free of thread contention
+                tb1 = best_of(max(args.repeat, 3), t_batch)
+                numba.set_num_threads(threads)
                 n_loop = min(len(X), 500)
                 loop = [(X[i], U[i]) for i in range(n_loop)]
                 tl = best_of(args.repeat, lambda: sum(per_input_us(model.stride, loop, 1))
                              / n_loop)
-                batch_rows.append((mode, control, tb, tl, tl / tb))
+                batch_rows.append((mode, control, tb, tb1, tl, tl / tb))
 
     # the stiff corner: spring mode, continuous control with large gains, fast landings
     p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", **STIFF_GAINS)
     model = Hopper(p)
     stiff = make_inputs("spring", 20, v_range=(5.0, 20.0))
     model.stride(*stiff[0])
-    t_stiff = per_input_us(model.stride, stiff, 1)
+    # each stride timed alone: best of 3 calls, so that a time slice lost to another
+    # process on a shared machine is not counted
+    t_stiff = [min(per_input_us(model.stride, [xu], 1)[0] for _ in range(3)) for xu in stiff]
     outcomes = {}
     for x, u in stiff:
         outcomes[str(model.stride(x, u).failure)] = outcomes.get(
@@ -142,11 +151,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{max(t_stiff):.1f} µs, median {statistics.median(t_stiff):.1f} µs; outcomes "
           f"{outcomes}")
     if batch_rows:
-        print(f"stride_batch, {args.batch} rows in one call (numba prange, "
-              f"{os.cpu_count()} cores) vs a Python loop over stride, µs per row")
-        print(f"{'mode':<8} {'pitch':<11} {'batch µs':>9} {'loop µs':>9} {'speed-up':>9}")
-        for mode, control, tb, tl, sp in batch_rows:
-            print(f"{mode:<8} {control:<11} {tb:>9.3f} {tl:>9.3f} {sp:>8.1f}x")
+        print(f"stride_batch, {args.batch} rows in one call (numba prange on "
+              f"{numba.get_num_threads()} threads, and on 1) vs a Python loop over stride, "
+              f"µs per row")
+        print(f"{'mode':<8} {'pitch':<11} {'batch µs':>9} {'1 thread':>9} {'loop µs':>9} "
+              f"{'speed-up':>9}")
+        for mode, control, tb, tb1, tl, sp in batch_rows:
+            print(f"{mode:<8} {control:<11} {tb:>9.3f} {tb1:>9.3f} {tl:>9.3f} {sp:>8.1f}x")
     return 0 if ok_all else 1
 
 

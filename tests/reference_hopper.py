@@ -24,8 +24,8 @@ RTOL = ATOL = 1e-12
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
 STANCE_CAP_DAMPED_PERIODS = 3.0
-#: at least this many reference steps from liftoff to apex [-]
-FLIGHT_SAMPLES = 200
+#: at least this many reference steps while the hip is above a raised touchdown height [-]
+FLIGHT_SAMPLES = 8
 
 
 @dataclass
@@ -106,9 +106,11 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
     if not apex > y_td:  # the foot would start below the ground, or touch at rest
         return RefStride("no_touchdown", fail, nan, nan)
     # flight: steps short enough to see a touchdown just below the apex (the ballistic
-    # arc is integrated exactly by any step, so the event finder needs the sampling)
+    # arc is integrated exactly by any step, so the event finder needs the sampling): a
+    # few steps in the time the hip spends above the touchdown height around the apex
+    above = 2.0 * math.sqrt(2.0 * (apex - y_td) / p.g) if ground > 0.0 else math.inf
     s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om], ev_touch,
-                max_step=v0 / p.g / FLIGHT_SAMPLES)
+                max_step=above / FLIGHT_SAMPLES)
     t_f = s1.t_events[0][0]
     q = s1.y_events[0][0]
     s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])
