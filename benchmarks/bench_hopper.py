@@ -18,7 +18,8 @@ kp = 0.4 m/rad, kd = 0.05 m s/rad):
   machine shared with other jobs parallel threads wait for each other), against a
   Python loop over ``stride``.
 
-``--repeat R`` runs every timing R times and keeps the best (for a loaded machine).
+``--repeat R`` runs every timing R times and keeps the best, ``--windows W`` splits each
+input's calls into W short windows and keeps the best (both for a loaded machine).
 Targets: impulse <= 2 µs, spring <= 5 µs per stride (median, discrete control).
 """
 from __future__ import annotations
@@ -57,14 +58,19 @@ def make_inputs(mode: str, n: int, seed: int = SEED, v_range=(0.5, 3.0)
     return out
 
 
-def per_input_us(fn, inputs, reps: int) -> list[float]:
+def per_input_us(fn, inputs, reps: int, windows: int = 1) -> list[float]:
+    """µs per call for each input: the best of ``windows`` timing windows of ``reps``
+    calls (short windows, so that on a shared machine most of them run unpreempted)."""
     clock = time.perf_counter_ns
     res = []
     for args in inputs:
-        t0 = clock()
-        for _ in range(reps):
-            fn(*args)
-        res.append((clock() - t0) / reps / 1e3)
+        best = float("inf")
+        for _ in range(windows):
+            t0 = clock()
+            for _ in range(reps):
+                fn(*args)
+            best = min(best, (clock() - t0) / reps / 1e3)
+        res.append(best)
     return res
 
 
@@ -79,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ref-inputs", type=int, default=40, help="inputs timed for scipy")
     ap.add_argument("--batch", type=int, default=4000, help="rows of the stride_batch timing")
     ap.add_argument("--repeat", type=int, default=1, help="repeat each timing, keep the best")
+    ap.add_argument("--windows", type=int, default=1,
+                    help="split each input's calls into this many windows, keep the best "
+                         "(e.g. 10 on a loaded machine)")
     args = ap.parse_args(argv)
 
     rows, batch_rows = [], []
@@ -93,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                 model.stride(x, u)
             reps = args.reps if control == "discrete" or mode == "impulse" else args.reps // 10
             t_model = best_of(args.repeat, lambda: statistics.median(
-                per_input_us(model.stride, inputs, max(reps, 1))))
+                per_input_us(model.stride, inputs, max(reps // args.windows, 1),
+                             args.windows)))
             sub = inputs[:args.ref_inputs]
 
             def ref_fn(x, u, p=p):
@@ -123,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                 loop = [(X[i], U[i]) for i in range(n_loop)]
                 tl = best_of(args.repeat, lambda: sum(per_input_us(model.stride, loop, 1))
                              / n_loop)
-                batch_rows.append((mode, control, tb, tb1, tl, tl / tb))
+                batch_rows.append((mode, control, tb, tb1, tl))
 
     # the stiff corner: spring mode, continuous control with large gains, fast landings
     p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", **STIFF_GAINS)
@@ -140,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"Hopper.stride vs scipy solve_ivp DOP853 (rtol=atol=1e-12), median µs per stride, "
           f"{args.inputs} inputs x {args.reps} calls (continuous spring: x {args.reps // 10}; "
-          f"scipy: {args.ref_inputs} x 1), best of {args.repeat}")
+          f"scipy: {args.ref_inputs} x 1), best of {args.repeat} runs and {args.windows} "
+          f"windows")
     print(f"{'mode':<8} {'pitch':<11} {'model µs':>9} {'scipy µs':>10} {'ratio':>9} "
           f"{'max error':>10} {'target µs':>10}  result")
     for mode, control, tm, tr, ratio, err, target, ok in rows:
@@ -155,9 +166,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{numba.get_num_threads()} threads, and on 1) vs a Python loop over stride, "
               f"µs per row")
         print(f"{'mode':<8} {'pitch':<11} {'batch µs':>9} {'1 thread':>9} {'loop µs':>9} "
-              f"{'speed-up':>9}")
-        for mode, control, tb, tb1, tl, sp in batch_rows:
-            print(f"{mode:<8} {control:<11} {tb:>9.3f} {tb1:>9.3f} {tl:>9.3f} {sp:>8.1f}x")
+              f"{'loop/batch':>11} {'loop/1 thread':>14}")
+        for mode, control, tb, tb1, tl in batch_rows:
+            print(f"{mode:<8} {control:<11} {tb:>9.3f} {tb1:>9.3f} {tl:>9.3f} {tl / tb:>10.1f}x "
+                  f"{tl / tb1:>13.1f}x")
     return 0 if ok_all else 1
 
 
