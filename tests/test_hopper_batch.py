@@ -115,3 +115,22 @@ def test_bad_batches_rejected_naming_the_row(kwargs):
 def test_impulse_batch_rejects_uneven_ground_naming_the_row():
     with pytest.raises(ValueError, match="row 1"):
         Hopper().stride_batch(np.zeros((3, 2)), np.zeros((3, 1)), np.array([0.0, 0.1, 0.0]))
+
+
+@pytest.mark.parametrize("kwargs, n", [(MODES[0], 60_000), (MODES[3], 150)])
+def test_batches_on_all_threads_are_bit_identical(kwargs, n):
+    """Batches large enough to run on numba's threads (run_batch's work threshold)."""
+    from slip_envs.models._hopper_base import PARALLEL_MIN_WORK_US
+
+    model = Hopper(HopperParams(**kwargs))
+    cost = 0.02 if len(model.state_names) == 2 else model.row_cost_us
+    assert n * cost >= PARALLEL_MIN_WORK_US
+    rng = np.random.default_rng(11)
+    X = np.column_stack([rng.normal(0, 0.3, n), rng.normal(0, 2.0, n), rng.uniform(0.2, 4.0, n)])
+    X = X[:, :len(model.state_names)]
+    U = rng.normal(0.0, 0.03, (n, 1))
+    b = model.stride_batch(X, U)
+    for i in range(0, n, max(1, n // 2000)):  # a sample of the rows
+        s = model.stride(X[i], U[i])
+        np.testing.assert_array_equal(b.state[i], s.state)
+        assert b.t_stance[i] == s.t_stance and b.info["energy"][i] == s.info["energy"]

@@ -50,6 +50,29 @@ def compiled_entry(dispatcher: Any, *example_args: Any) -> Any:
         return dispatcher
 
 
+#: a batch runs on numba's threads only if its estimated work is at least this [µs]:
+#: starting the threads costs ~10-50 µs, and on a machine shared with other jobs a
+#: parallel region waits for its slowest thread
+PARALLEL_MIN_WORK_US = 1000.0
+
+
+def run_batch(kernel: Any, n_rows: int, row_cost_us: float, *args: Any) -> None:
+    """Call a compiled ``prange`` batch ``kernel(*args)``: on all of numba's threads if
+    ``n_rows`` rows of ``row_cost_us`` [µs] each make enough work, else on one thread
+    (the results are the same bit for bit: every row is computed alone)."""
+    if n_rows * row_cost_us >= PARALLEL_MIN_WORK_US:
+        kernel(*args)
+        return
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        kernel(*args)
+    finally:
+        numba.set_num_threads(threads)
+
+
 def _finite_derived(owner: str, **values: float) -> None:
     """ValueError if a derived constant overflowed (or underflowed to 0) [any unit]."""
     for name, v in values.items():

@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from slip_envs.models._hopper_base import Hopper, HopperParams
+from slip_envs.models._hopper_base import Hopper, HopperParams, run_batch
 from slip_envs.models._hopper_pitch import apply_affine, constant_stance_flow
 from slip_envs.models.base import (
     CODE_INTEGRATION_FAILED,
@@ -36,6 +36,8 @@ from slip_envs.models.base import (
     Trajectory,
 )
 
+#: compiled work per stride_batch row [µs] (for run_batch's choice of threads)
+ROW_COST_US = 0.02
 #: record=True: samples in flight and in stance [-]
 N_RECORD_FLIGHT = 80
 N_RECORD_STANCE = 80
@@ -173,7 +175,8 @@ class ImpulseHopper(Hopper):
                              f"row {i} is {G[i]!r}")
         n = X.shape[0]
         state, code, energy = np.empty((n, 2)), np.empty(n, dtype=np.int64), np.empty(n)
-        impulse_batch(X, U, self.pitch_map, self._energy_0, self._half_I, state, code, energy)
+        run_batch(impulse_batch, n, ROW_COST_US, X, U, self.pitch_map, self._energy_0,
+                  self._half_I, state, code, energy)
         ok = code == CODE_OK
         t_stance = np.full(n, self._alpha)
         t_flight = np.where(ok, self._tf, math.nan)

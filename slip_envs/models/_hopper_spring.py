@@ -45,12 +45,12 @@ Pitch, by class:
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from slip_envs.models._hopper_base import Hopper, HopperParams, compiled_entry
+from slip_envs.models._hopper_base import Hopper, HopperParams, compiled_entry, run_batch
 from slip_envs.models._hopper_pitch import (
     ForceProfile,
     PitchLaw,
@@ -412,6 +412,7 @@ class _SpringBase(Hopper):
     """
 
     state_names = ("theta", "theta_dot", "y_dot")
+    row_cost_us: ClassVar[float]  #: compiled work per stride_batch row [µs]
 
     def __init__(self, params: HopperParams | None = None) -> None:
         super().__init__(params)
@@ -487,8 +488,8 @@ class _SpringBase(Hopper):
                                            "liftoff_force", "apex_height")}
         p = self.params
         law = PitchLaw(p.I, 0.0, self._kp, self._kd, self._unit_rate)  # u: each row's action
-        spring_batch(X, U, G, self.leg, law, p.pitch_control == "continuous", state, code,
-                     arrays["t_stance"], arrays["t_flight"], arrays["t_max_compression"],
+        run_batch(spring_batch, n, self.row_cost_us, X, U, G, self.leg, law,
+                  p.pitch_control == "continuous", state, code, arrays["t_stance"], arrays["t_flight"], arrays["t_max_compression"],
                      arrays["z_c"], arrays["impulse"], arrays["impulse_moment"],
                      arrays["energy"], arrays["liftoff_force"], arrays["apex_height"], steps)
         info = {"dx": U[:, 0].copy(), "stride_length": np.zeros(n), "pitch_steps": steps,
@@ -603,6 +604,7 @@ class SpringHopper(_SpringBase):
     """The spring hopper with discrete pitch control (module docstring)."""
 
     modes = (("spring", "discrete"),)
+    row_cost_us = 0.3  #: compiled work per stride_batch row [µs] (run_batch's threads)
 
     def _entry_and_consts(self) -> tuple[Any, tuple[float, ...]]:
         p = self.params
@@ -695,6 +697,7 @@ class SpringHopperContinuous(_SpringBase):
     """
 
     modes = (("spring", "continuous"),)
+    row_cost_us = 10.0  #: compiled work per stride_batch row [µs] (run_batch's threads)
 
     def _entry_and_consts(self) -> tuple[Any, tuple[float, ...]]:
         p = self.params
