@@ -117,7 +117,7 @@ def test_impulse_batch_rejects_uneven_ground_naming_the_row():
         Hopper().stride_batch(np.zeros((3, 2)), np.zeros((3, 1)), np.array([0.0, 0.1, 0.0]))
 
 
-@pytest.mark.parametrize("kwargs, n", [(MODES[0], 60_000), (MODES[3], 150)])
+@pytest.mark.parametrize("kwargs, n", [(MODES[0], 260_000), (MODES[3], 520)])
 def test_batches_on_all_threads_are_bit_identical(kwargs, n):
     """Batches large enough to run on numba's threads (run_batch's work threshold)."""
     from slip_envs.models._hopper_base import PARALLEL_MIN_WORK_US

@@ -53,7 +53,7 @@ def compiled_entry(dispatcher: Any, *example_args: Any) -> Any:
 #: a batch runs on numba's threads only if its estimated work is at least this [µs]:
 #: starting the threads costs ~10-50 µs, and on a machine shared with other jobs a
 #: parallel region waits for its slowest thread
-PARALLEL_MIN_WORK_US = 1000.0
+PARALLEL_MIN_WORK_US = 5000.0
 
 
 def run_batch(kernel: Any, n_rows: int, row_cost_us: float, *args: Any) -> None:
