@@ -242,12 +242,14 @@ def test_baselines_for_registry():
 
 
 def test_failed_stride_leaves_unknown_facts_none():
-    """envs/base.py: stride facts a failure left unknown are None (not NaN), period too."""
+    """envs/base.py: stride facts a failure left unknown are None (not NaN), period too;
+    a failure in stance reports its time (no_liftoff: exactly the stance time cap)."""
     env = HopperEnv(params={"vertical": "spring", "f": 0.0})
     env.reset(options={"state": [0.0, 0.0, 0.5]})
     info = env.step(np.zeros(1))[4]
     assert info["failure"] == "no_liftoff"
-    assert info["t_stance"] is None and info["period"] is None
+    assert info["t_stance"] == env.unwrapped.model.stance_time_cap
+    assert info["t_flight"] is None and info["period"] is None
 
 
 def test_rough_terrain_energy_is_in_the_absolute_frame():
