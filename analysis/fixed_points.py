@@ -38,7 +38,7 @@ import numpy as np
 from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
-from slip_envs.models.base import HasEnergyGradient, HasWithEnergy, Model
+from slip_envs.models.base import HasEnergyGradient, HasStrideBatch, HasWithEnergy, Model
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4
@@ -494,6 +494,10 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
 
     Returns the converged fixed points (stable and unstable branches alike), sorted by
     their first state coordinate, then the failures if ``keep_failed``.
+
+    A model with ``stride_batch`` has its starts screened first in one batch: starts
+    whose first stride fails are skipped (they cannot converge). Results are the same as
+    without the screening (and with ``keep_failed`` every start is solved).
     """
     S = np.atleast_2d(np.asarray(starts, dtype=np.float64))
     n = len(model.state_names)
@@ -505,7 +509,11 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
             raise ValueError(f"actions must have one row per start, got {A.shape} for {S.shape}")
     found: list[FixedPoint] = []
     failed: list[FixedPoint] = []
+    hopeless = _first_strides_fail(model, S, A if actions is not None else None, action,
+                                   energy, kwargs) if not keep_failed else np.zeros(len(S), bool)
     for i, x0 in enumerate(S):
+        if hopeless[i]:
+            continue  # Newton would stop at its first stride: not a fixed point
         u0 = A[i] if actions is not None else action
         fp = find_fixed_point(model, x0, u0, energy, **kwargs)
         if not fp.converged:
@@ -515,6 +523,44 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
             found.append(fp)
     found.sort(key=lambda p: tuple(p.state))
     return found + (failed if keep_failed else [])
+
+
+def _first_strides_fail(model: Model, S: np.ndarray, A: np.ndarray | None, action: Any,
+                        energy: float | None, kwargs: dict[str, Any]) -> np.ndarray:
+    """(N,) bool: the starts whose first Newton iterate (the start on the energy level,
+    with its action, as :func:`find_fixed_point` forms it) has a failing stride, found by
+    one ``stride_batch`` call. Such a start cannot give a fixed point, so
+    :func:`find_fixed_points` skips it. All False (no screening) for a model without the
+    batch ability, where a loop of strides would save nothing over Newton's own."""
+    out = np.zeros(len(S), dtype=bool)
+    if len(S) < 2 or not has_ability(model, HasStrideBatch):
+        return out
+    from slip_envs.analysis.engines import batch_strides
+
+    rows, xs, us = [], [], []
+    for i, x0 in enumerate(S):
+        try:
+            pr = _Problem(model, x0, A[i] if A is not None else action, energy,
+                          kwargs.get("free_action", False), kwargs.get("fixed", ()),
+                          kwargs.get("policy"), kwargs.get("method", "auto"),
+                          kwargs.get("eliminate"), kwargs.get("ground", 0.0),
+                          kwargs.get("step"))
+            x, u = pr.unpack(pr.z0())
+        except ValueError:
+            continue  # find_fixed_point reports it
+        if np.isfinite(x).all() and np.isfinite(u).all():
+            rows.append(i)
+            xs.append(x)
+            us.append(u)
+    if rows:
+        ground = float(kwargs.get("ground", 0.0))
+        try:
+            b = batch_strides(model, np.array(xs), np.array(us),
+                              np.full(len(rows), ground) if ground != 0.0 else None)
+        except ValueError:
+            return out  # e.g. an action out of range: each start reports it itself
+        out[np.array(rows)[~b.ok]] = True
+    return out
 
 
 # --- bifurcations -----------------------------------------------------------------------

@@ -15,6 +15,11 @@
 
 A controller is either a fixed ``action`` or a ``policy`` (callable obs -> action; the
 observation is the float64 section state).
+
+Batches. The runs of a basin, of the terrain seeds and of the ground-step probes go in
+lockstep (:func:`rollouts`): stride k of every run still going is one
+:func:`~slip_envs.analysis.engines.batch_strides` call, the model's compiled
+``stride_batch`` when it has one. Each run is identical to :func:`rollout` alone.
 """
 from __future__ import annotations
 
@@ -25,8 +30,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from slip_envs.analysis._metrics import scaled_distance
-from slip_envs.models.base import Model
+from slip_envs.analysis.engines import batch_strides
 from slip_envs.analysis.fixed_points import project_to_energy
+from slip_envs.models.base import FAILURE_CODES, Model
 
 CONVERGED = "converged"
 FAILED = "failed"
@@ -104,9 +110,75 @@ def rollout(model: Model, state: Any, action: Any = None, policy: Any = None,
     return Rollout(np.array(states), failure, np.array(used))
 
 
-def _outcome(model, x0, ctrl_kw, n_strides, tol, target, target_tol):
-    r = rollout(model, x0, n_strides=n_strides, stop_tol=None if target is not None else tol,
-                **ctrl_kw)
+def rollouts(model: Model, states: Any, action: Any = None, policy: Any = None,
+             n_strides: int = DEFAULT_N_STRIDES, grounds: Any = None,
+             stop_tol: float | None = None) -> list[Rollout]:
+    """:func:`rollout` from each row of ``states`` (N x n), in lockstep.
+
+    ``grounds``: None (flat), or per run a sequence of absolute ground heights [m] (N
+    rows of at least ``n_strides``). Stride k of every run still going is one batch
+    (:func:`~slip_envs.analysis.engines.batch_strides`); a run stops at its failure, or
+    early as in :func:`rollout`. The result of each run is the one :func:`rollout` gives:
+    if the batch rejects its input (a policy's bad action), that stride is redone one run
+    at a time, so each run fails on its own with the same message.
+    """
+    ctrl = _controller(action, policy)
+    X = np.atleast_2d(np.asarray(states, dtype=np.float64))
+    n_runs = len(X)
+    hist = [[x.copy()] for x in X]
+    used: list[list[float]] = [[] for _ in range(n_runs)]
+    level = np.zeros(n_runs)
+    failure: list[str | None] = [None] * n_runs
+    x_now = [x.copy() for x in X]
+    active = list(range(n_runs))
+    for k in range(int(n_strides)):
+        if not active:
+            break
+        go, acts, hs = [], [], []
+        for i in active:
+            h = 0.0 if grounds is None else float(grounds[i][k])
+            try:
+                u = ctrl(x_now[i])
+            except ValueError as exc:  # e.g. a policy returning NaN
+                failure[i] = f"invalid: {exc}"
+                continue
+            go.append(i)
+            acts.append(u)
+            hs.append(h)
+        if not go:
+            break
+        rel = np.array([h - level[i] for h, i in zip(hs, go)])
+        try:
+            b = batch_strides(model, np.array([x_now[i] for i in go]), np.array(acts),
+                              None if grounds is None else rel)
+            results = [(b.state[t], FAILURE_CODES[int(b.code[t])]) for t in range(len(go))]
+        except ValueError:
+            results = []
+            for t, i in enumerate(go):
+                try:
+                    s = model.stride(x_now[i], acts[t], ground=float(rel[t]))
+                    results.append((s.state, s.failure))
+                except ValueError as exc:
+                    results.append((None, f"invalid: {exc}"))
+        still = []
+        for t, i in enumerate(go):
+            xn, why = results[t]
+            if why is not None:
+                failure[i] = why
+                continue
+            level[i] = hs[t]
+            used[i].append(hs[t])
+            xn = np.array(xn, dtype=np.float64)
+            hist[i].append(xn)
+            if stop_tol is not None and scaled_distance(xn, x_now[i]) <= stop_tol:
+                continue
+            x_now[i] = xn
+            still.append(i)
+        active = still
+    return [Rollout(np.array(hist[i]), failure[i], np.array(used[i])) for i in range(n_runs)]
+
+
+def _outcome_of(r: Rollout, tol: float, target: np.ndarray | None, target_tol: float):
     last = r.states[-1]
     if r.failure is not None:
         return FAILED, r.failure, r.strides, last
@@ -116,6 +188,15 @@ def _outcome(model, x0, ctrl_kw, n_strides, tol, target, target_tol):
     if r.strides >= 1 and scaled_distance(r.states[-1], r.states[-2]) <= tol:
         return CONVERGED, None, r.strides, last
     return BOUNDED, None, r.strides, last
+
+
+def _outcomes(model, starts, ctrl_kw, n_strides, tol, target, target_tol):
+    """The outcome of each start (one lockstep batch of runs)."""
+    if not len(starts):
+        return []
+    runs = rollouts(model, np.array(starts), n_strides=n_strides,
+                    stop_tol=None if target is not None else tol, **ctrl_kw)
+    return [_outcome_of(r, tol, target, target_tol) for r in runs]
 
 
 @dataclass
@@ -211,19 +292,25 @@ def basin_line(model: Model, center: Any, values: Sequence[float], coordinate: s
         if e_idx == c:
             raise ValueError("the line coordinate cannot be the eliminated one")
     tgt = None if target is None else np.asarray(target, dtype=np.float64)
-    out, fails, strides, finals = [], [], [], []
+    starts, ok = [], []
     for v in vals:
         x = x0.copy()
         x[c] = v
         if e_idx is not None:
             x = project_to_energy(model, x, float(energy), e_idx)
-        if not np.isfinite(x).all():
+        starts.append(x)
+        ok.append(bool(np.isfinite(x).all()))
+    results = iter(_outcomes(model, [x for x, g in zip(starts, ok) if g], ctrl_kw, n_strides,
+                             tol, tgt, target_tol))
+    out, fails, strides, finals = [], [], [], []
+    for x, good in zip(starts, ok):
+        if not good:
             out.append(FAILED)
             fails.append("no state on the energy level")
             strides.append(0)
             finals.append(x)
             continue
-        o, f, k, last = _outcome(model, x, ctrl_kw, n_strides, tol, tgt, target_tol)
+        o, f, k, last = next(results)
         out.append(o)
         fails.append(f)
         strides.append(k)
@@ -259,11 +346,16 @@ def basin_grid(model: Model, center: Any, values0: Sequence[float], values1: Seq
     fails = np.empty(shape, dtype=object)
     strides = np.zeros(shape, dtype=int)
     finals = np.zeros(shape + (x0.size,))
-    for i, a in enumerate(v0):
-        for j, b in enumerate(v1):
+    starts = []
+    for a in v0:
+        for b in v1:
             x = x0.copy()
             x[c0], x[c1] = a, b
-            o, f, k, last = _outcome(model, x, ctrl_kw, n_strides, tol, tgt, target_tol)
+            starts.append(x)
+    results = iter(_outcomes(model, starts, ctrl_kw, n_strides, tol, tgt, target_tol))
+    for i in range(v0.size):
+        for j in range(v1.size):
+            o, f, k, last = next(results)
             outcome[i, j], fails[i, j], strides[i, j], finals[i, j] = o, f, k, last
     code = np.vectorize(lambda o: OUTCOME_CODES[o], otypes=[int])(outcome)
     return Basin((model.state_names[c0], model.state_names[c1]), (v0, v1), outcome, code, fails,
@@ -293,15 +385,17 @@ def _survives(model, state, ctrl_kw, h, n_after) -> tuple[bool, str | None]:
 def _largest(model, state, ctrl_kw, sign, h_max, n_after, resolution):
     probes = np.linspace(0.0, h_max, STEP_SCAN + 1)[1:]
     ok_h, bad_h, bad_why = 0.0, None, None
-    ok0, why0 = _survives(model, state, ctrl_kw, 0.0, n_after)
-    if not ok0:
-        return 0.0, why0
-    for h in probes:
-        ok, why = _survives(model, state, ctrl_kw, sign * h, n_after)
-        if ok:
+    # h = 0 and every probe in one lockstep batch of runs
+    heights = [0.0] + [sign * h for h in probes]
+    runs = rollouts(model, np.tile(state, (len(heights), 1)), n_strides=n_after + 1,
+                    grounds=[[h] * (n_after + 1) for h in heights], **ctrl_kw)
+    if runs[0].failure is not None:
+        return 0.0, runs[0].failure
+    for h, r in zip(probes, runs[1:]):
+        if r.failure is None:
             ok_h = h
         else:
-            bad_h, bad_why = h, why
+            bad_h, bad_why = h, r.failure
             break
     if bad_h is None:
         return float(h_max), None
@@ -393,14 +487,16 @@ def terrain_survival(model: Model, state: Any, action: Any = None, policy: Any =
     seed_list = np.arange(seeds) if isinstance(seeds, (int, np.integer)) else np.asarray(seeds)
     x0 = np.asarray(state, dtype=np.float64).reshape(-1)
     counts, fails = [], []
-    for seed in seed_list:
-        if env_id is None:
-            rng = np.random.default_rng(int(seed))
-            grounds = rng.uniform(-roughness, roughness, size=max_strides)
-            r = rollout(model, x0, n_strides=max_strides, grounds=grounds, **ctrl_kw)
-            counts.append(r.strides)
-            fails.append(r.failure)
-        else:
+    if env_id is None:  # every seed in one lockstep batch of runs
+        grounds = [np.random.default_rng(int(seed)).uniform(-roughness, roughness,
+                                                             size=max_strides)
+                   for seed in seed_list]
+        runs = rollouts(model, np.tile(x0, (len(seed_list), 1)), n_strides=max_strides,
+                        grounds=grounds, **ctrl_kw)
+        counts = [r.strides for r in runs]
+        fails = [r.failure for r in runs]
+    else:
+        for seed in seed_list:
             n, why = _env_run(env_id, x0, ctrl, roughness, int(seed), max_strides,
                               env_kwargs or {})
             counts.append(n)

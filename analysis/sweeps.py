@@ -40,13 +40,14 @@ count rows and segments.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
@@ -55,6 +56,7 @@ from slip_envs.analysis._cli import jsonable
 
 from slip_envs.analysis._metrics import SAME_POINT_TOL, same_point, scaled_distance
 from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
+from slip_envs.analysis.engines import batch_strides, check_engine, numba_threads, open_executor
 from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point, has_ability
 from slip_envs.models.base import HasStrideBatch, Model
 
@@ -65,8 +67,11 @@ TASKS_PER_WORKER = 4  #: row chunks per worker (load balance vs per-task overhea
 #: which holds only as well as the stride conserves energy (~1e-9 relative for very
 #: soft legs, k l0/(m g) < 7, with the compiled SLIP stride).
 SWEEP_TOL = 1e-9
-BRACKET_ITER = 6  #: Illinois strides that shrink a scan bracket before Newton
-BRACKET_XTOL = 1e-9  #: relative bracket width at which the Illinois steps stop
+#: most Illinois steps that shrink a scan bracket before Newton (each one batch per row)
+BRACKET_ITER = 40
+#: relative bracket width at which the Illinois steps stop: near round-off, so that Newton
+#: usually starts at its tolerance and only linearizes once, to classify the gait
+BRACKET_XTOL = 1e-13
 EDGE_BISECT = 12  #: bisection strides towards each edge of the stride's domain in a scan
 NEWTON_TOL = 1e-12  #: Newton iterates towards this, and a fixed point is kept if <= SWEEP_TOL
 HEIGHT_MARGIN = 1e-6  #: margin above touchdown height / below the zero-speed apex [m]
@@ -85,6 +90,13 @@ REFINE_MAX_TURN = 1.5
 FOLD_WINDOW = 0.6
 FOLD_PARTNER_TOL = 1e-6  #: scaled distance under which a returned partner is a task's start
 REFINE_HIT_TOL = 1e-9  #: a branch point is "at" a cell value within this fraction of the spacing
+# the certain folds that need no continuation (_folds_between)
+FOLD_SAMPLES = 33  #: residual samples of the window around a fold pair, on the neighbour
+FOLD_GOLDEN = 24  #: golden-section steps towards the residual's extremum (0.618^24 ~ 1e-5)
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0  #: golden-section ratio
+#: the extremum must be this far from zero (relative to max(1, |coordinate|)) to count
+#: as no root: far above the strides' round-off (~1e-13)
+FOLD_MARGIN = 1e-10
 POINT_FIELDS = ("row", "col", "row_value", "col_value", "lambda_re", "lambda_im", "max_abs",
                 "stable", "residual", "duty_factor", "period")
 
@@ -110,6 +122,9 @@ class SweepSpec:
 
     scan_index: int | None = 0
     n_scan: int = 24
+    #: True when ``model(r, c)`` does not depend on the column value c: the cells of a row
+    #: then share one model and their strides one batch
+    model_per_row: ClassVar[bool] = False
 
     def model(self, r: float, c: float) -> Model:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -147,6 +162,7 @@ class SLIPApexSweep(SweepSpec):
     col_unit: str = "rad"
     col_display_scale: float = 180.0 / math.pi
     col_display_unit: str = "deg"
+    model_per_row: ClassVar[bool] = True
     m: float = 80.0
     l0: float = 1.0
     g: float = 9.81
@@ -190,6 +206,7 @@ class SLIPTouchdownSweep(SweepSpec):
     col_unit: str = "rad"
     col_display_scale: float = 180.0 / math.pi
     col_display_unit: str = "deg"
+    model_per_row: ClassVar[bool] = True
     g_tilde: float = 0.2
     delta_max: float = 1.45  #: largest touchdown velocity angle scanned [rad]
 
@@ -206,94 +223,255 @@ class SLIPTouchdownSweep(SweepSpec):
         return np.linspace(1e-3, self.delta_max, self.n_scan).reshape(-1, 1)
 
 
-# --- one cell -------------------------------------------------------------------------------
+# --- one row of cells ------------------------------------------------------------------------
 def _same(a: FixedPoint, b: FixedPoint) -> bool:
     return same_point(b.state, a.state, SAME_POINT_TOL)
-
-
-def _residuals(model: Model, starts: np.ndarray, action: np.ndarray, idx: int) -> np.ndarray:
-    """P(x)_idx - x_idx for each start (NaN where the stride fails); in one compiled call
-    when the model has the ability (:class:`~slip_envs.models.base.HasStrideBatch`)."""
-    if len(starts) > 1 and has_ability(model, HasStrideBatch):
-        S = np.ascontiguousarray(starts, dtype=np.float64)
-        b = model.stride_batch(S, np.tile(np.asarray(action, dtype=np.float64), (len(S), 1)))
-        return np.where(b.ok, b.state[:, idx] - S[:, idx], np.nan)
-    out = np.full(len(starts), np.nan)
-    for i, x in enumerate(starts):
-        s = model.stride(x, action)
-        if s.failure is None:
-            out[i] = s.state[idx] - x[idx]
-    return out
 
 
 F_ok = math.isfinite  #: a scan residual is usable (the stride succeeded)
 
 
-def _bracket_root(model: Model, u: np.ndarray, k: int, a: np.ndarray, b: np.ndarray,
-                  fa: float, fb: float, state_of: Any) -> np.ndarray:
-    """A start for Newton inside a sign-change bracket [a, b] of the scan residual:
-    ``BRACKET_ITER`` Illinois (regula falsi) steps on strides alone, which leave Newton
-    one or two iterations instead of four or five from the plain secant root."""
-    side = 0
-    for _ in range(BRACKET_ITER):
-        w = fa / (fa - fb)
-        m = state_of(a[k] + w * (b[k] - a[k]), a, b)
-        fm = _residuals(model, m[None, :], u, k)[0]
-        if not F_ok(fm):
-            break  # a failed stride inside the bracket: leave it to Newton
-        if fm == 0.0:
-            return m
-        if (fm > 0.0) == (fa > 0.0):
-            a, fa = m, float(fm)
-            if side == -1:
-                fb *= 0.5
-            side = -1
-        else:
-            b, fb = m, float(fm)
-            if side == 1:
-                fa *= 0.5
-            side = 1
-        if abs(b[k] - a[k]) <= BRACKET_XTOL * max(1.0, abs(a[k])):
-            break
-    w = fa / (fa - fb) if fa != fb else 0.5
-    return state_of(a[k] + w * (b[k] - a[k]), a, b)
+class _Cell:
+    """One cell of a row while it is solved: its model, action, energy level, the scan
+    (with the points next to the stride's domain edges), the brackets and what was found."""
+
+    __slots__ = ("c", "model", "u", "E", "starts", "F", "pts", "vals", "brackets", "roots",
+                 "found", "solved")
+
+    def __init__(self, c: float, model: Model, u: np.ndarray, E: float | None,
+                 starts: np.ndarray) -> None:
+        self.c, self.model, self.u, self.E = c, model, u, E
+        self.starts = starts
+        self.F = np.zeros(0)
+        self.pts: list[np.ndarray] = []
+        self.vals: list[float] = []
+        self.brackets: list[int] = []  # i: a sign change between pts[i] and pts[i + 1]
+        self.roots: list[np.ndarray] = []  # Newton's start in each bracket
+        self.found: list[FixedPoint] = []
+        self.solved: list[tuple[float, float]] = []  # scan brackets that gave a fixed point
 
 
-def _with_edges(model: Model, starts: np.ndarray, F: np.ndarray, u: np.ndarray, k: int,
-                state_of: Any) -> tuple[list[np.ndarray], list[float]]:
-    """The scan with extra points next to each edge of the stride's domain.
+def _residuals(cells: Sequence[_Cell], owner: Sequence[int], states: np.ndarray, k: int
+               ) -> np.ndarray:
+    """P(x)_k - x_k for each state (NaN where the stride fails), ``owner[t]`` naming the
+    cell of row t: one :func:`~slip_envs.analysis.engines.batch_strides` call per model
+    (one for the whole row when its cells share the model)."""
+    out = np.full(len(states), np.nan)
+    if not len(states):
+        return out
+    groups: dict[int, list[int]] = {}
+    for t, j in enumerate(owner):
+        groups.setdefault(id(cells[j].model), []).append(t)
+    for rows in groups.values():
+        S = np.ascontiguousarray(states[rows])
+        U = np.array([cells[owner[t]].u for t in rows], dtype=np.float64)
+        b = batch_strides(cells[owner[rows[0]]].model, S, U)
+        out[rows] = np.where(b.ok, b.state[:, k] - S[:, k], np.nan)
+    return out
 
-    Where a stride succeeds at one scan point and fails at the next, a fixed point can
-    hide between the last success and the edge. Bisection (``EDGE_BISECT`` strides) finds
-    the success closest to the edge, which is inserted into the scan.
+
+def _scan_with_edges(spec: SweepSpec, r: float, cells: Sequence[_Cell], k: int) -> None:
+    """Every cell's scan, with extra points next to each edge of the stride's domain.
+
+    Where a stride succeeds at one scan point and fails at the next, a fixed point can hide
+    between the last success and the edge. Bisection (``EDGE_BISECT`` strides) finds the
+    success closest to the edge, which is inserted into the scan. The scans of all cells
+    are one batch, and each bisection step is one batch over every edge of the row.
     """
-    pts = [starts[0]]
-    vals = [float(F[0])]
-    for i in range(len(starts) - 1):
-        ok_a, ok_b = F_ok(F[i]), F_ok(F[i + 1])
-        if ok_a != ok_b:
-            good, bad = (starts[i], starts[i + 1]) if ok_a else (starts[i + 1], starts[i])
-            f_good = float(F[i] if ok_a else F[i + 1])
-            for _ in range(EDGE_BISECT):
-                mid = state_of(0.5 * (good[k] + bad[k]), good, bad)
-                fm = _residuals(model, mid[None, :], u, k)[0]
-                if F_ok(fm):
-                    good, f_good = mid, float(fm)
-                else:
-                    bad = mid
-            if ok_a:
-                pts.append(good)
-                vals.append(f_good)
-                pts.append(bad)
-                vals.append(math.nan)
+    owner = [j for j, cl in enumerate(cells) for _ in range(len(cl.starts))]
+    S = np.concatenate([cl.starts for cl in cells]) if owner else np.zeros((0, 1))
+    F = _residuals(cells, owner, S, k)
+    pos = 0
+    edges = []  # [cell, i, good, bad, f_good, ok_a]
+    for j, cl in enumerate(cells):
+        cl.F = F[pos:pos + len(cl.starts)]
+        pos += len(cl.starts)
+        for i in range(len(cl.starts) - 1):
+            ok_a, ok_b = F_ok(cl.F[i]), F_ok(cl.F[i + 1])
+            if ok_a != ok_b:
+                good, bad = ((cl.starts[i], cl.starts[i + 1]) if ok_a
+                             else (cl.starts[i + 1], cl.starts[i]))
+                edges.append([j, i, good, bad, float(cl.F[i] if ok_a else cl.F[i + 1]), ok_a])
+    for _ in range(EDGE_BISECT if edges else 0):
+        mids = np.array([spec.scan_state(r, cells[e[0]].c, 0.5 * (e[2][k] + e[3][k]), e[2], e[3])
+                         for e in edges])
+        fm = _residuals(cells, [e[0] for e in edges], mids, k)
+        for e, m, f in zip(edges, mids, fm):
+            if F_ok(f):
+                e[2], e[4] = m, float(f)
             else:
-                pts.append(bad)
-                vals.append(math.nan)
-                pts.append(good)
-                vals.append(f_good)
-        pts.append(starts[i + 1])
-        vals.append(float(F[i + 1]))
-    return pts, vals
+                e[3] = m
+    at = {(e[0], e[1]): e for e in edges}
+    for j, cl in enumerate(cells):
+        if not len(cl.starts):
+            continue
+        pts, vals = [cl.starts[0]], [float(cl.F[0])]
+        for i in range(len(cl.starts) - 1):
+            e = at.get((j, i))
+            if e is not None:
+                _, _, good, bad, f_good, ok_a = e
+                if ok_a:
+                    pts += [good, bad]
+                    vals += [f_good, math.nan]
+                else:
+                    pts += [bad, good]
+                    vals += [math.nan, f_good]
+            pts.append(cl.starts[i + 1])
+            vals.append(float(cl.F[i + 1]))
+        cl.pts, cl.vals = pts, vals
+
+
+def _bracket_roots(spec: SweepSpec, r: float, cells: Sequence[_Cell], k: int) -> None:
+    """A start for Newton inside each sign-change bracket of every cell's scan: Illinois
+    (regula falsi) steps on strides alone, each step one batch over every open bracket of
+    the row, until the bracket is ``BRACKET_XTOL`` narrow (relative), the residual is
+    exactly 0, a stride inside fails or ``BRACKET_ITER`` steps are done; then the secant
+    root of the bracket. Newton then usually starts at its tolerance already."""
+    work = []  # [cell, bracket index, a, b, fa, fb, side, result]
+    for j, cl in enumerate(cells):
+        vals = cl.vals
+        for i in range(len(cl.pts) - 1):
+            if F_ok(vals[i]) and F_ok(vals[i + 1]) and (vals[i] == 0.0 or
+                                                        vals[i] * vals[i + 1] < 0.0):
+                cl.brackets.append(i)
+                work.append([j, len(cl.brackets) - 1, cl.pts[i], cl.pts[i + 1], vals[i],
+                             vals[i + 1], 0, None])
+    for cl in cells:
+        cl.roots = [None] * len(cl.brackets)
+    active = list(work)
+    for _ in range(BRACKET_ITER):
+        if not active:
+            break
+        mids = []
+        for w in active:
+            j, _, a, b, fa, fb = w[:6]
+            t = fa / (fa - fb)
+            mids.append(spec.scan_state(r, cells[j].c, a[k] + t * (b[k] - a[k]), a, b))
+        fm_all = _residuals(cells, [w[0] for w in active], np.array(mids), k)
+        still = []
+        for w, m, fm in zip(active, mids, fm_all):
+            if not F_ok(fm):
+                continue  # a failed stride inside the bracket: leave it to Newton
+            if fm == 0.0:
+                w[7] = m
+                continue
+            fm = float(fm)
+            if (fm > 0.0) == (w[4] > 0.0):
+                w[2], w[4] = m, fm
+                if w[6] == -1:
+                    w[5] *= 0.5
+                w[6] = -1
+            else:
+                w[3], w[5] = m, fm
+                if w[6] == 1:
+                    w[4] *= 0.5
+                w[6] = 1
+            a, b = w[2], w[3]
+            if abs(b[k] - a[k]) <= BRACKET_XTOL * max(1.0, abs(a[k])):
+                continue
+            still.append(w)
+        active = still
+    for w in work:
+        j, n, a, b, fa, fb = w[:6]
+        if w[7] is None:
+            t = fa / (fa - fb) if fa != fb else 0.5
+            w[7] = spec.scan_state(r, cells[j].c, a[k] + t * (b[k] - a[k]), a, b)
+        cells[j].roots[n] = w[7]
+
+
+def _solver(cl: _Cell, tol: float):
+    """``solve(x0)``: Newton from x0 in the cell; keeps a new fixed point (True) or not."""
+    def solve(x0: np.ndarray) -> bool:
+        # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
+        fp = find_fixed_point(cl.model, x0, cl.u, energy=cl.E, tol=min(tol, NEWTON_TOL))
+        if not any(_same(fp, q) for q in cl.found) and _accept(fp, tol):
+            cl.found.append(fp)
+            return True
+        return False
+    return solve
+
+
+def _solve_guesses(cells: Sequence[_Cell], j: int, guesses: Sequence[np.ndarray], k: int | None,
+                   tol: float) -> None:
+    """The guesses of cell j (the fixed points of its neighbour). With a scan, a guess is
+    solved by Newton only if it does not fall in a bracket that already gave a fixed point
+    and the residual there is smaller than at both ends of its scan interval (the residual
+    dips towards zero between them: two close roots near a fold inside one scan
+    interval). The residuals at the guesses are one batch."""
+    cl = cells[j]
+    solve = _solver(cl, tol)
+    guesses = [np.asarray(x0, dtype=np.float64) for x0 in guesses]
+    if k is None or not len(cl.starts):
+        for x0 in guesses:
+            solve(x0)
+        return
+    coords = np.array([q[k] for q in cl.pts])
+    order = np.argsort(coords)
+    sorted_coords = coords[order]
+    todo = []  # (guess, scan position or None)
+    for x0 in guesses:
+        if any(lo <= x0[k] <= hi for lo, hi in cl.solved):
+            continue
+        p = int(np.searchsorted(sorted_coords, x0[k]))
+        todo.append((x0, p if 0 < p < len(order) else None))
+    inside = [x0 for x0, p in todo if p is not None]
+    fg_all = iter(_residuals(cells, [j] * len(inside), np.array(inside), k) if inside else ())
+    for x0, p in todo:
+        if p is not None:
+            fa, fb = cl.vals[order[p - 1]], cl.vals[order[p]]
+            fg = next(fg_all)
+            if F_ok(fa) and F_ok(fb) and F_ok(fg) and abs(fg) >= min(abs(fa), abs(fb)):
+                continue
+        solve(x0)
+
+
+def solve_row(spec: SweepSpec, r: float, cols: Sequence[float],
+              guesses: Sequence[np.ndarray] = (), counter: list[int] | None = None,
+              tol: float = SWEEP_TOL, continuation: bool = True) -> list[list[FixedPoint]]:
+    """Every fixed point of each cell (r, c) of a row: scan brackets, then guesses.
+
+    The method of each cell is that of :func:`solve_cell`; the row only shares the work:
+    the scans of all its cells are one batch of strides, and so is each bisection step
+    towards the domain edges and each Illinois step inside the brackets (through
+    ``stride_batch`` when the model has it, identical results either way). Newton
+    (:func:`~slip_envs.analysis.fixed_points.find_fixed_point`) finishes each bracket.
+
+    ``guesses`` seed the first cell; with ``continuation`` every further cell is seeded
+    with the fixed points of the cell before it. Returns one list of fixed points per
+    column, each sorted by state.
+    """
+    row_model = _counted(spec.model(r, cols[0]), counter) if (
+        spec.model_per_row and len(cols)) else None
+    cells = []
+    for c in cols:
+        c = float(c)
+        model = row_model if row_model is not None else _counted(spec.model(r, c), counter)
+        starts = np.asarray(spec.scan_states(r, c), dtype=np.float64)
+        cells.append(_Cell(c, model, np.asarray(spec.action(r, c), dtype=np.float64),
+                           spec.energy(r, c), starts))
+    k = spec.scan_index
+    if k is not None:
+        _scan_with_edges(spec, r, cells, k)
+        _bracket_roots(spec, r, cells, k)
+        for cl in cells:
+            solve = _solver(cl, tol)
+            for i, x0 in zip(cl.brackets, cl.roots):
+                a, b = cl.pts[i][k], cl.pts[i + 1][k]
+                lo, hi = min(a, b), max(a, b)
+                if any(lo <= q.state[k] <= hi for q in cl.found) or solve(x0):
+                    cl.solved.append((lo, hi))
+    prev = list(guesses)
+    out = []
+    for j, cl in enumerate(cells):
+        _solve_guesses(cells, j, prev, k, tol)
+        if k is None:
+            solve = _solver(cl, tol)
+            for x0 in cl.starts:
+                solve(x0)
+        cl.found.sort(key=lambda p: tuple(p.state))
+        out.append(cl.found)
+        prev = [fp.state for fp in cl.found] if continuation else []
+    return out
 
 
 def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray] = (),
@@ -305,60 +483,8 @@ def solve_cell(spec: SweepSpec, r: float, c: float, guesses: Sequence[np.ndarray
     sees no sign change: two close roots near a fold inside one scan interval. A guess
     is solved by Newton only if it does not fall in a bracket that already gave a fixed
     point and the residual there is smaller than at both ends of its scan interval (the
-    residual dips towards zero between them)."""
-    model = _counted(spec.model(r, c), counter)
-    u = spec.action(r, c)
-    E = spec.energy(r, c)
-    found: list[FixedPoint] = []
-
-    def solve(x0):
-        # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
-        fp = find_fixed_point(model, x0, u, energy=E, tol=min(tol, NEWTON_TOL))
-        if not any(_same(fp, q) for q in found) and _accept(fp, tol):
-            found.append(fp)
-            return True
-        return False
-
-    starts = spec.scan_states(r, c)
-    solved: list[tuple[float, float]] = []  # scan brackets that gave a fixed point
-    if spec.scan_index is None:
-        for x0 in guesses:
-            solve(np.asarray(x0, dtype=np.float64))
-        for x0 in starts:
-            solve(x0)
-    else:
-        k = spec.scan_index
-        if len(starts):
-            F = _residuals(model, starts, u, k)
-            pts, vals = _with_edges(model, starts, F, u, k,
-                                    lambda v, a, b: spec.scan_state(r, c, v, a, b))
-            for i in range(len(pts) - 1):
-                if F_ok(vals[i]) and F_ok(vals[i + 1]) and (
-                        vals[i] == 0.0 or vals[i] * vals[i + 1] < 0.0):
-                    a, b = pts[i][k], pts[i + 1][k]
-                    lo, hi = min(a, b), max(a, b)
-                    if any(lo <= q.state[k] <= hi for q in found) or solve(_bracket_root(
-                            model, u, k, pts[i], pts[i + 1], vals[i], vals[i + 1],
-                            lambda v, a, b: spec.scan_state(r, c, v, a, b))):
-                        solved.append((lo, hi))
-            coords = np.array([q[k] for q in pts])
-            order = np.argsort(coords)
-            for x0 in guesses:
-                x0 = np.asarray(x0, dtype=np.float64)
-                if any(lo <= x0[k] <= hi for lo, hi in solved):
-                    continue
-                pos = int(np.searchsorted(coords[order], x0[k]))
-                if 0 < pos < len(order):
-                    fa, fb = vals[order[pos - 1]], vals[order[pos]]
-                    fg = _residuals(model, x0[None, :], u, k)[0]
-                    if F_ok(fa) and F_ok(fb) and F_ok(fg) and abs(fg) >= min(abs(fa), abs(fb)):
-                        continue
-                solve(x0)
-        else:
-            for x0 in guesses:
-                solve(np.asarray(x0, dtype=np.float64))
-    found.sort(key=lambda p: tuple(p.state))
-    return found
+    residual dips towards zero between them). (:func:`solve_row` for one cell.)"""
+    return solve_row(spec, r, [c], guesses, counter, tol)[0]
 
 
 def _point_record(i: int, j: int, r: float, c: float, fp: FixedPoint) -> dict[str, Any]:
@@ -374,22 +500,22 @@ def _point_record(i: int, j: int, r: float, c: float, fp: FixedPoint) -> dict[st
 
 
 def _run_rows(spec: SweepSpec, rows: Sequence[tuple[int, float]], cols: np.ndarray,
-              continuation: bool, tol: float) -> tuple[list[dict[str, Any]], int, float]:
-    """Worker task: every cell of the given rows. Returns (points, strides, seconds)."""
-    t0 = time.perf_counter()
+              continuation: bool, tol: float, threads: int | None = None
+              ) -> tuple[list[dict[str, Any]], int, float]:
+    """Worker task: every cell of the given rows (numba ``threads`` per batch, None:
+    numba's setting). Returns (points, strides, CPU seconds of the task's thread)."""
+    t0 = time.thread_time()
     counter = [0]
     points: list[dict[str, Any]] = []
     first_of_prev_row: list[np.ndarray] = []
-    for i, r in rows:
-        prev: list[np.ndarray] = list(first_of_prev_row) if continuation else []
-        for j, c in enumerate(cols):
-            fps = solve_cell(spec, float(r), float(c), prev, counter, tol)
-            points.extend(_point_record(i, j, r, c, fp) for fp in fps)
-            prev = [fp.state for fp in fps] if continuation else []
-            if j == 0:
-                first_of_prev_row = [fp.state for fp in fps]
-    return points, counter[0], time.perf_counter() - t0
-
+    with numba_threads(threads):
+        for i, r in rows:
+            prev: list[np.ndarray] = list(first_of_prev_row) if continuation else []
+            fps_row = solve_row(spec, float(r), cols, prev, counter, tol, continuation)
+            for j, (c, fps) in enumerate(zip(cols, fps_row)):
+                points.extend(_point_record(i, j, r, c, fp) for fp in fps)
+            first_of_prev_row = [fp.state for fp in fps_row[0]] if fps_row else []
+    return points, counter[0], time.thread_time() - t0
 
 # --- refining the edges by continuation ----------------------------------------------------
 def _counted(model: Model, counter: list[int] | None) -> Any:
@@ -482,16 +608,25 @@ def refine_segment(spec: SweepSpec, cell: tuple[int, int, float, float],
     return out
 
 
-def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
-                ) -> tuple[list[dict[str, Any]], int, float]:
+def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float,
+                threads: int | None = None) -> tuple[list[dict[str, Any]], int, float]:
     """Worker task: refine_segment for each task. Returns (points, strides, seconds)."""
-    t0 = time.perf_counter()
+    with numba_threads(threads):
+        return _refine_all(spec, tasks, tol)
+
+
+def _refine_all(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
+                ) -> tuple[list[dict[str, Any]], int, float]:
+    t0 = time.thread_time()
     counter = [0]
     points = []
     # a segment that turned back at a fold returns the other branch of its own cell: the
     # segment from that point to the same neighbour would only find the first one again
     partners: dict[tuple[Any, ...], list[np.ndarray]] = {}
-    for cell, nb, state in tasks:
+    certain = _folds_between(spec, tasks, counter)
+    for (cell, nb, state, _, _), fold in zip(tasks, certain):
+        if fold:
+            continue  # the branch folds back before the neighbour: nothing new there
         key = (cell[:2], nb[:2])
         if any(same_point(state, q, FOLD_PARTNER_TOL) for q in partners.get(key, ())):
             continue
@@ -499,7 +634,7 @@ def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
             points.append(_point_record(ii, jj, rr, cc, fp))
             if (ii, jj) == cell[:2]:
                 partners.setdefault(key, []).append(fp.state)
-    return points, counter[0], time.perf_counter() - t0
+    return points, counter[0], time.thread_time() - t0
 
 
 def _refine_tasks(by_cell: dict[tuple[int, int], list[dict[str, Any]]], rows: np.ndarray,
@@ -534,8 +669,141 @@ def _refine_tasks(by_cell: dict[tuple[int, int], list[dict[str, Any]]], rows: np
                     continue
                 done.add(key)
                 tasks.append(((i, j, float(rows[i]), float(cols[j])),
-                              (i2, j2, float(rows[i2]), float(cols[j2])), list(p["state"])))
+                              (i2, j2, float(rows[i2]), float(cols[j2])), list(p["state"]),
+                              _fold_partner(p, pts), p["lambda_re"]))
     return tasks
+
+
+def _fold_partner(p: dict[str, Any], pts: Sequence[dict[str, Any]]) -> list[float] | None:
+    """The gait of the same cell that ``p`` would meet at a fold: the nearest one whose
+    real multiplier lies on the other side of +1 (within ``FOLD_WINDOW``), or None."""
+    best, best_d = None, math.inf
+    for q in pts:
+        if q is p or q["lambda_im"] != 0.0 or abs(q["lambda_re"] - 1.0) >= FOLD_WINDOW:
+            continue
+        if (q["lambda_re"] - 1.0) * (p["lambda_re"] - 1.0) >= 0.0:
+            continue
+        d = scaled_distance(q["state"], p["state"])
+        if d < best_d:
+            best, best_d = list(q["state"]), d
+    return best
+
+
+def _folds_between(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]],
+                   counter: list[int] | None = None) -> list[bool]:
+    """For each refinement task: is it certain, from strides alone, that the branch of
+    the task's gait folds back before the neighbour (so that continuation would only
+    return the cell's own partner, already known)?
+
+    Only for a gait with a partner (:func:`_fold_partner`: gaits a and b of the cell,
+    multipliers on either side of +1) and a scan coordinate k. On the neighbour's return
+    map the residual f(y) = P(x(y))_k - y is sampled at ``FOLD_SAMPLES`` points of the
+    window W = [min(a, b) - |a - b|, max(a, b) + |a - b|] (in k, clipped to the
+    neighbour's scan range), one batch for all tasks; then the sample closest to zero is refined by ``FOLD_GOLDEN`` golden-section
+    steps towards the extremum of f (each one batch). The fold is certain when every
+    value has one sign (no root of f in W, also not two close ones around the extremum),
+    the extremum is inside W and farther than ``FOLD_MARGIN`` from zero, and the linear
+    prediction of the gait a on the neighbour, a - f(a) / (lambda_a - 1), lies inside W:
+    the branch would have to be in W at the neighbour, and is not. Anything else (a
+    sign change, a failed stride, an extremum at the window's edge) is not certain: the
+    task is continued as before."""
+    k = spec.scan_index
+    out = [False] * len(tasks)
+    if k is None:
+        return out
+    cells: list[_Cell] = []
+    models: dict[tuple[float, float], Model] = {}
+    probe = []  # [task index, cell, a, b, lo, hi, lambda_a, sign]
+    for t, task in enumerate(tasks):
+        _, nb, state, partner, lam = task
+        if partner is None or not math.isfinite(lam) or lam == 1.0:
+            continue
+        r2, c2 = nb[2], nb[3]
+        key = (r2, c2 if not spec.model_per_row else 0.0)
+        if key not in models:
+            models[key] = _counted(spec.model(r2, c2), counter)
+        cells.append(_Cell(c2, models[key], np.asarray(spec.action(r2, c2), dtype=np.float64),
+                           spec.energy(r2, c2), np.zeros((0, len(state)))))
+        a, b = np.asarray(state, dtype=np.float64), np.asarray(partner, dtype=np.float64)
+        d = abs(b[k] - a[k])
+        scan = np.asarray(spec.scan_states(r2, c2), dtype=np.float64)
+        if not d > 0.0 or len(scan) < 2:
+            continue
+        # W, clipped to the neighbour's scan range (where its strides are defined)
+        s_lo, s_hi = sorted((float(scan[0, k]), float(scan[-1, k])))
+        lo, hi = max(min(a[k], b[k]) - d, s_lo), min(max(a[k], b[k]) + d, s_hi)
+        if hi > lo:
+            probe.append([t, len(cells) - 1, a, b, lo, hi, lam, 0])
+
+    def states(items, values):
+        return np.array([spec.scan_state(nb_r(w), cells[w[1]].c, v, w[2], w[3])
+                         for w, v in zip(items, values)])
+
+    def nb_r(w):
+        return tasks[w[0]][1][2]
+
+    # the samples of W and the residual at a itself, one batch
+    grid = np.linspace(0.0, 1.0, FOLD_SAMPLES)
+    items, values = [], []
+    for w in probe:
+        for g in grid:
+            items.append(w)
+            values.append(w[4] + g * (w[5] - w[4]))
+        items.append(w)
+        values.append(w[2][k])
+    if not items:
+        return out
+    f = _residuals(cells, [w[1] for w in items], states(items, values), k)
+    n_s = FOLD_SAMPLES + 1
+    golden = []  # [w, x0, x1, x2, x3, f1, f2] (a golden-section bracket around the extremum)
+    for q, w in enumerate(probe):
+        fw = f[q * n_s:(q + 1) * n_s - 1]
+        fa = f[(q + 1) * n_s - 1]
+        if not (np.isfinite(fw).all() and math.isfinite(fa)):
+            continue
+        sign = np.sign(fw[0])
+        if sign == 0.0 or not (np.sign(fw) == sign).all():
+            continue  # roots in W (or a zero): the continuation decides
+        y_pred = w[2][k] - fa / (w[6] - 1.0)
+        if not w[4] <= y_pred <= w[5]:
+            continue  # the branch may leave W within one cell: not certain
+        i_min = int(np.argmin(np.abs(fw)))
+        if i_min == 0 or i_min == FOLD_SAMPLES - 1:
+            continue  # the closest approach to zero lies at or beyond W's edge
+        w[7] = sign
+        y = w[4] + grid * (w[5] - w[4])
+        lo, hi = float(y[i_min - 1]), float(y[i_min + 1])
+        golden.append({"w": w, "lo": lo, "hi": hi, "x1": hi - GOLDEN * (hi - lo),
+                       "x2": lo + GOLDEN * (hi - lo), "f1": None, "f2": None,
+                       "m": float(abs(fw[i_min]))})
+    for _ in range(FOLD_GOLDEN):
+        if not golden:
+            break
+        need = [(g, n) for g in golden for n in (1, 2) if g[f"f{n}"] is None]
+        fv = _residuals(cells, [g["w"][1] for g, _ in need],
+                        states([g["w"] for g, _ in need], [g[f"x{n}"] for g, n in need]), k)
+        for (g, n), v in zip(need, fv):
+            g[f"f{n}"] = float(v)
+        alive = []
+        for g in golden:
+            f1, f2, sign = g["f1"], g["f2"], g["w"][7]
+            if not (math.isfinite(f1) and math.isfinite(f2)) or \
+                    np.sign(f1) != sign or np.sign(f2) != sign:
+                continue  # a root near the extremum, or a failed stride: not certain
+            g["m"] = min(g["m"], abs(f1), abs(f2))
+            if abs(f1) < abs(f2):  # the closest approach to zero is in [lo, x2]
+                g["hi"], g["x2"], g["f2"] = g["x2"], g["x1"], f1
+                g["x1"], g["f1"] = g["hi"] - GOLDEN * (g["hi"] - g["lo"]), None
+            else:  # in [x1, hi]
+                g["lo"], g["x1"], g["f1"] = g["x1"], g["x2"], f2
+                g["x2"], g["f2"] = g["lo"] + GOLDEN * (g["hi"] - g["lo"]), None
+            alive.append(g)
+        golden = alive
+    for g in golden:
+        w = g["w"]
+        if g["m"] > FOLD_MARGIN * max(1.0, abs(w[2][k])):
+            out[w[0]] = True
+    return out
 
 
 # --- the map ---------------------------------------------------------------------------
@@ -547,7 +815,8 @@ class StabilityMap:
     ones, ``max_abs`` = max |lambda| of the most stable fixed point (NaN if none),
     ``stable`` = some fixed point is stable. ``points`` lists every fixed point (dicts
     with row/col indices, state, action, lambda, max_abs, stable, residual, duty
-    factor, period).
+    factor, period). ``strides`` counts every stride the map ran, ``wall_time`` [s] is
+    the map's, ``cpu_time`` [s] the CPU time of the tasks' threads added up.
     """
 
     spec: dict[str, Any]
@@ -613,15 +882,18 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                   executor: Executor | None = None, workers: int = DEFAULT_WORKERS,
                   chunk_rows: int | None = None, progress: bool = True,
                   continuation: bool = True, tol: float = SWEEP_TOL,
-                  refine: bool = True) -> StabilityMap:
+                  refine: bool = True, engine: str | None = None,
+                  address: str | None = None) -> StabilityMap:
     """Sweep a two-parameter family of return maps and record every fixed point.
 
     Args:
         spec: what to sweep (e.g. ``SLIPApexSweep(total_energy=...)``).
         row_values, col_values: the grid (SI units of the spec's parameters).
-        executor: any ``concurrent.futures.Executor``; default: a
-            ``ProcessPoolExecutor(workers)`` created and shut down here. Pass
-            ``workers=1`` and no executor to run serially in this process.
+        executor: any ``concurrent.futures.Executor`` (e.g. a ``distributed.Client``'s
+            ``client.get_executor()``); default: one made by ``engine``, created and shut
+            down here. Pass ``workers=1`` and no executor or engine to run serially in
+            this process.
+        workers: processes of the default engine (or workers of a local Dask cluster).
         chunk_rows: rows per task; default spreads the rows over
             ``TASKS_PER_WORKER`` tasks per worker.
         progress: show a progress bar (rows done; tqdm if installed, else text).
@@ -630,6 +902,15 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
         refine: refine the edges of the region with gaits by continuation (module
             docstring): gaits next to a fold that the scan of a cell missed are found
             by following the branch from the neighbouring cell.
+        engine: without ``executor``: "process" (the default: a ``ProcessPoolExecutor``
+            of ``workers`` processes) or "dask" (a ``distributed.LocalCluster`` of
+            ``workers`` processes started and stopped here, or the scheduler at
+            ``address``; needs the ``[cluster]`` extra).
+        address: a Dask scheduler address ("tcp://host:8786") for ``engine="dask"``.
+
+    Results do not depend on the engine, the executor or the chunking: each chunk of rows
+    is solved by the same code, every row in batches of strides
+    (:func:`solve_row`). Inside parallel tasks each batch keeps to one numba thread.
     """
     rows = np.asarray(row_values, dtype=np.float64).reshape(-1)
     cols = np.asarray(col_values, dtype=np.float64).reshape(-1)
@@ -639,6 +920,13 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
         raise ValueError("row_values and col_values must be finite")
     if not (isinstance(workers, (int, np.integer)) and workers >= 1):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    check_engine(engine, address)
+    if executor is not None and engine is not None:
+        raise ValueError("give an executor or an engine, not both")
+    serial = executor is None and engine is None and workers == 1
+    threads = 1  # batches of a map are small: one numba thread each (and per parallel task)
+    engine_used = "serial" if serial else ("executor" if executor is not None
+                                           else (engine or "process"))
     n_tasks_target = max(1, workers * TASKS_PER_WORKER)
     if chunk_rows is None:
         chunk_rows = max(1, math.ceil(rows.size / n_tasks_target))
@@ -650,30 +938,29 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
     points: list[dict[str, Any]] = []
     strides = 0
     cpu = 0.0
-    own = None
     refined = 0
     n_refine_tasks = 0
+    stack = contextlib.ExitStack()
 
     def run(fn, jobs, bar):
         """(points, strides, seconds) of each job, serially or through the executor."""
-        nonlocal executor, own
-        if executor is None and workers == 1:
+        nonlocal executor
+        if serial:
             for job, size in jobs:
                 yield fn(spec, job, *extra[fn])
                 if bar is not None:
                     bar.update(size)
             return
-        if executor is None:
-            own = ProcessPoolExecutor(max_workers=workers)
-            executor = own
+        if executor is None:  # made on first use, shut down at the end of the map
+            executor = stack.enter_context(open_executor(engine, workers, address))
         futures = {executor.submit(fn, spec, job, *extra[fn]): size for job, size in jobs}
         for fut in as_completed(futures):
             yield fut.result()
             if bar is not None:
                 bar.update(futures[fut])
 
-    extra = {_run_rows: (cols, continuation, tol), _run_refine: (tol,)}
-    try:
+    extra = {_run_rows: (cols, continuation, tol, threads), _run_refine: (tol, threads)}
+    with stack:
         bar = progress_bar(rows.size, "stability map", "row") if progress else None
         try:
             for p, n, dt in run(_run_rows, [(ch, len(ch)) for ch in chunks], bar):
@@ -714,9 +1001,6 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                 refined += new
                 if not new:
                     break
-    finally:
-        if own is not None:
-            own.shutdown()
     wall = time.perf_counter() - t0
     points.sort(key=lambda p: (p["row"], p["col"], p["state"]))
     shape = (rows.size, cols.size)
@@ -733,4 +1017,5 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                         points, strides, wall, cpu,
                         {"chunk_rows": chunk_rows, "tasks": len(chunks), "workers": workers,
                          "continuation": continuation, "tol": tol, "refine": refine,
+                         "engine": engine_used,
                          "refine_segments": n_refine_tasks, "refined_points": refined})

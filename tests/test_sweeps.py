@@ -109,9 +109,10 @@ def test_bad_arguments():
 
 
 def test_scan_uses_stride_batch_when_the_model_has_it():
-    """A model with stride_batch (the HasStrideBatch ability) gets the scan in batches, and
-    the map is the same as with single strides."""
-    from slip_envs.models.base import HasStrideBatch, StrideBatch
+    """A model with stride_batch (the HasStrideBatch ability) gets each row's scan in one
+    batch (cells x starts), and the map is the same as with single strides."""
+    from slip_envs.analysis.engines import loop_strides
+    from slip_envs.models.base import HasStrideBatch
     from slip_envs.models.slip import SLIP, SLIPParams
 
     calls = []
@@ -119,11 +120,9 @@ def test_scan_uses_stride_batch_when_the_model_has_it():
     class BatchSLIP(SLIP):
         def stride_batch(self, states, actions, grounds=None):
             calls.append(len(states))
-            rows = [SLIP.stride(self, x, u) for x, u in zip(states, actions)]
-            return StrideBatch(
-                np.array([r.state for r in rows]),
-                np.array([0 if r.failure is None else 2 for r in rows]),
-                np.array([r.t_stance for r in rows]), np.array([r.t_flight for r in rows]))
+            return loop_strides(SLIP(self.params), states, actions, grounds)
+
+    BatchSLIP.__name__ = "SLIP"  # the same linearization as SLIP's
 
     class BatchSweep(SLIPApexSweep):
         def model(self, r, c):
@@ -133,9 +132,8 @@ def test_scan_uses_stride_batch_when_the_model_has_it():
     ks, betas = [18_000.0, 22_000.0], np.deg2rad([66.5, 68.0, 69.5])
     plain = stability_map(SLIPApexSweep(), ks, betas, workers=1, progress=False)
     batched = stability_map(BatchSweep(), ks, betas, workers=1, progress=False)
-    assert calls and max(calls) == SLIPApexSweep().n_scan
+    assert calls and max(calls) == len(betas) * SLIPApexSweep().n_scan
     assert np.array_equal(plain.n_fixed, batched.n_fixed)
     assert np.array_equal(plain.stable, batched.stable)
-    # (the subclass gets finite-difference Jacobians from linearize, so ~1e-6 apart)
-    np.testing.assert_allclose(np.nan_to_num(plain.max_abs), np.nan_to_num(batched.max_abs),
-                               rtol=1e-4, atol=1e-7)
+    assert np.array_equal(plain.max_abs, batched.max_abs, equal_nan=True)
+    assert plain.points == batched.points
