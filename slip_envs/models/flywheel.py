@@ -98,6 +98,8 @@ RK4_MAX_SUB = 4  #: steps of up to this many RK4 sub-steps replace a GBS step (1
 AIM_MIN = 1e-3  #: a step aimed at the predicted liftoff is at least this fraction of a macro step
 COLLAPSE_FRACTION = 0.05  #: the leg has collapsed at l <= this fraction of l0 [-]
 RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
+ENERGY_CHECK = 1e-8  #: a liftoff velocity off the stance energy level by more than this
+# relative amount is integration_failed; smaller errors are projected away (project_energy)
 FLOAT_MAX = 1e300  #: parameter combinations beyond this magnitude count as overflow
 PARALLEL_MIN_ROWS = 256  #: stride_batch runs rows in parallel threads from this many rows on
 
@@ -601,6 +603,33 @@ def impact(x, y, vx, vy, omega, l0, rg2):
 
 
 @njit(cache=True)
+def stance_energy(x, y, vx, vy, w2, l0, g, rg2):
+    """Stance energy per unit mass [J/kg]: ½|v|² + ½ r_g² θ̇² + ½ (k κ/m)(l − l0)² + g y,
+    θ̇ = (y vx − x vy)/l² (the locked body turns with the leg)."""
+    r2 = x * x + y * y
+    spin = (y * vx - x * vy) / r2
+    dl = math.sqrt(r2) - l0
+    return 0.5 * (vx * vx + vy * vy + rg2 * spin * spin + w2 * dl * dl) + g * y
+
+
+@njit(cache=True)
+def project_energy(x, y, vx, vy, e_target, w2, l0, g, rg2):
+    """Scale the hub velocity (and with it the locked spin) so that the stance energy is
+    ``e_target`` [J/kg]: the projection onto the invariant energy level (Hairer, Lubich &
+    Wanner, *Geometric Numerical Integration*, §IV.4). Returns (vx, vy, |scale − 1|);
+    the correction measures the integration error (NaN scale if no real one exists)."""
+    r2 = x * x + y * y
+    spin = (y * vx - x * vy) / r2
+    kin = 0.5 * (vx * vx + vy * vy + rg2 * spin * spin)
+    dl = math.sqrt(r2) - l0
+    pot = 0.5 * w2 * dl * dl + g * y
+    if not (kin > 0.0 and e_target - pot > 0.0):
+        return vx, vy, math.nan
+    sc = math.sqrt((e_target - pot) / kin)
+    return vx * sc, vy * sc, abs(sc - 1.0)
+
+
+@njit(cache=True)
 def stance_step(w2, l0, g, speed, stiff_reference):
     """Macro step [s] from every time scale of a stance (module docstring)."""
     half_period = math.pi / math.sqrt(w2)
@@ -655,6 +684,13 @@ def apex_stride(y_apex, vx_apex, omega, beta, ground, w2, l0, g, rg2, t_cap):
         return ApexStride(st.code, nan, nan, nan, st.t, nan, t_fall, nan, vy_td, omega,
                           imp.l_dot, imp.theta_dot, imp.loss, st.x, st.y, st.vx, st.vy,
                           st.refinements, nan)
+    e_td = stance_energy(x_td, y_td, imp.vx, imp.vy, w2, l0, g, rg2)
+    vx_lo, vy_lo, corr = project_energy(st.x, st.y, st.vx, st.vy, e_td, w2, l0, g, rg2)
+    if not corr <= ENERGY_CHECK:
+        return ApexStride(CODE_INTEGRATION_FAILED, nan, nan, nan, st.t, nan, t_fall, nan, vy_td,
+                          omega, imp.l_dot, imp.theta_dot, imp.loss, st.x, st.y, st.vx, st.vy,
+                          st.refinements, nan)
+    st = StanceResult(st.code, st.t, st.x, st.y, vx_lo, vy_lo, st.refinements)
     r2 = st.x * st.x + st.y * st.y
     omega_lo = (st.y * st.vx - st.x * st.vy) / r2
     if st.vy <= 0.0:

@@ -84,16 +84,20 @@ from slip_envs.models.flywheel import (
     BAD_ACTION,
     BAD_GROUND,
     BAD_STATE,
+    ENERGY_CHECK,
     PARALLEL_MIN_ROWS,
     REC_NAMES,
     STANCE_CAP_HALF_PERIODS,
     STIFF_REFERENCE,
     FlywheelSLIPParams,
+    StanceResult,
     _check_ratio,
     flight_samples,
     ground_height,
     impact,
+    project_energy,
     stance,
+    stance_energy,
     stance_step,
     stance_trajectory,
 )
@@ -258,6 +262,13 @@ def liftoff_stride(theta, l_dot, theta_dot, kappa, ground, m_k, l0, g, rg2, d, c
         return SpokedStride(st.code, nan, nan, nan, st.t, nan, td.spoke, psi, td.vx, td.vy,
                             imp.l_dot, imp.theta_dot, imp.loss, st.x, st.y, st.vx, st.vy,
                             x_foot, nan, st.refinements)
+    e_td = stance_energy(x_td, y_td, imp.vx, imp.vy, w2, l0, g, rg2)
+    vx_lo, vy_lo, corr = project_energy(st.x, st.y, st.vx, st.vy, e_td, w2, l0, g, rg2)
+    if not corr <= ENERGY_CHECK:
+        return SpokedStride(CODE_INTEGRATION_FAILED, nan, nan, nan, st.t, nan, td.spoke, psi,
+                            td.vx, td.vy, imp.l_dot, imp.theta_dot, imp.loss, st.x, st.y,
+                            st.vx, st.vy, x_foot, nan, st.refinements)
+    st = StanceResult(st.code, st.t, st.x, st.y, vx_lo, vy_lo, st.refinements)
     r2 = st.x * st.x + st.y * st.y
     l = math.sqrt(r2)
     th_new = math.atan2(st.y, -st.x)
