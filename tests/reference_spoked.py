@@ -271,9 +271,10 @@ def spoked_stride(state, kappa, p: Phys, ground=0.0):
     tips = []
     for i in range(d):
         a = 2.0 * math.pi * i / d
-        lev = 0.0 if i == 0 else ground
 
-        def tip(t, s, g, om, a=a, lev=lev):
+        def tip(t, s, g, om, a=a, i=i):
+            # spoke 0 is over the ground it left until the body has turned half a turn
+            lev = 0.0 if (i == 0 and abs(s[4] - th) < math.pi) else ground
             return s[1] - lev - l0 * math.sin(s[4] - a) if t > 0.0 else 1.0
         tips.append(tip)
     events = [hub] + tips
@@ -286,7 +287,9 @@ def spoked_stride(state, kappa, p: Phys, ground=0.0):
         return "fell", None, math.nan, math.nan, -1, math.nan
     spoke = idx - 1
     if spoke == 0:
-        return "no_flight", None, math.nan, math.nan, 0, math.nan
+        if abs(s[4] - th) < math.pi:
+            return "no_flight", None, math.nan, math.nan, 0, math.nan
+        spoke = d  # the same spoke after a turn
     psi = s[4] - 2.0 * math.pi * spoke / d
     out, t_st, lo, loss = stance(psi, np.array([s[2], s[3]]), thd, p, kappa, mode="spoked")
     if out is not None:

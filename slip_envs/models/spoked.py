@@ -21,7 +21,8 @@ The touchdown is the first instant a tip reaches the ground while descending (wh
 may come before the hub's apex); the spoke that lands is reported in
 ``info["spoke"]`` (1 in every gait of the contract, where the body turns by exactly
 2π/d per stride; a spoke may pass over the ground without touching, and then a later
-one lands). The instant is found without any time grid: each tip height f(t) has
+one lands; ``spoke`` = d is the lifted spoke itself after a full turn). The instant
+is found without any time grid: each tip height f(t) has
 |f''| ≤ g + l0 ω², so from any t where every f > 0 the first instant the lower bound
 f + f' τ − (g + l0 ω²) τ²/2 can reach zero is safe to step to; the steps converge
 quadratically onto the first touchdown from below and never jump over one (a tip
@@ -39,7 +40,8 @@ Failures (docs/models.md, "Failures"), first event in time:
 - ``no_touchdown``: the landing spoke finds the hub moving away from its tip
   (l̇ ≥ 0 at touchdown), so it cannot load.
 - ``no_flight``: the spoke that just lifted off comes back down onto the ground it left
-  before any other spoke lands: the runner never hands its weight to another spoke.
+  (the body having turned less than half a revolution) before any other spoke lands:
+  the runner never hands its weight to another spoke.
   (A liftoff with the hub moving down is *not* a failure here: the section is the
   liftoff, and the next spoke can catch a falling hub.)
 - ``no_liftoff``, ``integration_failed`` as for the flywheel SLIP.
@@ -175,9 +177,12 @@ def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
         if fh > 0.0:
             step = (vyt + math.sqrt(vyt * vyt + 2.0 * g * fh)) / g  # exact: f'' = -g
         hit = -1
+        # spoke 0 falls back onto the ground it left until the body has turned half a
+        # revolution; after that it can only come down ahead, on the next ground
+        back = abs(om * t) < math.pi
         for i in range(d):
             psi = theta - i * spacing + om * t
-            f = y - l0 * math.sin(psi) - (0.0 if i == 0 else ground)
+            f = y - l0 * math.sin(psi) - (0.0 if (i == 0 and back) else ground)
             df = vyt - l0 * om * math.cos(psi)
             if f <= tol and df <= 0.0:
                 if hit < 0:
@@ -189,7 +194,10 @@ def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
                 step = tau
         if hit >= 0:
             if hit == 0:
-                return Touchdown(CODE_NO_FLIGHT, t, 0, theta + om * t, vx, vyt, x0 + vx * t, it)
+                if back:
+                    return Touchdown(CODE_NO_FLIGHT, t, 0, theta + om * t, vx, vyt, x0 + vx * t,
+                                     it)
+                hit = d  # spoke 0 again, after the body turned round
             return Touchdown(CODE_OK, t, hit, theta - hit * spacing + om * t, vx, vyt,
                              x0 + vx * t, it)
         if not (step > 0.0 and math.isfinite(step)):
