@@ -25,7 +25,8 @@ import numpy as np
 from slip_envs.analysis._cli import (finite_float, nonnegative_float, positive_float, positive_int,
                            touchdown_angle_deg, write_json)
 
-EXTENSIONS = ("slip_envs.analysis.hopper_maps", "slip_envs.analysis.slipper_study")  #: modules adding subcommands
+EXTENSIONS = ("slip_envs.analysis.hopper_maps", "slip_envs.analysis.slipper_study",
+              "slip_envs.analysis.spoked_study")  #: modules adding subcommands
 DEFAULT_APEX = 1.0  #: default apex height defining the energy [m]
 DEFAULT_SPEED = 5.0  #: default apex speed defining the energy [m/s]
 COBWEB_OFFSET = 0.05  #: cobweb start, as a fraction of the way from x* to the range end
