@@ -11,6 +11,8 @@ _EXPORTS = {
     "SLIP": "slip", "SLIPParams": "slip", "SLIPTouchdown": "slip",
     "Hopper": "hopper", "HopperParams": "hopper",
     "SLIPPER": "slipper", "SLIPPERParams": "slipper", "SLIPPERTouchdown": "slipper",
+    "FlywheelSLIP": "flywheel", "FlywheelSLIPParams": "flywheel",
+    "SpokedRunner": "spoked", "SpokedRunnerParams": "spoked",
     "Stride": "base", "Trajectory": "base", "Model": "base", "FAILURES": "base",
 }
 
