@@ -75,7 +75,7 @@ def study_energy(m: float = SEYFARTH["m"], g: float = SEYFARTH["g"]) -> float:
     return m * g * APEX_HEIGHT + 0.5 * m * APEX_SPEED ** 2
 
 
-# --- the sweeps -----------------------------------------------------------------------------
+# --- the sweeps ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FlywheelApexSweep(SweepSpec):
     """Flywheel SLIP on the apex section: rows r_g/l0 [-], columns β [rad], one energy [J].
@@ -185,7 +185,7 @@ class SpokedSweep(SweepSpec):
         return a + 0.5 * (b - a) if x is None else x
 
 
-# --- part 1: the β band of the flywheel SLIP ------------------------------------------------------
+# --- part 1: the β band of the flywheel SLIP ----------------------------------------------
 def _edge(spec: FlywheelApexSweep, r: float, point: dict[str, Any]) -> dict[str, Any]:
     """Locate the bifurcation at the end of the band next to a stable map point: a fold
     when its multiplier is positive (it leaves through +1), a flip when negative."""
@@ -245,7 +245,7 @@ def _map_summary(smap) -> dict[str, Any]:
             "points": smap.points, "summary": smap.summary()}
 
 
-# --- part 2: passive spoked running ----------------------------------------------------------------
+# --- part 2: passive spoked running -------------------------------------------------------
 def spoked_map(d_values: Sequence[int], speeds: Sequence[float], *, workers: int = 2,
                progress: bool = True) -> dict[str, Any]:
     """Periodic passive gaits of the spoked runner over (d, rolling speed), on both
@@ -268,7 +268,7 @@ def spoked_map(d_values: Sequence[int], speeds: Sequence[float], *, workers: int
     return out
 
 
-# --- the family multiplier, checked numerically --------------------------------------------------------
+# --- the family multiplier, checked numerically -------------------------------------------
 def family_check(model: Any, state: np.ndarray, action: np.ndarray, energy: float
                  ) -> dict[str, Any]:
     """At the gait ``state``: (a) ∇Eᵀ J − ∇Eᵀ (relative): ∇E is a left eigenvector with
@@ -321,7 +321,7 @@ def _family_checks(quick: bool) -> list[dict[str, Any]]:
     return out
 
 
-# --- the study --------------------------------------------------------------------------------------------
+# --- the study ----------------------------------------------------------------------------
 def run_study(rg_values: Sequence[float], beta_values_deg: Sequence[float],
               d_values: Sequence[int], speeds: Sequence[float], *, workers: int = 2,
               progress: bool = True, quick: bool = False) -> dict[str, Any]:
@@ -359,7 +359,7 @@ def grids(quick: bool = False, *, rg_max: float = RG_MAX, n_rg: int = N_RG,
             "speeds": np.linspace(speed_range[0], speed_range[1], n_speed)}
 
 
-# --- figure -------------------------------------------------------------------------------------------------
+# --- figure -------------------------------------------------------------------------------
 def plot_study(study: dict[str, Any], path: str | Path | None = None):
     """Four panels: the stable β band against r_g/l0 (with SLIP's), max |λ| over
     (r_g/l0, β), the spoked runner's stable (d, v) cells per branch, and max |λ| against
@@ -468,7 +468,7 @@ def figure_spoked_study(out: Path, *, quick: bool = False) -> dict[str, Any]:
     return study
 
 
-# --- command line ------------------------------------------------------------------------------------------------
+# --- command line -------------------------------------------------------------------------
 def speed_intervals(speeds: Sequence[float], grid: Sequence[float]) -> list[list[float]]:
     """Runs of consecutive grid speeds, as [first, last] pairs [m/s]."""
     grid = [float(v) for v in grid]

@@ -78,6 +78,18 @@ def test_failures_match_reference():
             assert math.isnan(s.t_stance)
 
 
+@pytest.mark.parametrize("x,beta_deg", [((1.4495, 6.1166, 6.6216), 63.18),
+                                        ((1.8003, 5.402, 3.8815), 74.61)])
+def test_refined_steps_still_match_reference(x, beta_deg):
+    """Hard landings (high drop, fast): the error estimate halves the step, and the
+    result still meets the reference to 1e-9."""
+    model = FlywheelSLIP(FlywheelSLIPParams(r_g=0.3))
+    s = model.stride(np.array(x), [beta_deg * DEG])
+    assert s.ok and s.info["result"].refinements >= 1
+    out, nxt, *_ = ref.flywheel_apex_stride(x, beta_deg * DEG, ref.Phys(r_g=0.3))
+    assert out is None and rel_error(s.state, nxt) <= 1e-9
+
+
 def test_no_liftoff_at_the_stance_cap():
     model = FlywheelSLIP(stance_time_cap=0.05)
     s = model.stride([1.0, 5.0, 4.4], [68 * DEG])
@@ -86,12 +98,11 @@ def test_no_liftoff_at_the_stance_cap():
 
 
 def test_non_finite_numbers_are_integration_failed():
-    s = FlywheelSLIP().stride([1.0, 1e200, 0.0], [68 * DEG])
-    assert s.failure in ("integration_failed", "reversed")
+    s = FlywheelSLIP().stride([1.0, 1e200, 0.0], [68 * DEG])  # overflows in stance
     assert s.failure == "integration_failed"
 
 
-# --- the SLIP limit -----------------------------------------------------------------------------
+# --- the SLIP limit -----------------------------------------------------------------------
 @pytest.mark.parametrize("r_g", [0.0, 1e-6])
 def test_small_inertia_is_slip(r_g):
     """r_g = 0 (and r_g -> 0, the difference being O(r_g²)) gives SLIP's outcome and next
@@ -134,7 +145,7 @@ def test_slip_limit_against_slip_reference():
             assert rel_error(s.state[:2], r[0]) <= 1e-9
 
 
-# --- the touchdown impact ---------------------------------------------------------------------
+# --- the touchdown impact -----------------------------------------------------------------
 def _touchdown(x, beta, l0=1.0):
     """Closed-form fall: hub velocity (vx, vy) at touchdown."""
     drop = x[0] - l0 * math.sin(beta)
@@ -218,7 +229,7 @@ def test_impact_example_of_docs():
     assert r.l_dot == pytest.approx(-1.0, rel=1e-14)
 
 
-# --- symmetric gaits -----------------------------------------------------------------------------
+# --- symmetric gaits ----------------------------------------------------------------------
 def _symmetric_apex(p, l_mid, w_mid):
     """A symmetric stance built from midstance (θ = π/2, l̇ = 0) with the reference's polar
     equations, independently of the model: liftoff state, its mirror touchdown angle, and
@@ -259,7 +270,7 @@ def test_nominal_state_is_a_fixed_point():
     assert model.energy(x) == pytest.approx(80 * G + 0.5 * 80 * 25, rel=1e-12)
 
 
-# --- scaling -------------------------------------------------------------------------------------------
+# --- scaling ------------------------------------------------------------------------------
 def test_unit_scaling_leaves_the_dimensionless_map_unchanged():
     """m, l0, g scaled with k l0/(m g), r_g/l0 and the Froude number held: the map in units
     of l0, sqrt(g l0) and sqrt(g/l0) is the same."""
@@ -279,7 +290,7 @@ def test_unit_scaling_leaves_the_dimensionless_map_unchanged():
                 ra.t_stance * math.sqrt(a.g / a.l0), rel=1e-9)
 
 
-# --- properties -------------------------------------------------------------------------------------------
+# --- properties ---------------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(y=st.floats(0.2, 3.0), vx=st.floats(-3.0, 12.0), om=st.floats(-20.0, 20.0),
        beta=st.floats(0.05, 3.09), r_g=st.sampled_from([0.0, 0.1, 0.5]),
@@ -297,7 +308,7 @@ def test_any_stride_is_a_named_outcome(y, vx, om, beta, r_g, ground):
         assert math.isnan(s.t_stance) or s.t_stance >= 0
 
 
-# --- inputs, abilities, batches ---------------------------------------------------------------------
+# --- inputs, abilities, batches -----------------------------------------------------------
 @pytest.mark.parametrize("kwargs", [
     {"m": -1.0}, {"k": 0.0}, {"l0": math.nan}, {"g": math.inf}, {"r_g": -0.1}, {"m": True},
     {"k": "20000"}, {"r_g": 1j}, {"k": 1e300, "m": 1e-300}, {"m": 1e-300, "r_g": 1e-300}])

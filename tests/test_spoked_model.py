@@ -153,7 +153,7 @@ def test_energy_and_angular_momentum_through_touchdown():
         assert e[tr.phase == 0][-1] - e[tr.phase == 1][0] == pytest.approx(loss, abs=1e-9 * E0)
 
 
-# --- gaits ----------------------------------------------------------------------------------------
+# --- gaits --------------------------------------------------------------------------------
 @pytest.mark.parametrize("d", [3, 5, 6])
 def test_symmetric_gait_turns_one_spacing_without_loss(d):
     m = _model(d)
@@ -205,7 +205,7 @@ def test_unit_scaling_leaves_the_dimensionless_map_unchanged():
             np.testing.assert_allclose(rb.state / ub, ra.state / ua, rtol=1e-9, atol=1e-12)
 
 
-# --- properties, inputs, batches -----------------------------------------------------------------
+# --- properties, inputs, batches ----------------------------------------------------------
 @settings(max_examples=60, deadline=None)
 @given(th=st.floats(0.05, 3.09), ld=st.floats(0.01, 8.0), w=st.floats(-5.0, 15.0),
        kappa=st.floats(*KAPPA_RANGE), d=st.integers(2, 9), ground=st.floats(-0.2, 0.2))

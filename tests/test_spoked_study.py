@@ -27,7 +27,7 @@ def test_study_energy_is_seyfarths():
     assert E == pytest.approx(80 * 9.81 * 1.0 + 0.5 * 80 * 25.0, rel=1e-15)
 
 
-# --- fixed points and multipliers ---------------------------------------------------------------
+# --- fixed points and multipliers ---------------------------------------------------------
 def test_zero_inertia_gait_and_multiplier_are_slips():
     """r_g = 0: the gait and its nontrivial multiplier are SLIP's (found by the same solver
     on the SLIP model); the spin adds an exact zero multiplier (it does not feed back)."""
@@ -103,7 +103,7 @@ def test_spoked_fixed_point_turns_one_spacing():
                                                                                 rel=1e-9)
 
 
-# --- stability maps -------------------------------------------------------------------------------
+# --- stability maps -----------------------------------------------------------------------
 def test_flywheel_map_at_zero_inertia_matches_slips():
     """The flywheel sweep at r_g = 0 finds SLIP's gaits and stability (SLIPApexSweep)."""
     from slip_envs.analysis.sweeps import SLIPApexSweep
@@ -137,7 +137,7 @@ def test_band_edges_at_zero_inertia_are_slips():
     assert math.degrees(flip.value) == pytest.approx(SLIP_BAND_DEG[1], abs=1e-4)
 
 
-# --- robustness -----------------------------------------------------------------------------------
+# --- robustness ---------------------------------------------------------------------------
 def test_robustness_tools_run_on_both_models():
     f = FlywheelSLIP()
     x, u = f.nominal_state()
@@ -155,7 +155,7 @@ def test_robustness_tools_run_on_both_models():
     assert st.up > 0.0 and st.down > 0.0
 
 
-# --- the study ------------------------------------------------------------------------------------
+# --- the study ----------------------------------------------------------------------------
 def test_speed_intervals():
     grid = [1.0, 1.5, 2.0, 2.5, 3.0]
     assert speed_intervals([1.0, 1.5, 2.5], grid) == [[1.0, 1.5], [2.5, 2.5]]

@@ -34,18 +34,23 @@ Liftoff at l = l0 while extending; the body then spins at ω = θ̇_LO.
 
 Integrator. Gragg–Bulirsch–Stoer steps of order 12 (the step sequence and Neville
 coefficients of :mod:`slip_envs.models._integrators`). The macro step is the smallest
-of the time scales of the stride: a sixth of the spring's half period π/√(kκ/m) (more
-for soft legs), a quarter of the time l0/v the hub needs to travel one leg length at
-its touchdown speed v (the leg's sweep, and short grazing stances), and an eighth of
-√(l0/g). Each step's error is estimated from the last two diagonal entries of the
-extrapolation tableau; above :data:`ERR_TOL` (in units of l0 and of the touchdown
-speed) the step is halved, at most :data:`MAX_REFINE` times, after which the stride is
-``integration_failed``. Events (liftoff, the hub reaching the ground, leg collapse, the
-hub moving backward, and for the spoked runner another spoke's tip reaching the
-ground) are detected on each step from the end values and from the cubic Hermite
-interpolant of each event function (which also catches a dip below zero inside a
-step), and located by safeguarded Newton on the integrator itself; the first event in
-time wins, exact ties go fell, reversed, double_support, liftoff.
+of the time scales of the stride: 1/STEPS_PER_HALF_PERIOD of the spring's half period
+π/√(kκ/m) (more steps for soft legs), 1/SWEEP_STEPS of the time l0/v the hub needs to
+travel one leg length at its touchdown speed v (the leg's sweep, and short grazing
+stances), and 1/GRAVITY_STEPS of √(l0/g). Each step's error is estimated from the last
+two diagonal entries of the extrapolation tableau; above :data:`ERR_TOL` (in units of
+l0 and of the touchdown speed) the step is halved, at most :data:`MAX_REFINE` times,
+after which the stride is ``integration_failed``. The step that holds the liftoff
+predicted by a Taylor model is aimed at it, and steps (and event corrections) shorter
+than RK4_MAX_SUB·RK4_LIMIT over the fastest rate are taken by RK4 sub-steps. Events
+(liftoff, the hub reaching the ground, leg collapse, the hub moving backward, and for
+the spoked runner another spoke's tip reaching the ground) are detected on each step
+from the end values and from the cubic Hermite interpolant of each event function
+(which also catches a dip below zero inside a step), and located by safeguarded
+Newton on the integrator itself; the first event in time wins, exact ties go fell,
+reversed, double_support, liftoff. At liftoff the velocity is scaled onto the stance's
+energy level (:func:`project_energy`); a correction above :data:`ENERGY_CHECK` is
+``integration_failed``.
 
 Section of :class:`FlywheelSLIP`: the apex (ẏ = 0 in flight), state (y, vx, ω): apex
 height above the last stance's ground [m], forward speed [m/s], body spin [rad/s];
@@ -759,7 +764,7 @@ def stance_samples(x, y, vx, vy, t_stance, n, w2, l0, g, rg2):
     return out
 
 
-# --- Python side ----------------------------------------------------------------------------
+# --- Python side --------------------------------------------------------------------------
 REC_NAMES = ("x", "y", "vx", "vy", "phi", "omega")  #: record=True columns (hub, body angle, spin)
 _F64 = np.dtype(np.float64)
 _SHAPE_1 = (1,)
@@ -887,7 +892,7 @@ class FlywheelSLIP:
                              f"(0, pi) rad, got {beta!r}")
         raise ValueError(f"ground must be a finite height [m], got {ground!r}")
 
-    # --- the stride ------------------------------------------------------------------------
+    # --- the stride -----------------------------------------------------------------------
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One apex-to-apex stride. Failures are data (``Stride.failure``)."""
@@ -940,7 +945,7 @@ class FlywheelSLIP:
                            {"stride_length": length, "impact_loss": m * loss,
                             "energy": m * energy})
 
-    # --- energy ------------------------------------------------------------------------------
+    # --- energy ---------------------------------------------------------------------------
     def energy(self, state: Any) -> float:
         """E = ½ m vx² + m g y + ½ I ω² [J] of an apex state (from its ground)."""
         y, vx, om = self._state(state).tolist()
@@ -1016,7 +1021,7 @@ class FlywheelSLIP:
             raise ValueError(f"energy {energy} J gives no forward apex speed at {y} m")
         return np.array([y, vx, (vx * sb + w) / p.l0])
 
-    # --- nominal gait --------------------------------------------------------------------------
+    # --- nominal gait ---------------------------------------------------------------------
     #: reference gait: β = 68° at the energy of a 1 m apex at 5 m/s without spin
     NOMINAL_BETA = math.radians(68.0)
     NOMINAL_APEX = (1.0, 5.0)  #: (y [m], vx [m/s]) that defines the nominal energy
@@ -1063,7 +1068,7 @@ class FlywheelSLIP:
         raise ValueError(f"no periodic gait found near apex height {y_guess} m "
                          f"(residual {rb} m)")
 
-    # --- recording -----------------------------------------------------------------------------
+    # --- recording ------------------------------------------------------------------------
     def _trajectory(self, s: np.ndarray, beta: float, ground: float, r: Any) -> Trajectory:
         p = self.params
         g = p.g

@@ -391,7 +391,7 @@ class SpokedRunner:
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params!r})"
 
-    # --- inputs ------------------------------------------------------------------------------
+    # --- inputs ---------------------------------------------------------------------------
     def _state(self, state: Any) -> np.ndarray:
         if type(state) is np.ndarray and state.shape == (3,) and state.dtype == np.float64:
             return state
@@ -418,7 +418,7 @@ class SpokedRunner:
                               p.d, STANCE_CAP_HALF_PERIODS, self._t_cap, KAPPA_RANGE[0],
                               KAPPA_RANGE[1])
 
-    # --- the stride ------------------------------------------------------------------------------
+    # --- the stride -----------------------------------------------------------------------
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One liftoff-to-liftoff stride. Failures are data (``Stride.failure``)."""
@@ -444,8 +444,9 @@ class SpokedRunner:
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
         """N strides in one compiled call (numba prange threads from PARALLEL_MIN_ROWS rows
-        on); row i equals ``stride(states[i], actions[i], ground=grounds[i])`` bit for bit. ``info``: ``stride_length`` [m],
-        ``impact_loss`` [J], ``spoke``. Invalid rows raise ValueError naming the row."""
+        on); row i equals ``stride(states[i], actions[i], ground=grounds[i])`` bit for bit.
+        ``info``: ``stride_length`` [m], ``impact_loss`` [J], ``spoke``. Invalid rows raise
+        ValueError naming the row."""
         S = real_array(states, "states", (-1, 3), self.state_names)
         A = real_array(actions, "actions", (S.shape[0], 1), self.action_names)
         G = (np.zeros(S.shape[0]) if grounds is None
@@ -475,7 +476,7 @@ class SpokedRunner:
                            {"stride_length": np.where(ok, length, np.nan),
                             "impact_loss": p.m * loss, "spoke": spoke})
 
-    # --- energy -------------------------------------------------------------------------------------
+    # --- energy ---------------------------------------------------------------------------
     def energy(self, state: Any) -> float:
         """E = ½ m (l̇² + l0² θ̇²) + ½ I θ̇² + m g l0 sin θ [J] at a liftoff (from the ground
         the spoke stood on)."""
@@ -528,7 +529,7 @@ class SpokedRunner:
         p = self.params
         return p.m * (p.g * p.l0 + 0.5 * (1.0 + self._rg2 / p.l0 ** 2) * speed * speed)
 
-    # --- symmetric gaits ---------------------------------------------------------------------------
+    # --- symmetric gaits ------------------------------------------------------------------
     def flight_turn(self, theta: float) -> float:
         """Body turn in flight [rad] of a symmetric gait that lifts off at θ:
         2π/d − (2θ − π) (the stance sweeps 2θ − π of the spacing)."""
@@ -572,7 +573,7 @@ class SpokedRunner:
         z_small = C / (A * z_big)
         return math.sqrt(z_small), math.sqrt(z_big)
 
-    # --- nominal gait --------------------------------------------------------------------------
+    # --- nominal gait ---------------------------------------------------------------------
     NOMINAL_SPEED = 5.0  #: rolling speed [m/s] that sets the nominal energy (rolling_energy)
 
     def nominal_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -622,7 +623,7 @@ class SpokedRunner:
         raise ValueError(f"no symmetric periodic gait at energy {energy} J on branch {branch} "
                          f"for {self.params}")
 
-    # --- recording -------------------------------------------------------------------------------------
+    # --- recording ------------------------------------------------------------------------
     def _trajectory(self, s: np.ndarray, kappa: float, ground: float, r: Any) -> Trajectory:
         """World frame with the old foot at (0, 0); the body angle ``phi`` is the angle of
         the spoke that lifted off at the section (the landing spoke is phi − 2π·spoke/d)."""
