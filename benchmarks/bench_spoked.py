@@ -11,7 +11,8 @@ On one fixed set of inputs near each model's default gait (strides that succeed)
   so that the load of a shared machine affects them alike;
 - the scipy reference (tests/reference_spoked.py, DOP853 at rtol = atol = 1e-12 with
   event refinement) on a few of the same inputs, and its ratio to each model;
-- ``stride_batch`` per stride on all inputs at once;
+- ``stride_batch`` per stride on all inputs at once (serial kernel) and on 4096 rows
+  (numba prange threads; on a loaded machine the threads may not get cores);
 - the largest relative difference from the reference of the next section state.
 
 Target (issue 13): the flywheel stride costs at most 1.5x the SLIP stride.
@@ -39,6 +40,7 @@ DEG = math.pi / 180.0  #: one degree [rad]
 SEED = 20240613  #: fixed inputs
 BETA = 68.0 * DEG  #: touchdown angle of the default gait [rad]
 REF_INPUTS = 4  #: inputs timed with the (slow) reference
+BATCH_LARGE = 4096  #: rows of the large (threaded) batch
 TARGET_RATIO = 1.5  #: flywheel stride / SLIP stride
 
 
@@ -97,19 +99,20 @@ def main(argv=None) -> int:
     for _ in range(args.rounds):
         for k, (fn, xs) in cases.items():
             best[k] = min(best[k], per_call_us(fn, xs, args.reps))
-    # batch
-    S = np.array(apex)
-    fly.stride_batch(S[:2], np.full((2, 1), BETA))
-    t0 = time.perf_counter()
-    for _ in range(20):
-        fly.stride_batch(S, np.full((len(S), 1), BETA))
-    batch_fly = (time.perf_counter() - t0) / 20 / len(S) * 1e6
-    L = np.array(lift)
-    spk.stride_batch(L[:2], np.ones((2, 1)))
-    t0 = time.perf_counter()
-    for _ in range(20):
-        spk.stride_batch(L, np.ones((len(L), 1)))
-    batch_spk = (time.perf_counter() - t0) / 20 / len(L) * 1e6
+    # batch: the inputs as one small batch (serial kernel) and tiled to BATCH_LARGE rows
+    # (prange threads)
+    batch = {}
+    for name, model, xs, u in (("FlywheelSLIP", fly, apex, BETA), ("SpokedRunner", spk, lift, 1.0)):
+        for n in (len(xs), BATCH_LARGE):
+            S = np.resize(np.array(xs), (n, 3))
+            A = np.full((n, 1), u)
+            model.stride_batch(S, A)  # compile / warm
+            t_best = math.inf
+            for _ in range(args.rounds):
+                t0 = time.perf_counter()
+                model.stride_batch(S, A)
+                t_best = min(t_best, time.perf_counter() - t0)
+            batch[(name, n)] = t_best / n * 1e6
     # reference
     pf = ref.Phys(m=fly.params.m, k=fly.params.k, l0=fly.params.l0, g=fly.params.g,
                   r_g=fly.params.r_g)
@@ -135,12 +138,13 @@ def main(argv=None) -> int:
     s_spk = best["SpokedRunner().stride"]
     print(f"inputs {args.inputs} per model, {args.reps} calls each, best of {args.rounds} "
           f"interleaved rounds")
-    print(f"{'':28s}{'µs/stride':>11s}{'/ SLIP':>9s}{'ref / it':>10s}")
-    print(f"{'SLIP().stride':28s}{s_slip:11.2f}{1.0:9.2f}{'':>10s}")
-    print(f"{'FlywheelSLIP().stride':28s}{s_fly:11.2f}{s_fly / s_slip:9.2f}{rf / s_fly:10.0f}")
-    print(f"{'SpokedRunner().stride':28s}{s_spk:11.2f}{s_spk / s_slip:9.2f}{rs / s_spk:10.0f}")
-    print(f"{'FlywheelSLIP.stride_batch':28s}{batch_fly:11.2f}{batch_fly / s_slip:9.2f}")
-    print(f"{'SpokedRunner.stride_batch':28s}{batch_spk:11.2f}{batch_spk / s_slip:9.2f}")
+    print(f"{'':32s}{'µs/stride':>11s}{'/ SLIP':>9s}{'ref / it':>10s}")
+    print(f"{'SLIP().stride':32s}{s_slip:11.2f}{1.0:9.2f}{'':>10s}")
+    print(f"{'FlywheelSLIP().stride':32s}{s_fly:11.2f}{s_fly / s_slip:9.2f}{rf / s_fly:10.0f}")
+    print(f"{'SpokedRunner().stride':32s}{s_spk:11.2f}{s_spk / s_slip:9.2f}{rs / s_spk:10.0f}")
+    for (name, n), us in batch.items():
+        label = f"{name}.stride_batch N={n}"
+        print(f"{label:32s}{us:11.2f}{us / s_slip:9.2f}")
     print(f"scipy reference: flywheel {rf / 1e3:.1f} ms, spoked {rs / 1e3:.1f} ms per stride; "
           f"max relative state difference: flywheel {err_f:.1e}, spoked {err_s:.1e}")
     ok = s_fly / s_slip <= TARGET_RATIO

@@ -336,7 +336,7 @@ def test_batch_rows_equal_single_strides_bit_for_bit():
     model = FlywheelSLIP()
     assert isinstance(model, HasStrideBatch)
     rng = np.random.default_rng(0)
-    for n in (17, 300):  # the serial and the parallel kernels
+    for n in (17, 1100):  # the serial and the parallel kernels
         S = np.column_stack([rng.uniform(0.85, 1.1, n), rng.uniform(-0.5, 7, n),
                              rng.uniform(0, 6, n)])
         A = rng.uniform(55, 80, (n, 1)) * DEG

@@ -242,7 +242,7 @@ def test_batch_rows_equal_single_strides_bit_for_bit():
     assert isinstance(m, HasStrideBatch)
     x0, _ = m.nominal_state()
     rng = np.random.default_rng(3)
-    for n in (11, 260):
+    for n in (11, 1100):  # the serial and the parallel kernels
         S = x0 * (1 + rng.uniform(-0.15, 0.15, (n, 3)))
         A = rng.uniform(0.7, 1.4, (n, 1))
         Gr = rng.uniform(-0.03, 0.03, n)

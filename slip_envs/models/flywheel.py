@@ -106,7 +106,8 @@ RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
 ENERGY_CHECK = 1e-8  #: a liftoff velocity off the stance energy level by more than this
 # relative amount is integration_failed; smaller errors are projected away (project_energy)
 FLOAT_MAX = 1e300  #: parameter combinations beyond this magnitude count as overflow
-PARALLEL_MIN_ROWS = 256  #: stride_batch runs rows in parallel threads from this many rows on
+PARALLEL_MIN_ROWS = 1024  #: stride_batch runs rows in parallel threads from this many rows on
+# (below it the thread start costs more than the strides: ~4 µs each)
 
 # kernel input errors (negative codes: raised as ValueError by the wrappers)
 BAD_STATE = -1
