@@ -1,11 +1,12 @@
 """Linearization of a return map P(x, u): Jacobians by central differences or exactly.
 
 * :func:`return_map_jacobian` gives dP/dx at (x, u); under a policy u = pi(x) it gives
-  the closed-loop Jacobian dP/dx + dP/du . dpi/dx (MODELS.md, "Poincaré sections and
-  strides"). ``method="fd"`` uses central differences; ``method="exact"`` uses a
-  model-specific linearization (for SLIP: variational equations through stance with
-  the event-time corrections, :mod:`slip_envs.analysis._slip_variational`); ``"auto"`` picks the
-  exact one when the model has it.
+  the closed-loop Jacobian dP/dx + dP/du . dpi/dx (docs/models.md, "Poincaré sections
+  and strides"). ``method="fd"`` uses central differences; ``method="exact"`` uses the
+  model's own exact linearization, the :class:`~slip_envs.models.base.HasExactLinearization`
+  ability (for SLIP: variational equations through stance with the event-time
+  corrections, :mod:`slip_envs.models._slip_variational`); ``"auto"`` picks the exact
+  one when the model has it.
 * :func:`action_jacobian` gives dP/du.
 * :func:`estimate_linear_map` fits the linear map from a sequence of section states
   by least squares (notes §6.1).
@@ -25,38 +26,31 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from slip_envs.models.base import HasExactLinearization
+
 #: relative central-difference step [dimensionless] (see module docstring)
 FD_REL_STEP = 1e-5
 #: coordinate magnitude below which the FD step stops shrinking [same unit as the coordinate]
 FD_MIN_SCALE = 1.0
 
-#: exact linearizations by model class name: fn(model, state, action, ground) -> (P, Jx, Ju)
-_EXACT: dict[str, Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-
-
-def register_exact_linearization(class_name: str,
-                                 fn: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
-                                 ) -> None:
-    """Register ``fn(model, state, action, ground) -> (P(x,u), dP/dx, dP/du)`` for a model class.
-
-    Looked up by ``type(model).__name__`` so analysis never imports models it does not
-    need. Built in: ``SLIP`` and ``SLIPTouchdown``.
-    """
-    _EXACT[class_name] = fn
-
-
-def _exact_for(model: Any) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
-    name = type(model).__name__
-    if name not in _EXACT and name in ("SLIP", "SLIPTouchdown"):
-        from slip_envs.analysis import _slip_variational  # registers itself
-
-        _slip_variational.register()
-    return _EXACT.get(name)
-
 
 def has_exact_linearization(model: Any) -> bool:
-    """True if ``method="exact"`` is available for this model."""
-    return _exact_for(model) is not None
+    """True if ``method="exact"`` is available: the model has the
+    :class:`~slip_envs.models.base.HasExactLinearization` ability."""
+    return isinstance(model, HasExactLinearization)
+
+
+def _exact(model: Any, x: np.ndarray, u: np.ndarray, ground: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``model.linearize``, with NaN Jacobians where it cannot differentiate (a failed
+    stride, or e.g. a grazing touchdown): the FD Jacobians are NaN there too. Bad input
+    still raises (from the stride)."""
+    try:
+        return model.linearize(x, u, ground)
+    except ValueError:
+        P = stride_map(model, x, u, ground)  # raises ValueError on bad input
+        n, m = len(model.state_names), len(model.action_names)
+        return P, np.full((n, n), np.nan), np.full((n, m), np.nan)
 
 
 # --- the map and its finite differences ---------------------------------------------
@@ -139,12 +133,13 @@ def _check_method(method: str) -> None:
         raise ValueError(f"method must be 'auto', 'fd' or 'exact', got {method!r}")
 
 
-def _exact_method(model: Any, method: str):
-    """The model's exact linearization for ``method`` ("auto", "exact"), or None for FD."""
+def _use_exact(model: Any, method: str) -> bool:
+    """Whether ``method`` ("auto", "exact", "fd") means the model's exact linearization."""
     _check_method(method)
-    exact = _exact_for(model) if method in ("auto", "exact") else None
-    if method == "exact" and exact is None:
-        raise ValueError(f"no exact linearization for {type(model).__name__}; use method='fd'")
+    exact = method in ("auto", "exact") and has_exact_linearization(model)
+    if method == "exact" and not exact:
+        raise ValueError(f"no exact linearization for {type(model).__name__} (it has no "
+                         "linearize(state, action, ground) ability); use method='fd'")
     return exact
 
 
@@ -157,9 +152,8 @@ def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
     """
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_method(model, method)
-    if exact is not None:
-        return exact(model, x, u, ground)
+    if _use_exact(model, method):
+        return _exact(model, x, u, ground)
     P = stride_map(model, x, u, ground)
     Jx = fd_jacobian(lambda z: stride_map(model, z, u, ground), x, step, f0=P)
     Ju = None
@@ -206,9 +200,8 @@ def action_jacobian(model: Any, state: Any, action: Any, step: float | Sequence[
     """dP/du at (x, u) (n_state x n_action), by central differences or exactly."""
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_method(model, method)
-    if exact is not None:
-        return exact(model, x, u, ground)[2]
+    if _use_exact(model, method):
+        return _exact(model, x, u, ground)[2]
     P = stride_map(model, x, u, ground)
     return fd_jacobian(lambda v: stride_map(model, x, v, ground), u, step, f0=P)
 

@@ -140,7 +140,7 @@ def test_estimate_linear_map_recovers_jacobian_near_fixed_point():
 # --- SLIP: exact linearization (variational equations + event-time corrections) ---------
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown  # noqa: E402
 
-from slip_envs.analysis._slip_variational import saltation_matrix, stance_vector_field  # noqa: E402
+from slip_envs.models._slip_variational import saltation_matrix, stance_vector_field  # noqa: E402
 from slip_envs.analysis.linearize import has_exact_linearization, linearize  # noqa: E402
 
 SLIP_CASES = [  # (y, vx), beta [deg], ground [m]

@@ -184,7 +184,8 @@ def _failure_cases():
         "fell": (SLIP(SLIPParams(k=500.0)), [1.0, 1.0], 80 * DEG),  # spring too soft
         "reversed": (human, [0.95, 1.0], 50 * DEG),  # too slow to vault over the foot
         "no_liftoff": (SLIP(HUMAN, stance_time_cap=0.05), [1.0, 5.0], 68 * DEG),
-        "no_flight": (human, [1.0, 5.0], 100 * DEG),  # foot behind the hip
+        # foot behind the hip: the leg lifts off while the mass still descends
+        "no_flight": (human, [1.8113787000437964, 0.9524524749551166], 139.20802804815128 * DEG),
         "integration_failed": (human, [1.0, 1e308], 68 * DEG),  # overflow
     }
 
