@@ -44,7 +44,7 @@ from numba import njit
 
 from slip_envs.models._integrators import N_STAGES, NEVILLE, STEP_SEQUENCE
 from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK, real_array, real_scalar
-from slip_envs.models.slip import base_step
+from slip_envs.models._slip_kernels import base_step
 
 if TYPE_CHECKING:
     from slip_envs.models.slip import SLIP, SLIPTouchdown

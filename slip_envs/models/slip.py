@@ -40,66 +40,40 @@ decides, exact ties in the order fell, reversed, liftoff):
 On a failure ``t_stance`` is the (located) time of the failure event after touchdown,
 NaN when no stance began.
 
-Integrator and accuracy. Stance uses order-12 Gragg–Bulirsch–Stoer steps
-(``_integrators``) of a *base step* set by every time scale of the stance:
-
-- the spring: STEPS_PER_HALF_PERIOD steps per half period π sqrt(m/k), more for soft
-  legs (k l0/(m g) < STIFF_REFERENCE), which compress deep into the nonlinear range
-  and whose stance is paced by gravity;
-- the sweep of the leg: the mass moves at most SWEEP_PER_STEP leg lengths per step at
-  its touchdown speed |v|, i.e. h ≤ SWEEP_PER_STEP l0/|v| (fast runners, high drops).
-
-Every step is certified by the extrapolation tableau's error estimate (positions in
-units of l0, velocities in units of max(|v_td|, sqrt(g l0))): a step whose estimate
-exceeds STEP_TOL, or that produced non-finite numbers, is halved and retried (at most
-MAX_HALVINGS times in a row; the step grows back once the estimate allows). Events are
-located inside the step in which they occur, by safeguarded Newton iterations on the
-sub-step length (started from the cubic Hermite interpolant and finished with a
-third-order Taylor step), so a stance shorter than one step is integrated like any
-other. The stride is conservative, so the stance also checks energy at its end: an
-error above ENERGY_TOL (relative to max(|E|, m g l0)) restarts the stance with the base
-step halved, at most MAX_RESTARTS times. Measured against the scipy reference
-(tests/reference_slip.py) this gives 1e-9 relative accuracy or better for
-k l0/(m g) in [2, 1e3], touchdown speeds up to 10 ω l0, β in (0.05, π − 0.05) and
-apexes from grazing to 50 l0 (tests/test_slip_accuracy.py).
-
-Smoothness. Finite-difference Jacobians and Newton's method need the computed map to
-be smooth in its inputs. The base step is a continuous function of the parameters and
-the touchdown velocity, and the number of steps changes only where the stance time
-crosses a multiple of it, where the result moves by far less than its error. Step
-halving and energy restarts are discrete decisions, so they are made rare where gaits
-live: the tolerances sit several orders of magnitude above the estimates of ordinary
-strides (about 1e-14 at the default gait against STEP_TOL = 1e-11), so only strides
-near a collapse, very deep compressions or extreme speeds refine.
-``StrideBatch.info["refinements"]`` reports how often a stride refined.
-
-Named results: the compiled phases return namedtuples (:data:`GBSStep`,
-:data:`Touchdown`, :data:`StanceEnd`, :data:`Rise`, :data:`ApexStride`,
-:data:`TouchdownStride`). At the Python boundary the kernels hand back the plain tuple
-of the same fields (numba boxes a namedtuple through its Python constructor, about
-0.5 µs per call, a sixth of a stride), which the wrappers rebuild as the namedtuple
-with ``tuple.__new__`` (no copy) and read by field name.
+Integration (``_slip_kernels``): order-12 Gragg–Bulirsch–Stoer steps chosen from the
+spring's period and the leg's sweep rate, each certified by the extrapolation error
+estimate and refined where it is too large, an energy check per stance, and every
+event located inside its step. The result agrees with a tight scipy reference to
+better than 1e-9 over wide ranges of stiffness, speed, touchdown angle and drop
+height, or the stride is ``integration_failed``. ``stride_batch`` runs N strides in
+one compiled call, in parallel, each row bit-identical to ``stride``.
 """
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any
 
 import numba
 import numpy as np
-from numba import njit, prange
 
-from slip_envs.models._integrators import ESTIMATE_ORDER, N_STAGES, NEVILLE, STEP_SEQUENCE
+from slip_envs.models._slip_kernels import (
+    BAD_ACTION,
+    BAD_GROUND,
+    BAD_SHAPE,
+    BAD_STATE,
+    ApexStride,
+    TouchdownStride,
+    apex_batch,
+    apex_stride_arrays,
+    apex_stride_values,
+    spring_step,
+    stance_samples,
+    touchdown_batch,
+    touchdown_stride_values,
+)
 from slip_envs.models.base import (
-    CODE_FELL,
-    CODE_INTEGRATION_FAILED,
-    CODE_NO_FLIGHT,
-    CODE_NO_LIFTOFF,
-    CODE_NO_TOUCHDOWN,
     CODE_OK,
-    CODE_REVERSED,
     FAILURE_CODES,
     Stride,
     StrideBatch,
@@ -108,68 +82,10 @@ from slip_envs.models.base import (
     real_scalar,
 )
 
-# --- integration settings ---------------------------------------------------------
-STEPS_PER_HALF_PERIOD = 6  #: base steps per half period π·sqrt(m/k) of the leg spring ...
-STIFF_REFERENCE = 25.0  #: ... for legs at least this stiff, k l0/(m g) [dimensionless];
-# softer legs compress deeper (~ l0 / (k l0/(m g))) into the nonlinear l0/|r| range,
-# so they get STEPS_PER_HALF_PERIOD·sqrt(STIFF_REFERENCE / (k l0/(m g))) steps
-SWEEP_PER_STEP = 0.25  #: largest distance moved per base step at the touchdown speed [l0]
-STEP_TOL = 1e-10  #: largest accepted error estimate of one step [l0 and velocity scale]
-MAX_HALVINGS = 16  #: a step is halved at most this many times below the base step
-GROWTH_SAFETY = 0.25  #: a halved step doubles again when 2^ESTIMATE_ORDER·estimate is below
-# GROWTH_SAFETY·STEP_TOL (so that the doubled step is expected to pass)
-MAX_STEP_ATTEMPTS = 200_000  #: accepted + rejected steps per stance; beyond: integration_failed
-ENERGY_TOL = 1e-10  #: largest stance energy error, relative to max(|E|, m g l0)
-MAX_RESTARTS = 2  #: stance restarts with a halved base step when the energy check fails
 STANCE_CAP_HALF_PERIODS = 40.0  #: default stance time cap, in half periods: then no_liftoff
-LEG_COLLAPSE = 0.05  #: the leg has collapsed (fell) at l <= LEG_COLLAPSE·l0 [fraction of l0]
-EVENT_MAX_ITER = 60  #: Newton/bisection iterations to locate one event in a step
-EVENT_TOL = 1e-15  #: event located when |distance| <= EVENT_TOL·(l0 or velocity scale)
-TAYLOR_LIMIT = 1e-4  #: finish an event with Taylor steps once rate·|Δt| is below this
-# [rad]: the Taylor step's error is ~(rate·Δt)⁴/24 of the velocity scale
-DIP_MARGIN = 0.05  #: a dip of an event distance inside a step is searched when the Hermite
-# interpolant's minimum is below DIP_MARGIN times the distance's variation over the step
-DIP_STEP_TOL = 1e-9  #: the search for a dip's minimum stops at this fraction of the step
-HERMITE_MAX_ITER = 30  #: iterations on the cubic Hermite interpolant (the first guess)
 RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
 
-# stance events, in the order that breaks exact ties (fell, reversed, liftoff)
-EV_GROUND = 0  #: the mass reaches the ground: y <= 0 (fell)
-EV_COLLAPSE = 1  #: the leg collapses: |r| <= LEG_COLLAPSE l0 (fell)
-EV_REVERSED = 2  #: vx <= 0 (reversed)
-EV_LIFTOFF = 3  #: |r| >= l0 while extending (liftoff)
-N_EVENTS = 4
-NO_EVENT = -1
-
-# kernel input errors (negative codes: raised as ValueError by the wrappers)
-_BAD_STATE = -1
-_BAD_ACTION = -2
-_BAD_GROUND = -3
-
-# --- named results of the compiled phases -----------------------------------------
-#: one GBS step: the state (relative to the foot) and its error estimate [dimensionless]
-GBSStep = namedtuple("GBSStep", ["x", "y", "vx", "vy", "error"])
-#: a point on the stance trajectory (relative to the foot) [m, m/s]
-Point = namedtuple("Point", ["x", "y", "vx", "vy"])
-#: an event located inside a step: its kind (EV_*), sub-step length s [s], the state
-Event = namedtuple("Event", ["kind", "s", "x", "y", "vx", "vy"])
-#: the fall, apex → touchdown: outcome code, fall time [s], touchdown state (foot frame)
-Touchdown = namedtuple("Touchdown", ["code", "t_fall", "x", "y", "vx", "vy"])
-#: the stance: outcome code (CODE_OK = liftoff), stance time [s], end state (foot frame),
-#: and how often the step was halved or the stance restarted
-StanceEnd = namedtuple("StanceEnd", ["code", "t", "x", "y", "vx", "vy", "refinements"])
-#: the rise, liftoff → apex: apex height above the foot [m], rise time [s], x advance [m]
-Rise = namedtuple("Rise", ["y", "t_rise", "dx"])
-#: one apex-to-apex stride (NaN where unknown); energy is per unit mass [J/kg]
-ApexStride = namedtuple("ApexStride", [
-    "code", "y", "vx", "t_stance", "t_flight", "stride_length", "energy", "t_fall",
-    "x_end", "y_end", "vx_end", "vy_end", "refinements"])
-#: one touchdown-to-touchdown stride (NaN where unknown)
-TouchdownStride = namedtuple("TouchdownStride", [
-    "code", "delta", "t_stance", "t_flight", "stride_length",
-    "x_end", "y_end", "vx_end", "vy_end", "refinements"])
-
-_new_tuple = tuple.__new__  # namedtuple from the kernels' plain tuple, without a copy
+_new_tuple = tuple.__new__  # a kernel result namedtuple from its plain tuple, no copy
 
 
 @dataclass(frozen=True)
@@ -216,536 +132,9 @@ class SLIPParams:
         return self.k * self.l0 / (self.m * self.g)
 
 
-def spring_step(params: SLIPParams) -> float:
-    """The spring-limited base step [s]: STEPS_PER_HALF_PERIOD per half period, more for
-    soft legs (module docstring). The kernel also limits it by the sweep rate."""
-    half_period = math.pi / params.omega
-    softness = max(1.0, math.sqrt(STIFF_REFERENCE / params.relative_stiffness))
-    return half_period / math.ceil(STEPS_PER_HALF_PERIOD * softness)
-
-
-# --- compiled kernels: one step, events ----------------------------------------------
-@njit(cache=True, error_model="numpy")
-def base_step(h_spring, speed, l0):
-    """The base step [s] of a stance with touchdown speed ``speed`` [m/s]: the spring's
-    (``spring_step``), or less so that the mass moves at most SWEEP_PER_STEP l0 per step."""
-    return min(h_spring, SWEEP_PER_STEP * l0 / speed)
-
-
-@njit(cache=True, error_model="numpy")
-def _gbs_step(x, y, vx, vy, h, w2, l0, g, inv_v, table):
-    """One GBS step of size h of r̈ = w2 (l0/|r| − 1) r − g ŷ, with its error estimate
-    max(|Δx|, |Δy|)/l0, max(|Δvx|, |Δvy|)·inv_v from the tableau (``_integrators``)."""
-    # f(z0) is shared by every member of the step sequence
-    r0 = math.sqrt(x * x + y * y)
-    s0 = w2 * (l0 / r0 - 1.0)
-    ax0 = s0 * x
-    ay0 = s0 * y - g
-    for j in range(N_STAGES):
-        n = STEP_SEQUENCE[j]
-        hs = h / n
-        # z_prev = z0, z_cur = z0 + hs f(z0)
-        px, py, pvx, pvy = x, y, vx, vy
-        cx = x + hs * vx
-        cy = y + hs * vy
-        cvx = vx + hs * ax0
-        cvy = vy + hs * ay0
-        for _ in range(n - 1):
-            r = math.sqrt(cx * cx + cy * cy)
-            s = w2 * (l0 / r - 1.0)
-            nx = px + 2.0 * hs * cvx
-            ny = py + 2.0 * hs * cvy
-            nvx = pvx + 2.0 * hs * (s * cx)
-            nvy = pvy + 2.0 * hs * (s * cy - g)
-            px, py, pvx, pvy = cx, cy, cvx, cvy
-            cx, cy, cvx, cvy = nx, ny, nvx, nvy
-        table[j, 0, 0] = cx
-        table[j, 0, 1] = cy
-        table[j, 0, 2] = cvx
-        table[j, 0, 3] = cvy
-        for kk in range(1, j + 1):
-            c = NEVILLE[j, kk]
-            for i in range(4):
-                table[j, kk, i] = table[j, kk - 1, i] + (table[j, kk - 1, i]
-                                                         - table[j - 1, kk - 1, i]) * c
-    k = N_STAGES - 1
-    err_r = max(abs(table[k, k, 0] - table[k, k - 1, 0]),
-                abs(table[k, k, 1] - table[k, k - 1, 1])) / l0
-    err_v = max(abs(table[k, k, 2] - table[k, k - 1, 2]),
-                abs(table[k, k, 3] - table[k, k - 1, 3])) * inv_v
-    return GBSStep(table[k, k, 0], table[k, k, 1], table[k, k, 2], table[k, k, 3],
-                   max(err_r, err_v))
-
-
-@njit(cache=True, error_model="numpy")
-def _energy(x, y, vx, vy, w2, l0, g):
-    """Stance energy per unit mass [J/kg], height measured from the foot."""
-    stretch = math.sqrt(x * x + y * y) - l0
-    return 0.5 * (vx * vx + vy * vy) + g * y + 0.5 * w2 * stretch * stretch
-
-
-@njit(cache=True, error_model="numpy")
-def _distance(kind, x, y, vx, vy, w2, l0, g):
-    """Signed distance to the stance event ``kind`` (> 0 before it, <= 0 at or past it)
-    and its time derivative along the motion."""
-    if kind == EV_GROUND:
-        return y, vy
-    r = math.sqrt(x * x + y * y)
-    if kind == EV_REVERSED:
-        return vx, w2 * (l0 / r - 1.0) * x
-    r_dot = (x * vx + y * vy) / r
-    if kind == EV_COLLAPSE:
-        return r - LEG_COLLAPSE * l0, r_dot
-    return l0 - r, -r_dot  # EV_LIFTOFF
-
-
-@njit(cache=True, error_model="numpy")
-def _taylor(x, y, vx, vy, dt, w2, l0, g):
-    """The state a short time dt later, by a Taylor step of fourth order in the positions
-    and third order in the velocities, for |dt| far below every time scale of the stance.
-    With a = s r - g ŷ, s = w2 (l0/|r| - 1): ȧ = ṡ r + s v and ä = s̈ r + 2 ṡ v + s a."""
-    r = math.sqrt(x * x + y * y)
-    s = w2 * (l0 / r - 1.0)
-    ax = s * x
-    ay = s * y - g
-    r_dot = (x * vx + y * vy) / r
-    r_ddot = (vx * vx + vy * vy + x * ax + y * ay - r_dot * r_dot) / r
-    s_dot = -w2 * l0 * r_dot / (r * r)
-    s_ddot = -w2 * l0 * (r_ddot - 2.0 * r_dot * r_dot / r) / (r * r)
-    jx = s_dot * x + s * vx  # jerk ȧ
-    jy = s_dot * y + s * vy
-    qx = s_ddot * x + 2.0 * s_dot * vx + s * ax  # snap ä
-    qy = s_ddot * y + 2.0 * s_dot * vy + s * ay
-    return Point(x + dt * (vx + dt * (0.5 * ax + dt * (jx / 6.0 + dt * qx / 24.0))),
-                 y + dt * (vy + dt * (0.5 * ay + dt * (jy / 6.0 + dt * qy / 24.0))),
-                 vx + dt * (ax + dt * (0.5 * jx + dt * qx / 6.0)),
-                 vy + dt * (ay + dt * (0.5 * jy + dt * qy / 6.0)))
-
-
-@njit(cache=True, error_model="numpy")
-def _hermite_root(d0, dd0, d1, dd1):
-    """A root u in (0, 1] of the cubic Hermite interpolant through (0, d0, dd0) and
-    (1, d1, dd1) (derivatives per unit u), with d0 >= 0 (taken as the positive side even
-    when it is 0 or a round-off below) and d1 <= 0: the first guess of an event."""
-    a = 0.0
-    b = 1.0
-    u = d0 / (d0 - d1) if d0 > 0.0 else 0.5
-    for _ in range(HERMITE_MAX_ITER):
-        u2 = u * u
-        u3 = u2 * u
-        p = ((2.0 * u3 - 3.0 * u2 + 1.0) * d0 + (u3 - 2.0 * u2 + u) * dd0
-             + (-2.0 * u3 + 3.0 * u2) * d1 + (u3 - u2) * dd1)
-        dp = ((6.0 * u2 - 6.0 * u) * d0 + (3.0 * u2 - 4.0 * u + 1.0) * dd0
-              + (-6.0 * u2 + 6.0 * u) * d1 + (3.0 * u2 - 2.0 * u) * dd1)
-        if p > 0.0:
-            a = u
-        else:
-            b = u
-        u_new = u - p / dp if dp != 0.0 else 0.5 * (a + b)
-        if not (a < u_new < b):
-            u_new = 0.5 * (a + b)
-        if abs(u_new - u) <= 1e-12:
-            return u_new
-        u = u_new
-    return u
-
-
-@njit(cache=True, error_model="numpy")
-def _locate(kind, x0, y0, vx0, vy0, s_hi, x1, y1, vx1, vy1, w2, l0, g, inv_v, rate, table):
-    """Locate event ``kind`` in a step from (x0, ...) at sub-step 0 to (x1, ...) at s_hi,
-    where its distance is <= 0: safeguarded Newton on the sub-step length s with GBS
-    steps from the step's start, finished by Taylor steps once rate·|Δs| < TAYLOR_LIMIT.
-    Returns the Event."""
-    tol = EVENT_TOL / inv_v if kind == EV_REVERSED else EVENT_TOL * l0
-    d0, dd0 = _distance(kind, x0, y0, vx0, vy0, w2, l0, g)
-    d1, dd1 = _distance(kind, x1, y1, vx1, vy1, w2, l0, g)
-    lo = 0.0
-    hi = s_hi
-    s = s_hi * _hermite_root(d0, dd0 * s_hi, d1, dd1 * s_hi)
-    if s == s_hi:
-        p = Point(x1, y1, vx1, vy1)
-    else:
-        st = _gbs_step(x0, y0, vx0, vy0, s, w2, l0, g, inv_v, table)
-        p = Point(st.x, st.y, st.vx, st.vy)
-    for _ in range(EVENT_MAX_ITER):
-        d, dd = _distance(kind, p.x, p.y, p.vx, p.vy, w2, l0, g)
-        if abs(d) <= tol:
-            break
-        if d > 0.0:
-            lo = s
-        else:
-            hi = s
-        dt = -d / dd if dd != 0.0 else math.nan
-        if abs(dt) * rate < TAYLOR_LIMIT and lo <= s + dt <= hi:
-            p = _taylor(p.x, p.y, p.vx, p.vy, dt, w2, l0, g)
-            s += dt
-            continue
-        s_new = s + dt
-        if not (lo < s_new < hi):
-            s_new = 0.5 * (lo + hi)
-        if s_new == s:
-            break
-        s = s_new
-        st = _gbs_step(x0, y0, vx0, vy0, s, w2, l0, g, inv_v, table)
-        p = Point(st.x, st.y, st.vx, st.vy)
-    return Event(kind, s, p.x, p.y, p.vx, p.vy)
-
-
-@njit(cache=True, error_model="numpy")
-def _distance_rates(kind, x, y, vx, vy, w2, l0, g):
-    """The first and second time derivatives of the distance to event ``kind``."""
-    r = math.sqrt(x * x + y * y)
-    s = w2 * (l0 / r - 1.0)
-    ax = s * x
-    ay = s * y - g
-    if kind == EV_GROUND:
-        return vy, ay
-    r_dot = (x * vx + y * vy) / r
-    if kind == EV_REVERSED:
-        return ax, s * vx - w2 * l0 * r_dot / (r * r) * x
-    r_ddot = (vx * vx + vy * vy + x * ax + y * ay - r_dot * r_dot) / r
-    if kind == EV_COLLAPSE:
-        return r_dot, r_ddot
-    return -r_dot, -r_ddot  # EV_LIFTOFF
-
-
-@njit(cache=True, error_model="numpy")
-def _hermite_min(d0, dd0, d1, dd1):
-    """The smallest value on [0, 1] of the cubic Hermite interpolant through (0, d0, dd0)
-    and (1, d1, dd1) (derivatives per unit u), and where it is taken."""
-    # p'(u) = a u² + b u + c
-    a = 6.0 * (d0 - d1) + 3.0 * (dd0 + dd1)
-    b = -6.0 * (d0 - d1) - 4.0 * dd0 - 2.0 * dd1
-    c = dd0
-    best_u = 0.0 if d0 <= d1 else 1.0
-    best = min(d0, d1)
-    disc = b * b - 4.0 * a * c
-    if disc >= 0.0:
-        sq = math.sqrt(disc)
-        for u in ((-b - sq) / (2.0 * a) if a != 0.0 else -c / b,
-                  (-b + sq) / (2.0 * a) if a != 0.0 else -c / b):
-            if 0.0 < u < 1.0:
-                u2 = u * u
-                u3 = u2 * u
-                p = ((2.0 * u3 - 3.0 * u2 + 1.0) * d0 + (u3 - 2.0 * u2 + u) * dd0
-                     + (-2.0 * u3 + 3.0 * u2) * d1 + (u3 - u2) * dd1)
-                if p < best:
-                    best = p
-                    best_u = u
-    return best, best_u
-
-
-@njit(cache=True, error_model="numpy")
-def _dip(kind, x0, y0, vx0, vy0, s_hi, x1, y1, vx1, vy1, w2, l0, g, inv_v, table):
-    """Does the distance to event ``kind``, > 0 at both ends of a step (sub-steps 0 and
-    s_hi), reach 0 in between? Only a step over which the distance falls and then
-    rises can hide such a double crossing; where the Hermite interpolant's minimum
-    comes within DIP_MARGIN of the distance's variation over the step of 0, the minimum
-    is found by Newton's method on the distance rate. Returns an Event at a sub-step
-    where the distance is <= 0 (the crossing lies before it), or of kind NO_EVENT."""
-    none = Event(NO_EVENT, s_hi, x1, y1, vx1, vy1)
-    d0, dd0 = _distance(kind, x0, y0, vx0, vy0, w2, l0, g)
-    d1, dd1 = _distance(kind, x1, y1, vx1, vy1, w2, l0, g)
-    if not (dd0 < 0.0 < dd1):
-        return none
-    p_min, u_min = _hermite_min(d0, dd0 * s_hi, d1, dd1 * s_hi)
-    if p_min > DIP_MARGIN * (abs(d0 - d1) + (dd1 - dd0) * s_hi):
-        return none
-    lo = 0.0
-    hi = s_hi
-    s = u_min * s_hi
-    if not 0.0 < s < s_hi:
-        s = 0.5 * s_hi
-    for _ in range(EVENT_MAX_ITER):
-        st = _gbs_step(x0, y0, vx0, vy0, s, w2, l0, g, inv_v, table)
-        d, _ = _distance(kind, st.x, st.y, st.vx, st.vy, w2, l0, g)
-        if d <= 0.0:
-            return Event(kind, s, st.x, st.y, st.vx, st.vy)
-        rate, accel = _distance_rates(kind, st.x, st.y, st.vx, st.vy, w2, l0, g)
-        if rate < 0.0:
-            lo = s
-        else:
-            hi = s
-        s_new = s - rate / accel if accel > 0.0 else math.nan
-        if not (lo < s_new < hi):
-            s_new = 0.5 * (lo + hi)
-        if abs(s_new - s) <= DIP_STEP_TOL * s_hi:
-            return none  # the minimum is found and above 0: no event
-        s = s_new
-    return none
-
-
-@njit(cache=True, error_model="numpy")
-def _first_event(x0, y0, vx0, vy0, h, end, w2, l0, g, inv_v, rate, table):
-    """The first stance event inside an accepted step of length h from (x0, ...) to the
-    GBSStep ``end``, or an Event of kind NO_EVENT. Events are visited in the tie order;
-    one that has happened by the current first event (also inside a dip of its distance,
-    see :func:`_dip`) is located before it."""
-    kind = NO_EVENT
-    s = h
-    x, y, vx, vy = end.x, end.y, end.vx, end.vy
-    for k in range(N_EVENTS):
-        d, _ = _distance(k, x, y, vx, vy, w2, l0, g)
-        s_k, xk, yk, vxk, vyk = s, x, y, vx, vy
-        if d > 0.0:
-            dip = _dip(k, x0, y0, vx0, vy0, s, x, y, vx, vy, w2, l0, g, inv_v, table)
-            if dip.kind == NO_EVENT:
-                continue
-            s_k, xk, yk, vxk, vyk = dip.s, dip.x, dip.y, dip.vx, dip.vy
-        ev = _locate(k, x0, y0, vx0, vy0, s_k, xk, yk, vxk, vyk, w2, l0, g, inv_v, rate,
-                     table)
-        if kind == NO_EVENT or ev.s < s:
-            kind, s, x, y, vx, vy = k, ev.s, ev.x, ev.y, ev.vx, ev.vy
-    return Event(kind, s, x, y, vx, vy)
-
-
-@njit(cache=True, error_model="numpy")
-def _event_code(kind):
-    if kind == EV_LIFTOFF:
-        return CODE_OK
-    if kind == EV_REVERSED:
-        return CODE_REVERSED
-    return CODE_FELL
-
-
-# --- compiled kernels: the phases -------------------------------------------------
-@njit(cache=True, error_model="numpy")
-def _fall(y_apex, vx_apex, beta, ground, l0, g):
-    """Apex → touchdown (closed form). The hip falls from y_apex to ground + l0 sin β;
-    no_touchdown if the apex is below that height."""
-    nan = math.nan
-    drop = y_apex - ground - l0 * math.sin(beta)  # fall height from apex to touchdown [m]
-    if drop < 0.0:
-        return Touchdown(CODE_NO_TOUCHDOWN, nan, nan, nan, nan, nan)
-    t_fall = math.sqrt(2.0 * drop / g)
-    return Touchdown(CODE_OK, t_fall, -l0 * math.cos(beta), l0 * math.sin(beta), vx_apex,
-                     -g * t_fall)
-
-
-@njit(cache=True, error_model="numpy")
-def _stance_run(x, y, vx, vy, h_base, t_cap, w2, l0, g, inv_v, rate, table):
-    """Stance from touchdown with base step h_base (halved locally where the error
-    estimate demands), up to the first event or the time cap."""
-    t = 0.0
-    h = h_base
-    level = 0  # h = h_base / 2**level
-    refinements = 0
-    grow_below = GROWTH_SAFETY * STEP_TOL / 2.0 ** ESTIMATE_ORDER
-    for _ in range(MAX_STEP_ATTEMPTS):
-        last = t + h >= t_cap
-        h_try = t_cap - t if last else h
-        st = _gbs_step(x, y, vx, vy, h_try, w2, l0, g, inv_v, table)
-        if not (st.error <= STEP_TOL and math.isfinite(st.x + st.y + st.vx + st.vy)):
-            if level == MAX_HALVINGS:
-                return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
-            h *= 0.5
-            level += 1
-            refinements += 1
-            continue
-        ev = _first_event(x, y, vx, vy, h_try, st, w2, l0, g, inv_v, rate, table)
-        if ev.kind != NO_EVENT:
-            return StanceEnd(_event_code(ev.kind), t + ev.s, ev.x, ev.y, ev.vx, ev.vy,
-                             refinements)
-        x, y, vx, vy = st.x, st.y, st.vx, st.vy
-        if last:
-            return StanceEnd(CODE_NO_LIFTOFF, t_cap, x, y, vx, vy, refinements)
-        t += h_try
-        if level > 0 and st.error < grow_below:
-            h *= 2.0
-            level -= 1
-    return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
-
-
-@njit(cache=True, error_model="numpy")
-def _stance(x, y, vx, vy, w2, l0, g, h_spring, t_cap):
-    """Touchdown → liftoff (|r| = l0, extending) or the first failure event.
-
-    (x, y, vx, vy) is the touchdown state relative to the foot, with the hip
-    approaching the foot. Returns the StanceEnd: the liftoff (CODE_OK) or failure state
-    and the time since touchdown."""
-    if vx <= 0.0:  # the touchdown instant is part of the stance
-        return StanceEnd(CODE_REVERSED, 0.0, x, y, vx, vy, 0)
-    speed = math.sqrt(vx * vx + vy * vy)
-    h_base = base_step(h_spring, speed, l0)
-    e_td = _energy(x, y, vx, vy, w2, l0, g)
-    if not (math.isfinite(e_td) and h_base > 0.0):
-        return StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0)
-    inv_v = 1.0 / math.sqrt(g * l0)  # velocity unit of the error estimate [s/m]
-    rate = max(math.sqrt(w2), speed / l0)
-    e_scale = max(abs(e_td), g * l0)
-    table = np.empty((N_STAGES, N_STAGES, 4))
-    refinements = 0
-    end = StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0)
-    for _ in range(MAX_RESTARTS + 1):
-        end = _stance_run(x, y, vx, vy, h_base, t_cap, w2, l0, g, inv_v, rate, table)
-        refinements += end.refinements
-        if end.code == CODE_INTEGRATION_FAILED:
-            break
-        e_end = _energy(end.x, end.y, end.vx, end.vy, w2, l0, g)
-        if abs(e_end - e_td) <= ENERGY_TOL * e_scale:
-            return StanceEnd(end.code, end.t, end.x, end.y, end.vx, end.vy, refinements)
-        h_base *= 0.5
-        refinements += 1
-    return StanceEnd(CODE_INTEGRATION_FAILED, end.t, end.x, end.y, end.vx, end.vy,
-                     refinements)
-
-
-@njit(cache=True, error_model="numpy")
-def _loads(x, y, vx, vy):
-    """True if the hip approaches the foot (l̇ < 0), so the massless leg can load."""
-    return x * vx + y * vy < 0.0
-
-
-@njit(cache=True, error_model="numpy")
-def _liftoff_code(vy):
-    """The liftoff event: a flight with an apex follows only if vy > 0."""
-    return CODE_OK if vy > 0.0 else CODE_NO_FLIGHT
-
-
-@njit(cache=True, error_model="numpy")
-def _rise(y, vx, vy, g):
-    """Liftoff → apex (closed form), heights relative to the foot."""
-    t_rise = vy / g
-    return Rise(y + 0.5 * vy * t_rise, t_rise, vx * t_rise)
-
-
-@njit(cache=True, error_model="numpy")
-def _apex_stride(y_apex, vx_apex, beta, ground, w2, l0, g, h_spring, t_cap):
-    """Apex → apex. Returns the ApexStride (codes < 0: bad input)."""
-    nan = math.nan
-    if not (math.isfinite(y_apex) and math.isfinite(vx_apex)):
-        return ApexStride(_BAD_STATE, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    if not (math.isfinite(beta) and 0.0 < beta < math.pi):
-        return ApexStride(_BAD_ACTION, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    if not math.isfinite(ground):
-        return ApexStride(_BAD_GROUND, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    td = _fall(y_apex, vx_apex, beta, ground, l0, g)
-    if td.code != CODE_OK or not _loads(td.x, td.y, td.vx, td.vy):
-        return ApexStride(CODE_NO_TOUCHDOWN, nan, nan, nan, nan, nan, nan, td.t_fall,
-                          nan, nan, nan, nan, 0)
-    st = _stance(td.x, td.y, td.vx, td.vy, w2, l0, g, h_spring, t_cap)
-    code = st.code
-    if code == CODE_OK:
-        code = _liftoff_code(st.vy)
-    if code != CODE_OK:
-        return ApexStride(code, nan, nan, st.t, nan, nan, nan, td.t_fall,
-                          st.x, st.y, st.vx, st.vy, st.refinements)
-    rise = _rise(st.y, st.vx, st.vy, g)
-    length = vx_apex * td.t_fall + (st.x - td.x) + rise.dx
-    energy = 0.5 * st.vx * st.vx + g * rise.y
-    if not (math.isfinite(rise.y) and math.isfinite(length) and math.isfinite(energy)):
-        return ApexStride(CODE_INTEGRATION_FAILED, nan, nan, st.t, nan, nan, nan, td.t_fall,
-                          st.x, st.y, st.vx, st.vy, st.refinements)
-    return ApexStride(CODE_OK, rise.y, st.vx, st.t, td.t_fall + rise.t_rise, length, energy,
-                      td.t_fall, st.x, st.y, st.vx, st.vy, st.refinements)
-
-
-@njit(cache=True, error_model="numpy")
-def _apex_stride_fields(y_apex, vx_apex, beta, ground, w2, l0, g, h_spring, t_cap):
-    """:func:`_apex_stride` as the plain tuple of the ApexStride fields (the Python
-    boundary; see the module docstring)."""
-    return _apex_stride(y_apex, vx_apex, beta, ground, w2, l0, g, h_spring, t_cap)[:]
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _apex_batch(states, actions, grounds, w2, l0, g, h_spring, t_cap, out_state, out_code,
-                out_t_stance, out_t_flight, out_length, out_energy, out_t_fall, out_end,
-                out_refinements):
-    """:func:`_apex_stride` for every row, in parallel over rows."""
-    for i in prange(states.shape[0]):
-        r = _apex_stride(states[i, 0], states[i, 1], actions[i, 0], grounds[i], w2, l0, g,
-                         h_spring, t_cap)
-        out_code[i] = r.code
-        out_state[i, 0] = r.y
-        out_state[i, 1] = r.vx
-        out_t_stance[i] = r.t_stance
-        out_t_flight[i] = r.t_flight
-        out_length[i] = r.stride_length
-        out_energy[i] = r.energy
-        out_t_fall[i] = r.t_fall
-        out_end[i, 0] = r.x_end
-        out_end[i, 1] = r.y_end
-        out_end[i, 2] = r.vx_end
-        out_end[i, 3] = r.vy_end
-        out_refinements[i] = r.refinements
-
-
-@njit(cache=True, error_model="numpy")
-def _touchdown_stride(delta, speed, beta, w2, l0, g, h_spring, t_cap):
-    """Touchdown → touchdown on flat ground. Returns the TouchdownStride."""
-    nan = math.nan
-    if not math.isfinite(delta):
-        return TouchdownStride(_BAD_STATE, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    if not (math.isfinite(beta) and 0.0 < beta < math.pi):
-        return TouchdownStride(_BAD_ACTION, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    vx = speed * math.cos(delta)
-    vy = -speed * math.sin(delta)
-    x_td = -l0 * math.cos(beta)
-    y_td = l0 * math.sin(beta)
-    drop = nan  # fall height from the next apex to the next touchdown [m]
-    # a rising hip at the section, or a hip not approaching the foot: no stance
-    if vy > 0.0 or not _loads(x_td, y_td, vx, vy):
-        return TouchdownStride(CODE_NO_TOUCHDOWN, nan, nan, nan, nan, nan, nan, nan, nan, 0)
-    st = _stance(x_td, y_td, vx, vy, w2, l0, g, h_spring, t_cap)
-    code = st.code
-    if code == CODE_OK:
-        code = _liftoff_code(st.vy)
-    if code == CODE_OK:
-        # the flight from liftoff must come back down to the touchdown height
-        drop = st.y + 0.5 * st.vy * st.vy / g - y_td
-        if not drop >= 0.0:
-            code = CODE_NO_TOUCHDOWN
-    if code != CODE_OK:
-        return TouchdownStride(code, nan, st.t, nan, nan, st.x, st.y, st.vx, st.vy,
-                               st.refinements)
-    vy_td = math.sqrt(2.0 * g * drop)
-    t_flight = (st.vy + vy_td) / g
-    return TouchdownStride(CODE_OK, math.atan2(vy_td, st.vx), st.t, t_flight,
-                           (st.x - x_td) + st.vx * t_flight, st.x, st.y, st.vx, st.vy,
-                           st.refinements)
-
-
-@njit(cache=True, error_model="numpy")
-def _touchdown_stride_fields(delta, speed, beta, w2, l0, g, h_spring, t_cap):
-    """:func:`_touchdown_stride` as the plain tuple of its fields (the Python boundary)."""
-    return _touchdown_stride(delta, speed, beta, w2, l0, g, h_spring, t_cap)[:]
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def _touchdown_batch(deltas, actions, speed, w2, l0, g, h_spring, t_cap, out_state, out_code,
-                     out_t_stance, out_t_flight, out_length, out_end, out_refinements):
-    """:func:`_touchdown_stride` for every row, in parallel over rows."""
-    for i in prange(deltas.shape[0]):
-        r = _touchdown_stride(deltas[i, 0], speed, actions[i, 0], w2, l0, g, h_spring, t_cap)
-        out_code[i] = r.code
-        out_state[i, 0] = r.delta
-        out_t_stance[i] = r.t_stance
-        out_t_flight[i] = r.t_flight
-        out_length[i] = r.stride_length
-        out_end[i, 0] = r.x_end
-        out_end[i, 1] = r.y_end
-        out_end[i, 2] = r.vx_end
-        out_end[i, 3] = r.vy_end
-        out_refinements[i] = r.refinements
-
-
-@njit(cache=True, error_model="numpy")
-def _stance_samples(x, y, vx, vy, t_stance, n, w2, l0, g):
-    """Dense stance samples at n+1 equally spaced times over [0, t_stance]."""
-    table = np.empty((N_STAGES, N_STAGES, 4))
-    out = np.empty((n + 1, 4))
-    out[0, 0], out[0, 1], out[0, 2], out[0, 3] = x, y, vx, vy
-    h = t_stance / n
-    inv_v = 1.0 / max(math.sqrt(vx * vx + vy * vy), math.sqrt(g * l0))
-    for i in range(n):
-        st = _gbs_step(x, y, vx, vy, h, w2, l0, g, inv_v, table)
-        x, y, vx, vy = st.x, st.y, st.vx, st.vy
-        out[i + 1, 0], out[i + 1, 1], out[i + 1, 2], out[i + 1, 3] = x, y, vx, vy
-    return out
-
-
 # --- Python side ------------------------------------------------------------------
 _ndarray = np.ndarray
+_empty = np.empty
 _F8 = np.dtype(np.float64)
 _SHAPE1 = (1,)
 _SHAPE2 = (2,)
@@ -810,13 +199,16 @@ class _SLIPBase:
         self._w2 = params.k / params.m
         self._l0 = params.l0
         self._g = params.g
-        self._h = spring_step(params)
+        self._m = params.m
+        self._h = spring_step(params.omega, params.relative_stiffness)
         if stance_time_cap is None:
             stance_time_cap = STANCE_CAP_HALF_PERIODS * math.pi / params.omega
         cap = real_scalar(stance_time_cap, "stance_time_cap")
         if not cap > 0.0:
             raise ValueError(f"stance_time_cap must be a finite time > 0 s, got {cap!r}")
         self._t_cap = cap
+        #: (m, w2, l0, g, spring step, stance time cap): the kernels' parameters
+        self._kernel_params = (self._m, self._w2, self._l0, self._g, self._h, self._t_cap)
 
     @property
     def stance_time_cap(self) -> float:
@@ -855,7 +247,7 @@ class _SLIPBase:
         qs.append(np.column_stack([xb, yb, np.full_like(tb, vx_td), vy_td - g * tau]))
         phase.append(np.zeros_like(tb))
         if t_stance > 0:
-            st = _stance_samples(x_td, y_td, vx_td, vy_td, t_stance, n, self._w2, p.l0, g)
+            st = stance_samples(x_td, y_td, vx_td, vy_td, t_stance, n, self._w2, p.l0, g)
             st = st.copy()
             st[:, 0] += x_foot
             st[:, 1] += y_foot
@@ -952,50 +344,57 @@ class SLIP(_SLIPBase):
 
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
-        """One apex-to-apex stride. Failures are data (``Stride.failure``)."""
-        if type(state) is _ndarray and state.dtype is _F8 and state.shape == _SHAPE2:
-            y0, vx0 = state.tolist()
-        else:
-            y0, vx0 = real_array(state, "state", _SHAPE2, self.state_names).tolist()
-        if type(action) is _ndarray and action.dtype is _F8 and action.shape == _SHAPE1:
-            beta = action.item()
-        else:
-            beta = self._beta(action)
+        """One apex-to-apex stride. Failures are data (``Stride.failure``).
+
+        Fast path: float64 arrays and a float ground go straight to the compiled
+        kernel (which checks finiteness, shapes and the range of beta); anything else
+        is converted and checked first (:func:`~slip_envs.models.base.real_array`)."""
         if type(ground) is not float:
             ground = real_scalar(ground, "ground")
-        r = _new_tuple(ApexStride, _apex_stride_fields(
-            y0, vx0, beta, ground, self._w2, self._l0, self._g, self._h, self._t_cap))
+        new_state = _empty(2)
+        m, w2, l0, g, h_spring, t_cap = self._kernel_params
+        try:
+            r = _new_tuple(ApexStride, apex_stride_arrays(
+                state, action, ground, m, w2, l0, g, h_spring, t_cap, new_state))
+        except TypeError:  # not float64 arrays: convert (ints) or reject (bool, str, ...)
+            r = _new_tuple(ApexStride, self._converted(state, action, ground))
+            new_state[0] = r.y
+            new_state[1] = r.vx
         if r.code != CODE_OK:
-            return self._failed(r, y0, vx0, beta, ground)
-        info = {"stride_length": r.stride_length, "energy": self.params.m * r.energy,
-                "t_fall": r.t_fall, "stance_end": (r.x_end, r.y_end, r.vx_end, r.vy_end)}
-        traj = self._record(r, vx0, beta, ground) if record else None
-        return Stride(np.array((r.y, r.vx)), None, r.t_stance, r.t_flight, info, traj)
+            return self._failed(r, state, action, ground)
+        info = {"stride_length": r.stride_length, "energy": r.energy, "t_fall": r.t_fall,
+                "stance_end": r.stance_end}
+        traj = self._record(r, state, action, ground) if record else None
+        return Stride(new_state, None, r.t_stance, r.t_flight, info, traj)
 
-    def _failed(self, r: ApexStride, y0: float, vx0: float, beta: float,
-                ground: float) -> Stride:
-        if r.code == _BAD_STATE:
-            real_array([y0, vx0], "state", _SHAPE2, self.state_names)
-        if r.code == _BAD_ACTION:
-            real_scalar(beta, "beta")
-            _check_beta(beta)
-        if r.code == _BAD_GROUND:
+    def _converted(self, state: Any, action: Any, ground: float) -> tuple:
+        y0, vx0 = real_array(state, "state", _SHAPE2, self.state_names).tolist()
+        beta = self._beta(action)
+        return apex_stride_values(y0, vx0, beta, ground, self._m, self._w2, self._l0,
+                                  self._g, self._h, self._t_cap)
+
+    def _failed(self, r: ApexStride, state: Any, action: Any, ground: float) -> Stride:
+        if r.code < 0:  # bad input: let the checks name it
+            real_array(state, "state", _SHAPE2, self.state_names)
+            self._beta(action)
             real_scalar(ground, "ground")
+            raise AssertionError(f"kernel input code {r.code} without a bad input")
         info = {}
         if not math.isnan(r.t_fall):
             info["t_fall"] = r.t_fall
         if not math.isnan(r.t_stance):
-            info["stance_end"] = (r.x_end, r.y_end, r.vx_end, r.vy_end)
+            info["stance_end"] = r.stance_end
         return Stride(np.full(2, np.nan), FAILURE_CODES[r.code], r.t_stance, math.nan, info)
 
-    def _record(self, r: ApexStride, vx0: float, beta: float, ground: float) -> Trajectory:
+    def _record(self, r: ApexStride, state: Any, action: Any, ground: float) -> Trajectory:
         p = self.params
+        vx0 = float(real_array(state, "state", _SHAPE2, self.state_names)[1])
+        beta = self._beta(action)
         sb, cb = math.sin(beta), math.cos(beta)
         return self._trajectory(
             x_foot=vx0 * r.t_fall + p.l0 * cb, y_foot=ground, x_td=-p.l0 * cb,
             y_td=p.l0 * sb, vx_td=vx0, vy_td=-p.g * r.t_fall, t_stance=r.t_stance,
-            t_before=r.t_fall, lo=(r.x_end, r.y_end, r.vx_end, r.vy_end),
-            t_after=r.t_flight - r.t_fall)
+            t_before=r.t_fall, lo=r.stance_end, t_after=r.t_flight - r.t_fall)
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None, *,
                      threads: int | None = None) -> StrideBatch:
@@ -1028,10 +427,9 @@ class SLIP(_SLIPBase):
         t_stance, t_flight, length, energy, t_fall = (np.empty(n) for _ in range(5))
         end = np.empty((n, 4))
         refinements = np.empty(n, dtype=np.int64)
-        _run_threads(_threads(threads), _apex_batch, s, a, gr, self._w2, self._l0, self._g,
-                     self._h, self._t_cap, out_state, code, t_stance, t_flight, length,
-                     energy, t_fall, end, refinements)
-        energy *= self.params.m
+        _run_threads(_threads(threads), apex_batch, s, a, gr, self._m, self._w2, self._l0,
+                     self._g, self._h, self._t_cap, out_state, code, t_stance, t_flight,
+                     length, energy, t_fall, end, refinements)
         return StrideBatch(out_state, code, t_stance, t_flight,
                            {"stride_length": length, "energy": energy, "t_fall": t_fall,
                             "stance_end": end, "refinements": refinements})
@@ -1107,20 +505,18 @@ class SLIPTouchdown(_SLIPBase):
             beta = action.item()
         else:
             beta = self._beta(action)
-        r = _new_tuple(TouchdownStride, _touchdown_stride_fields(
+        r = _new_tuple(TouchdownStride, touchdown_stride_values(
             delta, self.speed, beta, self._w2, self._l0, self._g, self._h, self._t_cap))
         if r.code != CODE_OK:
-            if r.code == _BAD_STATE:
+            if r.code < 0:  # bad input: let the checks name it
                 real_array([delta], "state", _SHAPE1, self.state_names)
-            if r.code == _BAD_ACTION:
                 real_scalar(beta, "beta")
                 _check_beta(beta)
-            info = {} if math.isnan(r.t_stance) else {
-                "stance_end": (r.x_end, r.y_end, r.vx_end, r.vy_end)}
+            info = {} if math.isnan(r.t_stance) else {"stance_end": r.stance_end}
             return Stride(np.full(1, np.nan), FAILURE_CODES[r.code], r.t_stance, math.nan,
                           info)
         info = {"stride_length": r.stride_length, "energy": self.energy(None, beta),
-                "stance_end": (r.x_end, r.y_end, r.vx_end, r.vy_end)}
+                "stance_end": r.stance_end}
         traj = None
         if record:
             p = self.params
@@ -1129,7 +525,7 @@ class SLIPTouchdown(_SLIPBase):
                 x_foot=p.l0 * cb, y_foot=0.0, x_td=-p.l0 * cb, y_td=p.l0 * sb,
                 vx_td=self.speed * math.cos(delta), vy_td=-self.speed * math.sin(delta),
                 t_stance=r.t_stance, t_before=0.0,
-                lo=(r.x_end, r.y_end, r.vx_end, r.vy_end), t_after=r.t_flight)
+                lo=r.stance_end, t_after=r.t_flight)
         return Stride(np.array((r.delta,)), None, r.t_stance, r.t_flight, info, traj)
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None, *,
@@ -1156,7 +552,7 @@ class SLIPTouchdown(_SLIPBase):
         t_stance, t_flight, length = (np.empty(n) for _ in range(3))
         end = np.empty((n, 4))
         refinements = np.empty(n, dtype=np.int64)
-        _run_threads(_threads(threads), _touchdown_batch, s, a, self.speed, self._w2,
+        _run_threads(_threads(threads), touchdown_batch, s, a, self.speed, self._w2,
                      self._l0, self._g, self._h, self._t_cap, out_state, code, t_stance,
                      t_flight, length, end, refinements)
         p = self.params
