@@ -86,7 +86,8 @@ MAX_HALVINGS = 16  #: a step is halved at most this many times below the base st
 GROWTH_SAFETY = 0.25  #: a halved step doubles again when 2^ESTIMATE_ORDER·estimate is below
 # GROWTH_SAFETY·STEP_TOL (so that the doubled step is expected to pass)
 MAX_STEP_ATTEMPTS = 200_000  #: accepted + rejected steps per stance; beyond: integration_failed
-ENERGY_TOL = 1e-10  #: largest stance energy error, relative to max(|E|, m g l0)
+ENERGY_TOL = 5e-10  #: largest stance energy error, relative to max(|E|, m g l0) (the contract
+# is 1e-9; a single step at STEP_TOL may already cost 1e-10)
 MAX_RESTARTS = 2  #: stance restarts with a halved base step when the energy check fails
 LEG_COLLAPSE = 0.05  #: the leg has collapsed (fell) at l <= LEG_COLLAPSE·l0 [fraction of l0]
 EVENT_MAX_ITER = 60  #: Newton/bisection iterations to locate one event in a step
