@@ -1,8 +1,10 @@
 """Independent slow reference for SLIP (tests and benchmarks only, never the product).
 
-Everything is integrated with scipy's DOP853 at rtol = atol = 1e-12 and located with
-its event finder: flight in Cartesian coordinates, stance in the *polar* form of
-docs/models.md (l, θ about the foot), a different formulation from the compiled kernel.
+Stance is integrated with scipy's DOP853 at rtol = atol = 1e-12 in the *polar* form of
+docs/models.md (l, θ about the foot), a different formulation from the compiled kernel,
+and its events located with scipy's event finder (plus a scan of the dense output for
+events that come and go within one solver step). The rise to the apex is integrated
+too; the fall to touchdown is the exact parabola.
 
 The outcome rules are the project's failure vocabulary (models/base.py), written out
 here on their own:
@@ -85,11 +87,13 @@ def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
         return "reversed", 0.0, start
 
     def liftoff(t, s, *a):
-        # exactly zero at t = 0 (l = l0 at touchdown): report "not yet" there, so that
-        # the event finder never settles on the touchdown instant
-        return s[0] - l0 if t > 0.0 else -1.0
+        # liftoff is l = l0 *while extending*: while the leg shortens (l' <= 0, also at
+        # touchdown, where l = l0 up to round-off) report "not yet"
+        return s[0] - l0 if s[2] > 0.0 else -1.0
 
     def reversed_(t, s, *a):  # horizontal velocity -ldot cos(th) + l thdot sin(th)
+        if t == 0.0:  # exact at touchdown: the polar form may round a tiny vx > 0 below 0
+            return vx
         return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
 
     def fell(t, s, *a):  # height l sin(th) of the mass above the foot
@@ -117,13 +121,13 @@ def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
     if t_grid.size:
         l, th, ld, thd = sol.sol(t_grid)
         values = (l * np.sin(th), l - COLLAPSE * l0,
-                  -ld * np.cos(th) + l * thd * np.sin(th), l - l0)
+                  -ld * np.cos(th) + l * thd * np.sin(th), np.where(ld > 0.0, l - l0, -1.0))
         for i, ev in enumerate(events):
             past = np.flatnonzero(values[i] * directions[i] >= 0.0)
             if past.size and (not found or t_grid[past[0]] < min(found)[0]):
                 j = past[0]
                 a = t_grid[j - 1] if j > 0 else 0.0
-                fa = ev(a, sol.sol(a)) if a > 0.0 else -directions[i]
+                fa = ev(a, sol.sol(a))
                 if fa * directions[i] < 0.0:
                     t_ev = brentq(lambda t: ev(t, sol.sol(t)), a, t_grid[j], xtol=1e-15,
                                   rtol=4 * np.finfo(float).eps)
@@ -145,22 +149,16 @@ def reference_stance(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
     return (t, *end)
 
 
-def _fall(y0, vx0, y_td, g):
-    """Ballistic fall from an apex at height y0 to y_td <= y0: (t_fall, vy_td)."""
-    if y0 == y_td:
-        return 0.0, 0.0
-
-    def td(t, s, g):
-        return s[1] - y_td
-    td.terminal = True
-    td.direction = -1
-    sol = solve_ivp(_flight, (0.0, FLIGHT_T_MAX), [0.0, y0, vx0, 0.0], method="DOP853",
-                    rtol=RTOL, atol=ATOL, events=td, args=(g,))
-    return sol.t_events[0][0], sol.y_events[0][0][3]
+def _fall(drop, g):
+    """Ballistic fall from an apex through the height ``drop`` >= 0 [m]: (t_fall, vy_td).
+    Closed form: an integrator's absolute tolerance would swamp the touchdown speed of
+    a grazing drop (sqrt(2 g d) for a drop d of 1e-15 m is 1.4e-7 m/s)."""
+    t_fall = math.sqrt(2.0 * drop / g)
+    return t_fall, -g * t_fall
 
 
 def _rise(x, y, vx, vy, g):
-    """Ballistic rise from liftoff to the apex: (apex height, t_rise)."""
+    """Ballistic rise from liftoff to the apex: (apex height, t_rise), integrated."""
     def apex(t, s, g):
         return s[3]
     apex.terminal = True
@@ -178,10 +176,10 @@ def reference_apex(state, beta, m=80.0, k=20_000.0, l0=1.0, g=9.81, ground=0.0,
     returned apex height is measured from that new ground (the foot's level)."""
     nan2 = np.full(2, np.nan)
     y0, vx0 = float(state[0]), float(state[1])
-    y_td = ground + l0 * math.sin(beta)
-    if y0 < y_td:
+    drop = y0 - ground - l0 * math.sin(beta)  # apex above the touchdown height [m]
+    if drop < 0.0:
         return RefStride("no_touchdown", nan2, math.nan, math.nan)
-    t_fall, vy_td = _fall(y0, vx0, y_td, g)
+    t_fall, vy_td = _fall(drop, g)
     td = (-l0 * math.cos(beta), l0 * math.sin(beta), vx0, vy_td)
     outcome, t_st, end = stance_outcome(beta, vx0, vy_td, m, k, l0, g, t_cap)
     if outcome != "liftoff":
@@ -213,7 +211,7 @@ def reference_touchdown(delta, speed, beta, m=80.0, k=20_000.0, l0=1.0, g=9.81,
     ya, t_rise = _rise(x, y, vx, vy, g)
     if ya < y_td:
         return RefStride("no_touchdown", nan1, t_st, math.nan, end, td)
-    t_fall, vy_td = _fall(ya, vx, y_td, g)
+    t_fall, vy_td = _fall(ya - y_td, g)
     return RefStride(None, np.array([math.atan2(-vy_td, vx)]), t_st, t_rise + t_fall,
                      end, td)
 

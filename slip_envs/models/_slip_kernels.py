@@ -97,6 +97,8 @@ TAYLOR_LIMIT = 1e-4  #: finish an event with Taylor steps once rate·|Δt| is be
 DIP_MARGIN = 0.05  #: a dip of an event distance inside a step is searched when the Hermite
 # interpolant's minimum is below DIP_MARGIN times the distance's variation over the step
 DIP_STEP_TOL = 1e-9  #: the search for a dip's minimum stops at this fraction of the step
+FOOT_SHRINK = 2.0**-52  #: relative shrink of a touchdown point rounded outside |r| = l0
+FOOT_ROUNDING_STEPS = 4  #: at most this many shrinks (one or two suffice)
 HERMITE_MAX_ITER = 30  #: iterations on the cubic Hermite interpolant (the first guess)
 
 # stance events, in the order that breaks exact ties (fell, reversed, liftoff)
@@ -452,10 +454,14 @@ def _first_event(x0, y0, vx0, vy0, dist0, h, end, dist1, w2, l0, g, inv_v, rate,
         d0, dd0 = _pick(dist0, k)
         if kind == NO_EVENT:
             d1, dd1 = _pick(dist1, k)
+            happened = d1 <= 0.0
         else:  # at the first event found so far
             d1, dd1 = _distance(k, x, y, vx, vy, w2, l0, g)
+            # a liftoff needs the leg extending: right after touchdown |r| - l0 is
+            # round-off, and an event there must not be taken for a liftoff
+            happened = d1 <= 0.0 and (k != EV_LIFTOFF or dd1 <= 0.0)
         s_k, xk, yk, vxk, vyk = s, x, y, vx, vy
-        if d1 > 0.0:
+        if not happened:
             dip = _dip(k, x0, y0, vx0, vy0, d0, dd0, s, x, y, vx, vy, d1, dd1, w2, l0, g,
                        inv_v, table)
             if dip.kind == NO_EVENT:
@@ -480,6 +486,22 @@ def _event_code(kind):
 
 # --- compiled kernels: the phases -------------------------------------------------
 @njit(cache=True, error_model="numpy")
+def _foot_point(beta, l0):
+    """The mass relative to the foot at touchdown, (-l0 cos β, l0 sin β), rounded so that
+    |r| <= l0: a leg one rounding error too long would pull on the mass (the massless
+    leg only pushes), which decides the outcome of a touchdown with vx within 1e-15
+    m/s of 0."""
+    x = -l0 * math.cos(beta)
+    y = l0 * math.sin(beta)
+    for _ in range(FOOT_ROUNDING_STEPS):
+        if math.sqrt(x * x + y * y) <= l0:
+            break
+        x *= 1.0 - FOOT_SHRINK
+        y *= 1.0 - FOOT_SHRINK
+    return Point(x, y, 0.0, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
 def _fall(y_apex, vx_apex, beta, ground, l0, g):
     """Apex → touchdown (closed form). The hip falls from y_apex to ground + l0 sin β;
     no_touchdown if the apex is below that height."""
@@ -488,8 +510,8 @@ def _fall(y_apex, vx_apex, beta, ground, l0, g):
     if drop < 0.0:
         return Touchdown(CODE_NO_TOUCHDOWN, nan, nan, nan, nan, nan)
     t_fall = math.sqrt(2.0 * drop / g)
-    return Touchdown(CODE_OK, t_fall, -l0 * math.cos(beta), l0 * math.sin(beta), vx_apex,
-                     -g * t_fall)
+    foot = _foot_point(beta, l0)
+    return Touchdown(CODE_OK, t_fall, foot.x, foot.y, vx_apex, -g * t_fall)
 
 
 @njit(cache=True, error_model="numpy")
@@ -674,8 +696,9 @@ def touchdown_stride(delta, speed, beta, w2, l0, g, h_spring, t_cap):
         return TouchdownStride(BAD_ACTION, nan, nan, nan, nan, unknown, 0)
     vx = speed * math.cos(delta)
     vy = -speed * math.sin(delta)
-    x_td = -l0 * math.cos(beta)
-    y_td = l0 * math.sin(beta)
+    foot = _foot_point(beta, l0)
+    x_td = foot.x
+    y_td = foot.y
     # a rising hip at the section, or a hip not approaching the foot: no stance
     if vy > 0.0 or not _loads(x_td, y_td, vx, vy):
         return TouchdownStride(CODE_NO_TOUCHDOWN, nan, nan, nan, nan, unknown, 0)
