@@ -82,13 +82,14 @@ STIFF_REFERENCE = 25.0  #: ... for legs at least this stiff, k l0/(m g) [dimensi
 # so they get STEPS_PER_HALF_PERIOD·sqrt(STIFF_REFERENCE / (k l0/(m g))) steps
 SWEEP_PER_STEP = 0.25  #: largest distance moved per base step at the touchdown speed [l0]
 STEP_TOL = 1e-10  #: largest accepted error estimate of one step [l0 and velocity scale]
+STANCE_TOL = 2e-10  #: largest sum of the accepted steps' estimates over a stance
 MAX_HALVINGS = 16  #: a step is halved at most this many times below the base step
 GROWTH_SAFETY = 0.25  #: a halved step doubles again when 2^ESTIMATE_ORDER·estimate is below
 # GROWTH_SAFETY·STEP_TOL (so that the doubled step is expected to pass)
 MAX_STEP_ATTEMPTS = 200_000  #: accepted + rejected steps per stance; beyond: integration_failed
 ENERGY_TOL = 5e-10  #: largest stance energy error, relative to max(|E|, m g l0) (the contract
 # is 1e-9; a single step at STEP_TOL may already cost 1e-10)
-MAX_RESTARTS = 2  #: stance restarts with a halved base step when the energy check fails
+MAX_RESTARTS = 3  #: stance restarts with a halved base step (error sum or energy too large)
 LEG_COLLAPSE = 0.05  #: the leg has collapsed (fell) at l <= LEG_COLLAPSE·l0 [fraction of l0]
 EVENT_MAX_ITER = 60  #: Newton/bisection iterations to locate one event in a step
 EVENT_TOL = 1e-15  #: event located when |distance| <= EVENT_TOL·(l0 or velocity scale)
@@ -132,8 +133,10 @@ Event = namedtuple("Event", ["kind", "s", "x", "y", "vx", "vy"])
 #: the fall, apex → touchdown: outcome code, fall time [s], touchdown state (foot frame)
 Touchdown = namedtuple("Touchdown", ["code", "t_fall", "x", "y", "vx", "vy"])
 #: the stance: outcome code (CODE_OK = liftoff), stance time [s], end state (foot frame),
-#: and how often the step was halved or the stance restarted
-StanceEnd = namedtuple("StanceEnd", ["code", "t", "x", "y", "vx", "vy", "refinements"])
+#: the sum of the accepted steps' error estimates and how often the step was halved or
+#: the stance restarted
+StanceEnd = namedtuple("StanceEnd", ["code", "t", "x", "y", "vx", "vy", "error",
+                                     "refinements"])
 #: the rise, liftoff → apex: apex height above the foot [m], rise time [s], x advance [m]
 Rise = namedtuple("Rise", ["y", "t_rise", "dx"])
 #: one apex-to-apex stride (NaN where unknown): next apex (y [m] above the new ground,
@@ -522,34 +525,40 @@ def _stance_run(x, y, vx, vy, h_base, t_cap, w2, l0, g, inv_v, rate, table):
     h = h_base
     level = 0  # h = h_base / 2**level
     refinements = 0
+    error = 0.0  # sum of the accepted steps' error estimates
     grow_below = GROWTH_SAFETY * STEP_TOL / 2.0 ** ESTIMATE_ORDER
     dist = _distances(x, y, vx, vy, w2, l0, g)
     for _ in range(MAX_STEP_ATTEMPTS):
         last = t + h >= t_cap
         h_try = t_cap - t if last else h
         st = _gbs_step(x, y, vx, vy, h_try, w2, l0, g, inv_v, table)
-        if not (st.error <= STEP_TOL and math.isfinite(st.x + st.y + st.vx + st.vy)):
+        dist_end = _distances(st.x, st.y, st.vx, st.vy, w2, l0, g)
+        # near the foot the motion is sensitive to errors like l0/|r| (a near collision
+        # turns the velocity by an angle ~ its miss distance / |r|): weigh the estimate
+        r_min = min(dist.collapse, dist_end.collapse) + LEG_COLLAPSE * l0
+        weighted = st.error * max(1.0, l0 / r_min)
+        if not (weighted <= STEP_TOL and math.isfinite(st.x + st.y + st.vx + st.vy)):
             if level == MAX_HALVINGS:
-                return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
+                return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, error, refinements)
             h *= 0.5
             level += 1
             refinements += 1
             continue
-        dist_end = _distances(st.x, st.y, st.vx, st.vy, w2, l0, g)
         ev = _first_event(x, y, vx, vy, dist, h_try, st, dist_end, w2, l0, g, inv_v, rate,
                           table)
+        error += weighted
         if ev.kind != NO_EVENT:
-            return StanceEnd(_event_code(ev.kind), t + ev.s, ev.x, ev.y, ev.vx, ev.vy,
+            return StanceEnd(_event_code(ev.kind), t + ev.s, ev.x, ev.y, ev.vx, ev.vy, error,
                              refinements)
         x, y, vx, vy = st.x, st.y, st.vx, st.vy
         dist = dist_end
         if last:
-            return StanceEnd(CODE_NO_LIFTOFF, t_cap, x, y, vx, vy, refinements)
+            return StanceEnd(CODE_NO_LIFTOFF, t_cap, x, y, vx, vy, error, refinements)
         t += h_try
-        if level > 0 and st.error < grow_below:
+        if level > 0 and weighted < grow_below:
             h *= 2.0
             level -= 1
-    return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
+    return StanceEnd(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, error, refinements)
 
 
 @njit(cache=True, error_model="numpy")
@@ -557,32 +566,37 @@ def _stance(x, y, vx, vy, w2, l0, g, h_spring, t_cap):
     """Touchdown → liftoff (|r| = l0, extending) or the first failure event.
 
     (x, y, vx, vy) is the touchdown state relative to the foot, with the hip
-    approaching the foot. Returns the StanceEnd: the liftoff (CODE_OK) or failure state
-    and the time since touchdown."""
+    approaching the foot. A stance whose summed step error estimates exceed STANCE_TOL,
+    or whose energy is off by more than ENERGY_TOL, is redone with the base step halved
+    (at most MAX_RESTARTS times). Returns the StanceEnd: the liftoff (CODE_OK) or
+    failure state and the time since touchdown."""
     if vx <= 0.0:  # the touchdown instant is part of the stance
-        return StanceEnd(CODE_REVERSED, 0.0, x, y, vx, vy, 0)
+        return StanceEnd(CODE_REVERSED, 0.0, x, y, vx, vy, 0.0, 0)
     speed = math.sqrt(vx * vx + vy * vy)
     h_base = base_step(h_spring, speed, l0)
     e_td = _energy(x, y, vx, vy, w2, l0, g)
     if not (math.isfinite(e_td) and h_base > 0.0):
-        return StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0)
+        return StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0.0, 0)
     inv_v = 1.0 / math.sqrt(g * l0)  # velocity unit of the error estimate [s/m]
     rate = max(math.sqrt(w2), speed / l0)
     e_scale = max(abs(e_td), g * l0)
     table = np.empty((N_STAGES, N_STAGES, 4))
     refinements = 0
-    end = StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0)
+    end = StanceEnd(CODE_INTEGRATION_FAILED, 0.0, x, y, vx, vy, 0.0, 0)
     for _ in range(MAX_RESTARTS + 1):
         end = _stance_run(x, y, vx, vy, h_base, t_cap, w2, l0, g, inv_v, rate, table)
         refinements += end.refinements
         if end.code == CODE_INTEGRATION_FAILED:
             break
         e_end = _energy(end.x, end.y, end.vx, end.vy, w2, l0, g)
-        if abs(e_end - e_td) <= ENERGY_TOL * e_scale:
-            return StanceEnd(end.code, end.t, end.x, end.y, end.vx, end.vy, refinements)
+        # (a stance still running at the cap has no state to certify, only its energy)
+        accurate = end.error <= STANCE_TOL or end.code == CODE_NO_LIFTOFF
+        if accurate and abs(e_end - e_td) <= ENERGY_TOL * e_scale:
+            return StanceEnd(end.code, end.t, end.x, end.y, end.vx, end.vy, end.error,
+                             refinements)
         h_base *= 0.5
         refinements += 1
-    return StanceEnd(CODE_INTEGRATION_FAILED, end.t, end.x, end.y, end.vx, end.vy,
+    return StanceEnd(CODE_INTEGRATION_FAILED, end.t, end.x, end.y, end.vx, end.vy, end.error,
                      refinements)
 
 
