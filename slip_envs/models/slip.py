@@ -354,18 +354,26 @@ class SLIP(_SLIPBase):
         new_state = _empty(2)
         m, w2, l0, g, h_spring, t_cap = self._kernel_params
         try:
-            r = _new_tuple(ApexStride, apex_stride_arrays(
-                state, action, ground, m, w2, l0, g, h_spring, t_cap, new_state))
+            fields = apex_stride_arrays(state, action, ground, m, w2, l0, g, h_spring, t_cap,
+                                        new_state)
         except TypeError:  # not float64 arrays: convert (ints) or reject (bool, str, ...)
-            r = _new_tuple(ApexStride, self._converted(state, action, ground))
-            new_state[0] = r.y
-            new_state[1] = r.vx
-        if r.code != CODE_OK:
-            return self._failed(r, state, action, ground)
-        info = {"stride_length": r.stride_length, "energy": r.energy, "t_fall": r.t_fall,
-                "stance_end": r.stance_end}
-        traj = self._record(r, state, action, ground) if record else None
-        return Stride(new_state, None, r.t_stance, r.t_flight, info, traj)
+            fields = self._converted(state, action, ground)
+            converted = _new_tuple(ApexStride, fields)
+            new_state[0] = converted.y
+            new_state[1] = converted.vx
+        # The ApexStride fields by name, unpacked in the namedtuple's order: rebuilding
+        # the namedtuple and reading its attributes would cost 5 % of a stride here.
+        # (tests/test_slip_batch.py checks the two readings agree field by field.)
+        (code, _y, _vx, t_stance, t_flight, stride_length, energy, t_fall, stance_end,
+         _refinements) = fields
+        if code != CODE_OK:
+            return self._failed(_new_tuple(ApexStride, fields), state, action, ground)
+        info = {"stride_length": stride_length, "energy": energy, "t_fall": t_fall,
+                "stance_end": stance_end}
+        traj = None
+        if record:
+            traj = self._record(_new_tuple(ApexStride, fields), state, action, ground)
+        return Stride(new_state, None, t_stance, t_flight, info, traj)
 
     def _converted(self, state: Any, action: Any, ground: float) -> tuple:
         y0, vx0 = real_array(state, "state", _SHAPE2, self.state_names).tolist()
