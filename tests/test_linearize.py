@@ -55,6 +55,35 @@ def test_fd_jacobian_matches_henon_closed_form():
         return_map_jacobian(m, x, [a], method="exact")
 
 
+class LinearizedHenon(Henon):
+    """The same map with the exact-linearization ability (models/base.py protocol),
+    under a class name no registry could know."""
+
+    def linearize(self, state, action, ground=0.0):
+        s = self.stride(np.asarray(state), np.asarray(action), ground=ground)
+        if s.failure is not None:
+            raise ValueError(f"failed stride: {s.failure}")
+        Jx, Ju = self.exact(np.asarray(state), action[0])
+        return s.state, Jx, Ju
+
+
+def test_exact_linearization_is_found_by_its_ability():
+    from slip_envs.analysis.linearize import has_exact_linearization, linearize
+
+    m = LinearizedHenon()
+    x, a = np.array([0.4, -0.2]), 1.2
+    assert has_exact_linearization(m) and not has_exact_linearization(Henon())
+    Jx, Ju = m.exact(x, a)
+    P, Jx2, Ju2 = linearize(m, x, [a], method="exact")
+    np.testing.assert_array_equal(Jx2, Jx)
+    np.testing.assert_array_equal(Ju2, Ju)
+    np.testing.assert_array_equal(return_map_jacobian(m, x, [a]), Jx)  # "auto": exact
+    np.testing.assert_array_equal(action_jacobian(m, x, [a], method="exact"), Ju)
+    # where the stride fails the Jacobians are NaN, as the differences give
+    P, Jx3, Ju3 = linearize(m, np.array([20.0, 0.0]), [a], method="exact")
+    assert np.isnan(P).all() and np.isnan(Jx3).all() and np.isnan(Ju3).all()
+
+
 def test_closed_loop_jacobian_with_and_without_policy_jacobian():
     m = Henon()
     x = np.array([0.4, -0.2])

@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from reference_slip import reference_apex_stride, reference_stance
+from reference_slip import reference_apex, reference_apex_stride, reference_stance
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
 from slip_envs.models.base import FAILURES
 
@@ -206,11 +206,34 @@ def test_failure_agrees_with_reference():
 
 @pytest.mark.parametrize("kwargs", [
     {"m": -1.0}, {"m": 0.0}, {"k": float("nan")}, {"l0": float("inf")}, {"g": -9.81},
-    {"m": "80"},
+    {"m": "80"}, {"m": True}, {"k": 1j}, {"m": 10**400},
 ])
 def test_bad_parameters_raise(kwargs):
     with pytest.raises(ValueError, match="must be"):
         SLIPParams(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"k": 1e308, "m": 1e-10},  # k/m overflows
+    {"m": 1e10, "k": 1e-300, "g": 1e10, "l0": 1e-10},  # k l0 / (m g) underflows
+    {"m": 1e10, "k": 1e-290, "g": 1e10, "l0": 1e-10},  # so soft the step underflows
+    {"g": 1e300, "l0": 1e10},  # g l0 overflows
+])
+def test_parameters_whose_scales_overflow_raise(kwargs):
+    with pytest.raises(ValueError, match="out of range"):
+        SLIP(SLIPParams(**kwargs))
+
+
+def test_integer_parameters_are_floats():
+    p = SLIPParams(m=80, k=20_000, l0=1, g=10)
+    assert all(type(getattr(p, f)) is float for f in ("m", "k", "l0", "g"))
+    assert SLIP(p).stride([1.0, 5.0], [1.2]).failure is None
+
+
+@pytest.mark.parametrize("cap", [0.0, -1.0, float("nan"), True, "1"])
+def test_bad_stance_time_caps_raise(cap):
+    with pytest.raises(ValueError, match="stance_time_cap"):
+        SLIP(HUMAN, stance_time_cap=cap)
 
 
 @pytest.mark.parametrize("state,action,match", [
@@ -246,37 +269,7 @@ def test_model_is_picklable_and_accepts_lists_and_floats():
 
 def _reference_failure(state, beta, p=HUMAN):
     """The failure name of the scipy reference: the *first* stance event decides."""
-    from scipy.integrate import solve_ivp
-
-    from reference_slip import _stance_polar
-
-    y0, vx0 = state
-    if y0 < p.l0 * math.sin(beta):
-        return "no_touchdown"
-    vy = -math.sqrt(2.0 * p.g * (y0 - p.l0 * math.sin(beta)))
-    ld0 = -vx0 * math.cos(beta) + vy * math.sin(beta)
-    thd0 = (vx0 * math.sin(beta) + vy * math.cos(beta)) / p.l0
-
-    def liftoff(t, s, *a):
-        return s[0] - p.l0
-
-    def reversed_(t, s, *a):
-        return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
-
-    def fell(t, s, *a):
-        return s[0] * math.sin(s[1])
-
-    events = (liftoff, reversed_, fell)
-    for ev, direction in zip(events, (1, -1, -1)):
-        ev.terminal, ev.direction = True, direction
-    sol = solve_ivp(_stance_polar, (0.0, 10.0), [p.l0, beta, ld0, thd0], method="DOP853",
-                    rtol=1e-12, atol=1e-12, events=events, args=(p.k / p.m, p.l0, p.g))
-    first = min((sol.t_events[i][0], name) for i, name in
-                enumerate(("liftoff", "reversed", "fell")) if sol.t_events[i].size)[1]
-    if first != "liftoff":
-        return first
-    l, th, ld, thd = sol.y_events[0][0]
-    return "no_flight" if ld * math.sin(th) + l * thd * math.cos(th) <= 0.0 else None
+    return reference_apex(state, beta, p.m, p.k, p.l0, p.g).failure
 
 
 @pytest.mark.parametrize("state,beta_deg,reason", [

@@ -200,7 +200,13 @@ class _SLIPBase:
         self._l0 = params.l0
         self._g = params.g
         self._m = params.m
-        self._h = spring_step(params.omega, params.relative_stiffness)
+        try:
+            self._h = spring_step(params.omega, params.relative_stiffness)
+        except OverflowError:
+            self._h = math.nan
+        if not (math.isfinite(self._h) and self._h > 0.0):
+            raise ValueError(f"SLIPParams out of range: the integration step of {params!r} "
+                             "over- or underflows")
         if stance_time_cap is None:
             stance_time_cap = STANCE_CAP_HALF_PERIODS * math.pi / params.omega
         cap = real_scalar(stance_time_cap, "stance_time_cap")
@@ -326,10 +332,13 @@ class SLIP(_SLIPBase):
         return state
 
     def nominal_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """The reference gait: the periodic apex state at β = NOMINAL_BETA (68°) with the
-        energy of an apex at NOMINAL_APEX l0 and NOMINAL_FROUDE_SPEED sqrt(g l0) (for the
-        default human runner: the energy of (1 m, 5 m/s)), found by a secant search on
-        that energy shell. Returns (state, action)."""
+        """The reference gait: the stable periodic apex state at β = NOMINAL_BETA (68°)
+        on the energy shell of an apex at NOMINAL_APEX l0 with speed
+        NOMINAL_FROUDE_SPEED sqrt(g l0) (for the default human runner: the energy of
+        (1 m, 5 m/s), 1784.8 J). Found by a scan of the shell and a bracketed search,
+        to |P(y) − y| <= 1e-13 l0. For the default parameters it is
+        y = 0.940267 m, vx = 5.115854 m/s (non-trivial multiplier −0.161).
+        Returns (state, action)."""
         return _nominal_apex(self)
 
     def linearize(self, state: Any, action: Any, ground: float = 0.0
@@ -486,9 +495,9 @@ class SLIPTouchdown(_SLIPBase):
                              f"got {ground!r}")
 
     def nominal_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """The periodic touchdown angle δ at β = NOMINAL_BETA (68°) for this model's
-        touchdown speed, found by a secant search from the apex reference gait's δ.
-        ValueError if there is none near it. Returns (state, action)."""
+        """The stable periodic touchdown angle δ in (0, π/2) at β = NOMINAL_BETA (68°)
+        for this model's touchdown speed (for the default 5 m/s: δ = 0.116707 rad);
+        ValueError if the map has none. Returns (state, action)."""
         return _nominal_touchdown(self)
 
     def linearize(self, state: Any, action: Any, ground: float = 0.0
@@ -575,21 +584,55 @@ class SLIPTouchdown(_SLIPBase):
 NOMINAL_BETA = math.radians(68.0)  #: touchdown angle of the reference gait [rad]
 NOMINAL_APEX = 1.0  #: the reference energy is that of an apex at this height [l0] ...
 NOMINAL_FROUDE_SPEED = 5.0 / math.sqrt(9.81)  #: ... and this speed [sqrt(g l0)]
-NOMINAL_MAX_ITER = 40  #: secant iterations of the reference-gait search
-NOMINAL_TOL = 1e-12  #: |P(y) - y| / l0 accepted by the search
+NOMINAL_GRID = 60  #: apex heights scanned on the energy shell for periodic gaits
+NOMINAL_MAX_ITER = 80  #: iterations of the bracketed root search (Illinois)
+NOMINAL_TOL = 1e-13  #: |P(y) - y| / l0 accepted by the search
+NOMINAL_FD_STEP = 1e-6  #: relative step of the multiplier's difference quotient
 
 
-def _secant(fn, x0: float, x1: float, tol: float) -> float:
-    """A root of ``fn`` by the secant method from x0, x1 (NaN if it does not converge)."""
-    f0, f1 = fn(x0), fn(x1)
+def _bracketed_root(fn, a: float, b: float, fa: float, fb: float) -> float:
+    """A root of ``fn`` in [a, b], fa and fb of opposite signs: the Illinois variant of
+    false position (Dahlquist & Björck), which keeps the bracket."""
+    side = 0
     for _ in range(NOMINAL_MAX_ITER):
-        if not (math.isfinite(f0) and math.isfinite(f1)) or f1 == f0:
+        c = (a * fb - b * fa) / (fb - fa)
+        fc = fn(c)
+        if not math.isfinite(fc):
             return math.nan
-        x0, x1, f0 = x1, x1 - f1 * (x1 - x0) / (f1 - f0), f1
-        f1 = fn(x1)
-        if abs(f1) <= tol:
-            return x1
+        if abs(fc) <= NOMINAL_TOL:
+            return c
+        if fc * fb > 0.0:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
     return math.nan
+
+
+def _periodic_root(residual, lo: float, hi: float, what: str) -> float:
+    """The stable zero of ``residual`` (P(x) - x of a 1-D map) in (lo, hi) found by a
+    scan and a bracketed search, or the first zero if none is stable."""
+    grid = np.linspace(lo, hi, NOMINAL_GRID)
+    values = [residual(v) for v in grid]
+    roots = []
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], values[:-1], values[1:]):
+        if math.isfinite(fa) and math.isfinite(fb) and fa * fb < 0.0:
+            root = _bracketed_root(residual, a, b, fa, fb)
+            if math.isfinite(root):
+                roots.append(root)
+    if not roots:
+        raise ValueError(f"no periodic gait at beta = 68 deg: {what}")
+    for root in roots:
+        h = NOMINAL_FD_STEP * max(abs(root), 1.0)
+        multiplier = 1.0 + (residual(root + h) - residual(root - h)) / (2.0 * h)
+        if abs(multiplier) < 1.0:
+            return root
+    return roots[0]
 
 
 def _nominal_apex(model: SLIP) -> tuple[np.ndarray, np.ndarray]:
@@ -605,26 +648,21 @@ def _nominal_apex(model: SLIP) -> tuple[np.ndarray, np.ndarray]:
         s = model.stride(x, action)
         return (s.state[0] - y) / p.l0 if s.failure is None else math.nan
 
-    y = _secant(residual, NOMINAL_APEX * p.l0, (NOMINAL_APEX + 1e-3) * p.l0, NOMINAL_TOL)
-    if not math.isfinite(y):
-        raise ValueError(f"no periodic apex gait at beta = 68 deg near y = {p.l0} m "
-                         f"for {p!r}")
+    # apex heights from the touchdown height to (almost) all the energy in height
+    lo = p.l0 * math.sin(NOMINAL_BETA)
+    hi = energy / (p.m * p.g)
+    y = _periodic_root(residual, lo + 1e-9 * (hi - lo), hi - 1e-6 * (hi - lo),
+                       f"the apex map of {p!r} has no fixed point on its energy shell")
     return model.state_from_energy(y, energy), action
 
 
 def _nominal_touchdown(model: SLIPTouchdown) -> tuple[np.ndarray, np.ndarray]:
-    p = model.params
     action = np.array([NOMINAL_BETA])
-    apex, _ = _nominal_apex(SLIP(p))
-    vy = math.sqrt(2.0 * p.g * (apex[0] - p.l0 * math.sin(NOMINAL_BETA)))
-    delta0 = math.atan2(vy, apex[1])
 
     def residual(d: float) -> float:
         s = model.stride(np.array([d]), action)
         return s.state[0] - d if s.failure is None else math.nan
 
-    d = _secant(residual, delta0, delta0 + 1e-3, NOMINAL_TOL)
-    if not math.isfinite(d):
-        raise ValueError(f"no periodic touchdown gait at beta = 68 deg and speed "
-                         f"{model.speed} m/s near delta = {delta0:.4f} rad")
+    d = _periodic_root(residual, 0.0, 0.5 * math.pi,
+                       f"the touchdown map at speed {model.speed} m/s has no fixed point")
     return np.array([d]), action
