@@ -16,16 +16,23 @@ step* set by every time scale of the stance:
 
 Certificate. Every step is checked by the extrapolation tableau's error estimate
 (positions in units of l0, velocities in units of sqrt(g l0): the apex height
-y + vy²/(2g) is that sensitive to vy): a step whose estimate exceeds STEP_TOL, or that
-produced non-finite numbers, is halved and retried (at most MAX_HALVINGS times below
-the base step; a halved step grows back once its estimate allows). The stride is
-conservative, so the stance also checks the energy at its end: an error above
-ENERGY_TOL (relative to max(|E|, m g l0)) restarts the stance with the base step
-halved, at most MAX_RESTARTS times. When neither reaches its tolerance the stride is
+y + vy²/(2g) is that sensitive to vy), weighted by l0/|r| near the foot, where a near
+collision turns the velocity by an angle ~ miss distance / |r| and so amplifies errors:
+a step whose weighted estimate exceeds STEP_TOL, or that produced non-finite numbers,
+is halved and retried (at most MAX_HALVINGS times below the base step; a halved step
+grows back once its estimate allows). Over the stance, the sum of the accepted steps'
+estimates must stay below STANCE_TOL, and since the stride is conservative the energy
+at the stance's end must agree with the touchdown energy to ENERGY_TOL (relative to
+max(|E|, m g l0)); otherwise the stance is redone with the base step halved, at most
+MAX_RESTARTS times (a stance still running at the time cap needs only the energy
+check: it has no state to certify). When these cannot be met the stride is
 ``integration_failed``, and only then. Against the scipy reference
-(tests/reference_slip.py) the state is within 2e-10 (relative, in the units above) and
-the energy within 3e-11 for k l0/(m g) in [2, 1e3], touchdown speeds up to 10 ω l0, β
-in (0.05, π − 0.05) and apexes from grazing to 50 l0 (tests/test_slip_accuracy.py).
+(tests/reference_slip.py, rtol = atol = 1e-12) the next state agrees to 2e-10
+(relative, in the units above; the reference's own error is of that size: against a
+1e-14 reference the kernel is within 5e-11) and energy is conserved to 1e-10, over
+k l0/(m g) in [2, 1e3], touchdown speeds up to 10 ω l0, β in (0.05, π − 0.05) and
+apexes from grazing to 50 l0 (15,000 random strides; tests/test_slip_accuracy.py and
+tests/test_slip_properties.py check samples of them).
 
 Events. The stance ends at the first of: the mass at the ground (y ≤ 0: fell), the leg
 collapsed (|r| ≤ LEG_COLLAPSE l0: fell), vx ≤ 0 (reversed), liftoff (|r| ≥ l0). After
@@ -42,10 +49,12 @@ Smoothness. Finite-difference Jacobians and Newton's method need the computed ma
 be smooth in its inputs. The base step is a continuous function of the parameters and
 the touchdown speed; the number of steps changes only where the stance time crosses a
 multiple of it, where the result moves by far less than its error. Step halving and
-energy restarts are discrete decisions, so they are kept away from ordinary gaits: the
-estimates there are 1e-13 to 1e-11, below STEP_TOL = 1e-10 (no stride of the human
-runner with y in [0.9, 1.3] m, vx in [2, 8] m/s, β in [55°, 80°] refines); refining
-strides are those near a collapse, with very deep compressions or extreme speeds.
+stance restarts are discrete decisions, so they are kept away from ordinary gaits: the
+step estimates there are 1e-13 to 1e-11, below STEP_TOL = 1e-10, and their sums below
+STANCE_TOL (no stride of the human runner with y in [0.9, 1.3] m, vx in [2, 8] m/s,
+β in [55°, 80°] refines; tests/test_slip_accuracy.py); refining strides (7 % of the
+wide ranges above) are those near a collapse, with very deep compressions or extreme
+speeds.
 ``SLIP.stride_batch(...).info["refinements"]`` counts them. The dip search changes
 nothing unless it finds an event.
 
@@ -53,8 +62,9 @@ Named results. The phases return namedtuples (:data:`GBSStep`, :data:`Event`,
 :data:`Touchdown`, :data:`StanceEnd`, :data:`Rise`, :data:`ApexStride`,
 :data:`TouchdownStride`). At the Python boundary (``*_values``, ``*_arrays``) a kernel
 hands back the plain tuple of the same fields, because numba boxes a namedtuple through
-its Python constructor (about 0.5 µs, a sixth of a stride); the caller rebuilds the
-namedtuple with ``tuple.__new__`` and reads it by field name.
+its Python constructor (about 0.5 µs, a sixth of a stride); the callers rebuild the
+namedtuple with ``tuple.__new__`` and read it by field name (``SLIP.stride``'s fast
+path unpacks it once in the field order instead, checked by tests/test_slip_batch.py).
 """
 from __future__ import annotations
 

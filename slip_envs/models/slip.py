@@ -34,9 +34,9 @@ decides, exact ties in the order fell, reversed, liftoff):
   where θ leaves (0, π)) or the leg collapses (l ≤ LEG_COLLAPSE·l0);
 - ``no_liftoff``: stance still running at the stance time cap (t_stance = the cap);
 - ``no_flight``: vy ≤ 0 at liftoff;
-- ``integration_failed``: the error estimate below could not be brought under its
-  tolerance by the bounded refinement, the energy check failed after its restarts, or
-  numbers overflowed. It never stands for a physical outcome.
+- ``integration_failed``: the integrator's error estimate (``_slip_kernels``) could not
+  be brought under its tolerance by the bounded refinement, the energy check failed
+  after its restarts, or numbers overflowed. It never stands for a physical outcome.
 On a failure ``t_stance`` is the (located) time of the failure event after touchdown,
 NaN when no stance began.
 
@@ -58,10 +58,6 @@ import numba
 import numpy as np
 
 from slip_envs.models._slip_kernels import (
-    BAD_ACTION,
-    BAD_GROUND,
-    BAD_SHAPE,
-    BAD_STATE,
     ApexStride,
     TouchdownStride,
     apex_batch,
@@ -132,7 +128,7 @@ class SLIPParams:
         return self.k * self.l0 / (self.m * self.g)
 
 
-# --- Python side ------------------------------------------------------------------
+# --- the models -------------------------------------------------------------------
 _ndarray = np.ndarray
 _empty = np.empty
 _F8 = np.dtype(np.float64)
