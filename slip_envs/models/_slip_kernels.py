@@ -91,8 +91,9 @@ STIFF_REFERENCE = 25.0  #: ... for legs at least this stiff, k l0/(m g) [dimensi
 # softer legs compress deeper (~ l0 / (k l0/(m g))) into the nonlinear l0/|r| range,
 # so they get STEPS_PER_HALF_PERIOD·sqrt(STIFF_REFERENCE / (k l0/(m g))) steps
 SWEEP_PER_STEP = 0.25  #: largest distance moved per base step at the touchdown speed [l0]
-STEP_TOL = 1e-10  #: largest accepted error estimate of one step [l0 and velocity scale]
-STANCE_TOL = 2e-10  #: largest sum of the accepted steps' estimates over a stance
+STEP_TOL = 1e-10  #: largest accepted error estimate of one step, in units of l0 and
+# sqrt(g l0), weighted by max(1, l0/|r|) near the foot [dimensionless]
+STANCE_TOL = 2e-10  #: largest sum of the accepted steps' weighted estimates over a stance
 MAX_HALVINGS = 16  #: a step is halved at most this many times below the base step
 GROWTH_SAFETY = 0.25  #: a halved step doubles again when 2^ESTIMATE_ORDER·estimate is below
 # GROWTH_SAFETY·STEP_TOL (so that the doubled step is expected to pass)
@@ -102,7 +103,7 @@ ENERGY_TOL = 5e-10  #: largest stance energy error, relative to max(|E|, m g l0)
 MAX_RESTARTS = 3  #: stance restarts with a halved base step (error sum or energy too large)
 LEG_COLLAPSE = 0.05  #: the leg has collapsed (fell) at l <= LEG_COLLAPSE·l0 [fraction of l0]
 EVENT_MAX_ITER = 60  #: Newton/bisection iterations to locate one event in a step
-EVENT_TOL = 1e-15  #: event located when |distance| <= EVENT_TOL·(l0 or velocity scale)
+EVENT_TOL = 1e-15  #: event located when |distance| <= EVENT_TOL·(l0, or sqrt(g l0) for vx)
 TAYLOR_LIMIT = 1e-4  #: finish an event with Taylor steps once rate·|Δt| is below this
 # [rad]: the Taylor step's error is ~(rate·Δt)⁴/24 of the velocity scale
 DIP_MARGIN = 0.05  #: a dip of an event distance inside a step is searched when the Hermite
