@@ -18,6 +18,9 @@ h_i = ``FD_REL_STEP`` * max(|x_i|, ``FD_MIN_SCALE``): about 1e-5 of the coordina
 magnitude, which keeps both errors below ~1e-9 for smooth maps. If one side of the
 difference fails (a failed stride), a one-sided difference is used instead; if both
 fail the column is NaN.
+
+Batches. For a model with ``stride_batch`` the 1 + 2n (+ 2m) strides of a
+finite-difference Jacobian are one batch call, with the same numbers as stride by stride.
 """
 from __future__ import annotations
 
@@ -85,25 +88,82 @@ def fd_jacobian(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
     """
     x = np.asarray(x, dtype=np.float64)
     h = fd_steps(x, step)
-    cols = []
+    plus, minus = _perturbed(x, h)
+    fps = [np.asarray(fn(z), dtype=np.float64) for z in plus]
+    fms = [np.asarray(fn(z), dtype=np.float64) for z in minus]
+    need_f0 = any(not (np.isfinite(fp).all() and np.isfinite(fm).all())
+                  for fp, fm in zip(fps, fms))
+    if need_f0 and f0 is None:
+        f0 = np.asarray(fn(x), dtype=np.float64)
+    return _fd_columns(fps, fms, f0, h)
+
+
+def _perturbed(x: np.ndarray, h: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The points x + h_i e_i and x - h_i e_i of the central differences."""
+    plus, minus = [], []
     for i in range(x.size):
         e = np.zeros_like(x)
         e[i] = h[i]
-        fp = np.asarray(fn(x + e), dtype=np.float64)
-        fm = np.asarray(fn(x - e), dtype=np.float64)
+        plus.append(x + e)
+        minus.append(x - e)
+    return plus, minus
+
+
+def _fd_columns(fps: Sequence[np.ndarray], fms: Sequence[np.ndarray], f0: np.ndarray | None,
+                h: np.ndarray) -> np.ndarray:
+    """The Jacobian's columns from the values at x +- h_i e_i: central differences, or
+    one-sided (with ``f0``) where one side is not finite, NaN where neither is."""
+    cols = []
+    for i, (fp, fm) in enumerate(zip(fps, fms)):
         ok_p, ok_m = np.isfinite(fp).all(), np.isfinite(fm).all()
         if ok_p and ok_m:
             cols.append((fp - fm) / (2.0 * h[i]))
-            continue
-        if f0 is None:
-            f0 = np.asarray(fn(x), dtype=np.float64)
-        if ok_p:
+        elif ok_p:
             cols.append((fp - f0) / h[i])
         elif ok_m:
             cols.append((f0 - fm) / h[i])
         else:
             cols.append(np.full(np.size(f0), np.nan))
     return np.column_stack(cols) if cols else np.zeros((0, 0))
+
+
+def _fd_by_batch(model: Any, x: np.ndarray, u: np.ndarray, ground: float,
+                 step: float | Sequence[float] | None, need_state: bool, need_action: bool,
+                 action_step: float | Sequence[float] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None:
+    """(P, dP/dx, dP/du) by central differences with all 1 + 2n (+ 2m) strides in one
+    ``stride_batch`` call: the same numbers as stride by stride (each row of a batch is
+    bit-identical to ``stride``). None if the model has no batch, or the batch rejects
+    the input (the stride-by-stride path then raises its own error)."""
+    from slip_envs.analysis.engines import batch_strides, has_batch
+
+    if not has_batch(model):
+        return None
+    n = x.size
+    hx = fd_steps(x, step) if need_state else np.zeros(0)
+    hu = fd_steps(u, action_step) if need_action else np.zeros(0)
+    xp, xm = _perturbed(x, hx) if need_state else ([], [])
+    up, um = _perturbed(u, hu) if need_action else ([], [])
+    states = [x] + xp + xm + [x] * (2 * len(up))
+    actions = [u] * (1 + 2 * len(xp)) + up + um
+    try:
+        b = batch_strides(model, np.array(states), np.array(actions),
+                          np.full(len(states), ground) if ground != 0.0 else None)
+    except ValueError:
+        return None
+    out = np.where(b.ok[:, None], b.state, np.nan)
+    if out.shape[1] != len(model.state_names):  # pragma: no cover - a model's own error
+        return None
+    P = out[0]
+    k = 1
+    Jx = Ju = None
+    if need_state:
+        Jx = _fd_columns(list(out[k:k + n]), list(out[k + n:k + 2 * n]), P, hx)
+        k += 2 * n
+    if need_action:
+        m = u.size
+        Ju = _fd_columns(list(out[k:k + m]), list(out[k + m:k + 2 * m]), P, hu)
+    return P, Jx, Ju
 
 
 # --- policies ----------------------------------------------------------------------------
@@ -154,6 +214,9 @@ def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
     if _use_exact(model, method):
         return _exact(model, x, u, ground)
+    batched = _fd_by_batch(model, x, u, ground, step, True, need_action)
+    if batched is not None:
+        return batched
     P = stride_map(model, x, u, ground)
     Jx = fd_jacobian(lambda z: stride_map(model, z, u, ground), x, step, f0=P)
     Ju = None
@@ -202,6 +265,9 @@ def action_jacobian(model: Any, state: Any, action: Any, step: float | Sequence[
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
     if _use_exact(model, method):
         return _exact(model, x, u, ground)[2]
+    batched = _fd_by_batch(model, x, u, ground, None, False, True, action_step=step)
+    if batched is not None:
+        return batched[2]
     P = stride_map(model, x, u, ground)
     return fd_jacobian(lambda v: stride_map(model, x, v, ground), u, step, f0=P)
 

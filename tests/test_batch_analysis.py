@@ -303,3 +303,34 @@ def test_batch_strides_matches_single_strides_on_the_hopper():
     assert np.array_equal(b.state, lb.state, equal_nan=True)
     assert np.array_equal(b.code, lb.code)
     assert np.array_equal(b.t_stance, lb.t_stance, equal_nan=True)
+
+
+def test_fd_jacobians_are_one_batch_and_identical():
+    """Finite-difference Jacobians: 1 + 2n + 2m strides in one stride_batch call, the same
+    numbers as stride by stride, one-sided next to a failure edge too."""
+    from slip_envs.analysis.linearize import action_jacobian, linearize
+
+    beta = math.radians(68.0)
+    y_edge = math.sin(beta) + 5e-6  # 1e-5 lower fails (the foot would start below ground)
+    for x in ([1.0, 5.0], [y_edge, 5.0]):
+        FakeSLIP.calls.clear()
+        P, Jx, Ju = linearize(FakeSLIP(), x, [beta], method="fd")
+        assert FakeSLIP.calls == [1 + 2 * 2 + 2 * 1]
+        P2, Jx2, Ju2 = linearize(LoopSLIP(), x, [beta], method="fd")
+        assert np.array_equal(P, P2) and np.array_equal(Jx, Jx2) and np.array_equal(Ju, Ju2)
+        assert np.isfinite(Jx).all()
+        Ja = action_jacobian(FakeSLIP(), x, [beta], step=1e-4, method="fd")
+        assert np.array_equal(Ja, action_jacobian(LoopSLIP(), x, [beta], step=1e-4, method="fd"))
+    # the exact linearization agrees with these differences (independent check)
+    _, Jex, _ = linearize(SLIP(), [1.0, 5.0], [beta])
+    _, Jfd, _ = linearize(SLIP(), [1.0, 5.0], [beta], method="fd")
+    np.testing.assert_allclose(Jfd, Jex, rtol=1e-5, atol=1e-6)
+    # the hopper's compiled batch against its single strides
+    p = HopperParams(vertical="spring")
+    m = SpringHopper(p)
+    x, u = m.nominal_state()
+    x = x + [0.05, -0.3, 0.0]
+    a = linearize(m, x, u, method="fd", ground=0.01)
+    b = linearize(LoopSpringHopper(p), x, u, method="fd", ground=0.01)
+    for ma, mb in zip(a, b):
+        assert np.array_equal(ma, mb)
