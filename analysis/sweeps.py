@@ -908,9 +908,10 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
             ``address``; needs the ``[cluster]`` extra).
         address: a Dask scheduler address ("tcp://host:8786") for ``engine="dask"``.
 
-    Results do not depend on the engine, the executor or the chunking: each chunk of rows
-    is solved by the same code, every row in batches of strides
-    (:func:`solve_row`). Inside parallel tasks each batch keeps to one numba thread.
+    Results do not depend on the engine or the executor: each chunk of rows is solved by
+    the same code, every row in batches of strides (:func:`solve_row`), each batch on one
+    numba thread. The chunking only decides which rows are seeded with the fixed points
+    of the row before (the first row of a chunk is not).
     """
     rows = np.asarray(row_values, dtype=np.float64).reshape(-1)
     cols = np.asarray(col_values, dtype=np.float64).reshape(-1)
