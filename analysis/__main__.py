@@ -13,6 +13,9 @@ Examples::
     python -m slip_envs.analysis bifurcation --parameter beta --range 60 75
     python -m slip_envs.analysis bifurcation --section touchdown --parameter k_tilde --beta 72
     python -m slip_envs.analysis figures --out runs/figures --only seyfarth_region
+    python -m slip_envs.analysis viability --n-states 200 --n-actions 200
+    python -m slip_envs.analysis viability --model hopper --theta-max 45
+    python -m slip_envs.analysis stability-map --engine dask --scheduler tcp://host:8786
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from slip_envs.analysis._cli import (finite_float, int_arg, nonnegative_float, positive_float,
-                                     positive_int, touchdown_angle_deg, write_json)
+                                     positive_int, real_arg, touchdown_angle_deg, write_json)
 
 EXTENSIONS = ("slip_envs.analysis.hopper_maps", "slip_envs.analysis.slipper_study",
               "slip_envs.analysis.spoked_study")  #: modules adding subcommands
@@ -43,6 +46,8 @@ BIF_PARAMETERS = {
                   "g_tilde": ("-", 1.0, (0.2, 1.5))},
 }
 BIF_SCAN = 200  #: starts scanned for the gaits a bifurcation diagram starts from
+#: viability grids by model: (state cells per coordinate, actions)
+VIABILITY_GRID = {"slip": (200, 200), "hopper": (100, 41)}
 
 
 # --- argument types ----------------------------------------------------------------------
@@ -208,8 +213,12 @@ def _cmd_stability_map(args) -> int:
         p.error(f"--k-range must be positive, got {list(k_range)}")
     ks = np.linspace(k_range[0], k_range[1], args.n_k)
     betas = np.deg2rad(np.linspace(args.beta_range[0], args.beta_range[1], args.n_beta))
+    if args.scheduler is not None and args.engine != "dask":
+        p.error("--scheduler needs --engine dask")
     sm = stability_map(spec, ks, betas, workers=args.workers, progress=not args.no_progress,
-                       refine=not args.no_refine)
+                       refine=not args.no_refine,
+                       engine=None if args.engine == "process" else args.engine,
+                       address=args.scheduler)
     out = _out_dir(args.out)
     files = sm.save(out / "stability_map")
     title = ("SLIP apex map, E = %.6g J" % spec.total_energy if args.sweep == "apex"
@@ -420,6 +429,59 @@ def _cmd_bifurcation(args) -> int:
     return 0
 
 
+# --- viability -------------------------------------------------------------------------------
+def _cmd_viability(args) -> int:
+    from slip_envs.analysis.plots import close
+    from slip_envs.analysis.viability import hopper_viability, slip_viability
+
+    p = args._parser
+    defaults = VIABILITY_GRID[args.model]
+    args.n_states = args.n_states or defaults[0]
+    args.n_actions = args.n_actions or defaults[1]
+    out = _out_dir(args.out)
+    if args.model == "slip":
+        _check_range(p, "--beta-range", args.beta_range)
+        if args.y_range is not None:
+            _check_range(p, "--y-range", args.y_range)
+        res = slip_viability(_slip(args), _energy(args), n_states=args.n_states,
+                             n_actions=args.n_actions, y_range=args.y_range,
+                             beta_range_deg=tuple(args.beta_range))
+        title = (f"SLIP viability, E = {res.meta['energy']:.6g} J, k = {args.k:g} N/m "
+                 f"(apex height x touchdown angle)")
+    else:
+        from slip_envs.models.hopper import Hopper, HopperParams
+
+        model = Hopper(HopperParams(pitch_control=args.pitch_control))
+        res = hopper_viability(model, n_theta=args.n_states, n_theta_dot=args.n_states,
+                               n_actions=args.n_actions, theta_max=math.radians(args.theta_max),
+                               theta_dot_max=args.theta_dot_max, dx_max=args.dx_max)
+        title = (f"hopper pitch viability ({args.pitch_control} control), "
+                 f"|theta| <= {args.theta_max:g} deg, |dx| <= {args.dx_max:g} m")
+    files = res.save(out / "viability")
+    fig = res.plot(out / "viability.png", title=title)
+    close(fig)
+    s = res.summary()
+    scale, unit = res.action_display
+    unit = unit or res.action_unit
+    lo, hi = s["safe_action_span"]
+    print(_table(["cells", "kernel cells", "kernel fraction", "safe pairs", "iterations",
+                  "strides", "wall [s]", f"safe {res.action_name} [{unit}]"],
+                 [[s["cells"], s["kernel_cells"], s["kernel_fraction"], s["safe_pairs"],
+                   s["iterations"], s["strides"], round(s["wall_time_s"], 3),
+                   f"{lo * scale:.4g} .. {hi * scale:.4g}"]]))
+    if len(res.grid.shape) == 1 and res.kernel.any():
+        rows = []
+        idx = np.flatnonzero(res.kernel)
+        for i in idx[:: max(1, idx.size // 10)]:
+            ranges = res.safe_ranges((int(i),))
+            rows.append([res.grid.centres[0][i], "; ".join(
+                f"{a * scale:.4g}-{b * scale:.4g}" for a, b in ranges)])
+        print(_table([f"{res.grid.names[0]} [{res.grid.units[0]}]",
+                      f"safe {res.action_name} [{unit}]"], rows))
+    print(f"wrote {files['json']}, {files['npz']}, {out / 'viability.png'}")
+    return 0
+
+
 # --- figures ---------------------------------------------------------------------------------
 def _figure_names() -> list[str]:
     from slip_envs.analysis.figures import REGISTRY
@@ -498,7 +560,13 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--g-tilde", type=positive_float, default=0.2,
                     help="dimensionless gravity g l0/v^2 for --sweep touchdown")
     sm.add_argument("--workers", type=positive_int, default=2,
-                    help="worker processes")
+                    help="worker processes (or workers of a local Dask cluster)")
+    sm.add_argument("--engine", choices=("process", "dask"), default="process",
+                    help="where the chunks of rows run: a process pool, or Dask (a local "
+                         "cluster of --workers processes, or --scheduler; needs the "
+                         "[cluster] extra)")
+    sm.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a running Dask scheduler, e.g. tcp://host:8786 (--engine dask)")
     sm.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sm.add_argument("--no-refine", action="store_true",
                     help="skip refining the edges of the region with gaits by continuation "
@@ -565,6 +633,40 @@ def build_parser() -> argparse.ArgumentParser:
     _add_slip_options(bf, note=", --section apex")
     bf.add_argument("--out", default="runs/analysis/bifurcation", help="output directory")
     bf.set_defaults(func=_cmd_bifurcation, _parser=bf)
+
+    vb = sub.add_parser("viability", formatter_class=HELP_FORMAT,
+                        help="viability kernel and safe set (state x action grid)",
+                        description="The viability kernel (the states from which some action "
+                                    "sequence keeps the runner going forever) and the safe "
+                                    "set (the state-action pairs that land in it) on a grid, "
+                                    "iterated to the fixed point with the vertex-hull rule "
+                                    "(slip_envs.analysis.viability). 'slip': apex height on "
+                                    "one energy level x touchdown angle beta; 'hopper': the "
+                                    "impulse hopper's pitch (theta, theta_dot) x foot "
+                                    "placement dx. Writes viability.json/.npz/.png.")
+    vb.add_argument("--model", choices=("slip", "hopper"), default="slip", help="which runner")
+    vb.add_argument("--n-states", type=int_arg(2, what="state cells"), default=None,
+                    help="state cells per coordinate (default: slip 200, hopper 100)")
+    vb.add_argument("--n-actions", type=int_arg(2, what="actions"), default=None,
+                    help="actions of the grid (default: slip 200, hopper 41)")
+    vb.add_argument("--beta-range", type=_angle_deg, nargs=2, metavar=("LO", "HI"),
+                    default=(20.0, 89.0),
+                    help="slip: touchdown angles from the ground [deg] (= 90 deg minus "
+                         "the angle of attack from the vertical)")
+    vb.add_argument("--y-range", type=nonnegative_float, nargs=2, metavar=("LO", "HI"),
+                    default=None, help="slip: apex heights [m] (default: l0 sin(beta LO) to "
+                                       "E/(m g))")
+    vb.add_argument("--theta-max", type=real_arg(0.0, 90.0, open_low=True, what="theta max"),
+                    default=45.0, help="hopper: the body has fallen beyond this pitch [deg]")
+    vb.add_argument("--theta-dot-max", type=positive_float, default=4.0,
+                    help="hopper: pitch rates of the grid [rad/s]")
+    vb.add_argument("--dx-max", type=positive_float, default=0.1,
+                    help="hopper: largest foot placement |dx| [m]")
+    vb.add_argument("--pitch-control", choices=("discrete", "continuous"), default="discrete",
+                    help="hopper: pitch control of the impulse hopper")
+    _add_slip_options(vb, note=", --model slip")
+    vb.add_argument("--out", default="runs/analysis/viability", help="output directory")
+    vb.set_defaults(func=_cmd_viability, _parser=vb)
 
     fg = sub.add_parser("figures", formatter_class=HELP_FORMAT,
                         help="draw the project's figures (PNG/GIF + JSON)",
