@@ -13,13 +13,20 @@ multipliers and max |lambda|. Built-in sweeps (:class:`SweepSpec` subclasses):
 
 Method in each cell. The fixed points are searched on a 1-D coordinate (the apex
 height on the energy level; the touchdown angle delta): the residual P(x) - x is
-evaluated on a grid of starts ("scan"), every sign change brackets a fixed point, a few
-Illinois (regula falsi) strides shrink the bracket, and Newton
+evaluated on a grid of starts ("scan"), every sign change brackets a fixed point,
+Illinois (regula falsi) strides shrink the bracket to round-off, and Newton
 (:func:`slip_envs.analysis.fixed_points.find_fixed_point`) finishes it (towards a scaled
-residual of 1e-12; a point is kept if its residual is <= ``tol``, default
-``SWEEP_TOL``). Seeding (``continuation=True``): the fixed points of the previous cell of
-the row are tried as Newton starts where the scan shows no sign change but the residual
-dips towards zero (two close roots in one scan interval, next to a fold).
+residual of 1e-12, usually reached at its start; a point is kept if its residual is <=
+``tol``, default ``SWEEP_TOL``) and classifies it. Seeding (``continuation=True``): the
+fixed points of the previous cell of the row are tried as Newton starts where the scan
+shows no sign change but the residual dips towards zero (two close roots in one scan
+interval, next to a fold).
+
+Batches. A row is solved at once (:func:`solve_row`): the scans of all its cells are
+one batch of strides, and so is each bisection step towards the domain edges and each
+Illinois step over every open bracket of the row, through the model's ``stride_batch``
+when it has one (:func:`slip_envs.analysis.engines.batch_strides`; a loop over ``stride``
+otherwise, with identical results).
 
 Refinement (``refine=True``). A scan of ``n_scan`` starts misses the two gaits next to a
 fold when they lie closer together than the scan's spacing (the residual does not change
@@ -31,12 +38,18 @@ pseudo-arclength continuation (:func:`slip_envs.analysis.continuation.continue_b
 that parameter towards the neighbour: if the branch gets there, the neighbour has that
 gait; if it turns back at a fold in between, the cell's own gait on the other side of the
 fold is solved from the mirror image of the start (:func:`refine_segment`). New gaits
-can reveal new edges, so this repeats (``REFINE_ROUNDS``).
+can reveal new edges, so this repeats (``REFINE_ROUNDS``). Most such segments end at a
+fold between the two cells and return the cell's own other gait, already known; where
+strides alone make that certain (:func:`_folds_between`: on the neighbour, the
+residual around the pair of gaits has one sign and stays away from zero at its
+extremum), the continuation is skipped.
 
 Parallelism. Rows are split in chunks, one task per chunk, through any
-``concurrent.futures.Executor`` (a Dask or Ray executor works unchanged); by default a
-``ProcessPoolExecutor`` with 2 workers; the refinement's segments likewise. Progress bars
-count rows and segments.
+``concurrent.futures.Executor`` (``distributed.Client.get_executor()`` works unchanged);
+by default a ``ProcessPoolExecutor`` with 2 workers, or ``engine="dask"`` (a local Dask
+cluster, or a scheduler's ``address``; :mod:`slip_envs.analysis.engines`); the
+refinement's segments likewise. Each task keeps its batches on one numba thread.
+Progress bars count rows and segments.
 """
 from __future__ import annotations
 
@@ -609,14 +622,15 @@ def refine_segment(spec: SweepSpec, cell: tuple[int, int, float, float],
 
 
 def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float,
-                threads: int | None = None) -> tuple[list[dict[str, Any]], int, float]:
-    """Worker task: refine_segment for each task. Returns (points, strides, seconds)."""
+                threads: int | None = None) -> tuple[list[dict[str, Any]], int, float, int]:
+    """Worker task: refine_segment for each task. Returns (points, strides, CPU seconds,
+    tasks whose fold was certain without continuation)."""
     with numba_threads(threads):
         return _refine_all(spec, tasks, tol)
 
 
 def _refine_all(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
-                ) -> tuple[list[dict[str, Any]], int, float]:
+                ) -> tuple[list[dict[str, Any]], int, float, int]:
     t0 = time.thread_time()
     counter = [0]
     points = []
@@ -634,7 +648,7 @@ def _refine_all(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
             points.append(_point_record(ii, jj, rr, cc, fp))
             if (ii, jj) == cell[:2]:
                 partners.setdefault(key, []).append(fp.state)
-    return points, counter[0], time.thread_time() - t0
+    return points, counter[0], time.thread_time() - t0, int(sum(certain))
 
 
 def _refine_tasks(by_cell: dict[tuple[int, int], list[dict[str, Any]]], rows: np.ndarray,
@@ -941,6 +955,7 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
     cpu = 0.0
     refined = 0
     n_refine_tasks = 0
+    certain_folds = 0
     stack = contextlib.ExitStack()
 
     def run(fn, jobs, bar):
@@ -987,9 +1002,10 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                 bar = progress_bar(len(tasks), "refining edges", "segment") if progress else None
                 new = 0
                 try:
-                    for p_new, n, dt in run(_run_refine, jobs, bar):
+                    for p_new, n, dt, n_certain in run(_run_refine, jobs, bar):
                         strides += n
                         cpu += dt
+                        certain_folds += n_certain
                         for p in p_new:
                             cell = by_cell.setdefault((p["row"], p["col"]), [])
                             if not any(same_point(p["state"], q["state"]) for q in cell):
@@ -1019,4 +1035,5 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                         {"chunk_rows": chunk_rows, "tasks": len(chunks), "workers": workers,
                          "continuation": continuation, "tol": tol, "refine": refine,
                          "engine": engine_used,
-                         "refine_segments": n_refine_tasks, "refined_points": refined})
+                         "refine_segments": n_refine_tasks, "refine_certain": certain_folds,
+                         "refined_points": refined})
