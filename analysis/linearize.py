@@ -37,10 +37,17 @@ FD_REL_STEP = 1e-5
 FD_MIN_SCALE = 1.0
 
 
+_EXACT_CACHE: dict[type, bool] = {}
+
+
 def has_exact_linearization(model: Any) -> bool:
     """True if ``method="exact"`` is available: the model has the
-    :class:`~slip_envs.models.base.HasExactLinearization` ability."""
-    return isinstance(model, HasExactLinearization)
+    :class:`~slip_envs.models.base.HasExactLinearization` ability (remembered per model
+    class: a runtime protocol check costs about as much as a stride)."""
+    hit = _EXACT_CACHE.get(type(model))
+    if hit is None:
+        hit = _EXACT_CACHE[type(model)] = isinstance(model, HasExactLinearization)
+    return hit
 
 
 def _exact(model: Any, x: np.ndarray, u: np.ndarray, ground: float

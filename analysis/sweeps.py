@@ -67,10 +67,13 @@ import numpy as np
 from slip_envs._extras import progress_bar
 from slip_envs.analysis._cli import jsonable
 
-from slip_envs.analysis._metrics import SAME_POINT_TOL, same_point, scaled_distance
+from slip_envs.analysis._metrics import (SAME_POINT_TOL, same_point, scaled_distance,
+                                          scaled_residual)
 from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
 from slip_envs.analysis.engines import batch_strides, check_engine, numba_threads, open_executor
-from slip_envs.analysis.fixed_points import FixedPoint, find_fixed_point, has_ability
+from slip_envs.analysis.fixed_points import (FixedPoint, energy_gradient, find_fixed_point,
+                                             has_ability)
+from slip_envs.analysis.linearize import linearize
 from slip_envs.models.base import HasStrideBatch, Model
 
 DEFAULT_WORKERS = 2  #: processes of the default executor
@@ -159,6 +162,14 @@ class SweepSpec:
         w = (value - a[k]) / (b[k] - a[k]) if b[k] != a[k] else 0.5
         return a + w * (b - a)
 
+    def scan_states_at(self, r: float, cs: Sequence[float], values: np.ndarray,
+                       A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """:meth:`scan_state` for many items at once: row i is
+        ``scan_state(r, cs[i], values[i], A[i], B[i])`` (override with a vectorised form
+        that gives the same numbers)."""
+        return np.array([self.scan_state(r, c, v, a, b)
+                         for c, v, a, b in zip(cs, values, A, B)])
+
     def describe(self) -> dict[str, Any]:
         d = asdict(self)
         d["kind"] = type(self).__name__
@@ -207,6 +218,10 @@ class SLIPApexSweep(SweepSpec):
         """The apex state at height ``value`` on the energy level."""
         return np.array([value, float(self._vx(value))])
 
+    def scan_states_at(self, r, cs, values, A, B):
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        return np.column_stack([v, self._vx(v)])
+
 
 @dataclass(frozen=True)
 class SLIPTouchdownSweep(SweepSpec):
@@ -234,6 +249,16 @@ class SLIPTouchdownSweep(SweepSpec):
 
     def scan_states(self, r, c):
         return np.linspace(1e-3, self.delta_max, self.n_scan).reshape(-1, 1)
+
+    def scan_states_at(self, r, cs, values, A, B):
+        # the linear interpolation of SweepSpec.scan_state, row by row in one go
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
+        k = self.scan_index
+        span = B[:, k] - A[:, k]
+        same = span == 0.0
+        w = np.where(same, 0.5, (v - A[:, k]) / np.where(same, 1.0, span))
+        return A + w[:, None] * (B - A)
 
 
 # --- one row of cells ------------------------------------------------------------------------
@@ -272,14 +297,135 @@ def _residuals(cells: Sequence[_Cell], owner: Sequence[int], states: np.ndarray,
     out = np.full(len(states), np.nan)
     if not len(states):
         return out
-    groups: dict[int, list[int]] = {}
-    for t, j in enumerate(owner):
-        groups.setdefault(id(cells[j].model), []).append(t)
-    for rows in groups.values():
+    for rows, model, U in _groups(cells, owner):
         S = np.ascontiguousarray(states[rows])
-        U = np.array([cells[owner[t]].u for t in rows], dtype=np.float64)
-        b = batch_strides(cells[owner[rows[0]]].model, S, U)
+        b = batch_strides(model, S, U)
         out[rows] = np.where(b.ok, b.state[:, k] - S[:, k], np.nan)
+    return out
+
+
+class _Cells(list):
+    """The cells of a row (or of the neighbours of refinement tasks), with their actions
+    stacked and their models numbered once, for :func:`_groups`."""
+
+    def prepare(self) -> "_Cells":
+        models: dict[int, int] = {}
+        self.key = np.array([models.setdefault(id(cl.model), len(models)) for cl in self],
+                            dtype=np.int64)
+        self.n_models = len(models)
+        self.U_all = np.array([cl.u for cl in self], dtype=np.float64)
+        return self
+
+
+def _groups(cells: Sequence[_Cell], owner: Sequence[int]):
+    """(rows, model, actions of the rows) for each model among the owners' cells."""
+    if not isinstance(cells, _Cells) or not hasattr(cells, "key"):
+        cells = _Cells(cells).prepare()
+    own = np.asarray(owner, dtype=np.int64)
+    if cells.n_models == 1:
+        yield np.arange(own.size), cells[int(own[0])].model, cells.U_all[own]
+        return
+    keys = cells.key[own]
+    for g in range(cells.n_models):
+        rows = np.flatnonzero(keys == g)
+        if rows.size:
+            yield rows, cells[int(own[rows[0]])].model, cells.U_all[own[rows]]
+
+
+def _classify_many(J: np.ndarray, G: np.ndarray | None) -> list[tuple]:
+    """:func:`~slip_envs.analysis.stability.classify_multipliers` for a stack of
+    Jacobians J (R, n, n), with the invariant gradient G[i] (R, n) of each (None: no
+    invariant), by stacked eigenvalue and QR calls. Returns per Jacobian (multipliers,
+    trivial mask, nontrivial, max |nontrivial|, stable), as classify_multipliers does:
+    the multipliers largest modulus first, the nontrivial ones those of J on the level
+    set (restrict_to_invariants), matched greedily into the full spectrum."""
+    def ordered(lam):
+        return lam[np.lexsort((-lam.real, -np.abs(lam)))]
+
+    R, n = J.shape[0], J.shape[1]
+    lam_all = np.linalg.eigvals(J).astype(complex)
+    mu_all = None
+    if G is not None:
+        q, _ = np.linalg.qr(G[:, :, None], mode="complete")
+        T = q[:, :, 1:]
+        Jr = np.swapaxes(T, 1, 2) @ J @ T
+        mu_all = np.linalg.eigvals(Jr).astype(complex) if n > 1 else np.zeros((R, 0), complex)
+    out = []
+    for i in range(R):
+        lam = ordered(lam_all[i])
+        mask = np.zeros(n, dtype=bool)
+        if mu_all is not None:
+            nontrivial = ordered(mu_all[i])
+            free = list(range(n))
+            for mu in nontrivial:
+                j = min(free, key=lambda t: abs(lam[t] - mu))
+                free.remove(j)
+            mask[free] = True
+        else:
+            nontrivial = lam
+        max_abs = float(np.max(np.abs(nontrivial))) if nontrivial.size else 0.0
+        out.append((lam, mask, np.asarray(nontrivial, dtype=complex), max_abs,
+                    bool(max_abs < 1.0)))
+    return out
+
+
+def _converged_roots(cells: Sequence[_Cell], items: Sequence[tuple[int, np.ndarray]],
+                     tol: float) -> list[FixedPoint | None]:
+    """The fixed point at each root (cell j, state x) that is one already: the strides of
+    all of them in one batch, and where the residual is at Newton's tolerance
+    (``min(tol, NEWTON_TOL)``), the linearization (exact, or finite differences in one
+    batch) and the multipliers (:func:`_classify_many`, stacked) give the
+    :class:`FixedPoint` that :func:`find_fixed_point` would return after zero Newton
+    iterations. None where the root needs Newton."""
+    out: list[FixedPoint | None] = [None] * len(items)
+    if not items:
+        return out
+    X = np.array([x for _, x in items], dtype=np.float64)
+    res = np.full(len(items), np.inf)
+    facts: dict[int, dict[str, Any]] = {}
+    for rows, model, U in _groups(cells, [j for j, _ in items]):
+        b = batch_strides(model, X[rows], U)
+        for t, row in enumerate(rows):
+            if b.code[t] == 0:
+                res[row] = scaled_residual(X[row], b.state[t])
+                ts, tf = float(b.t_stance[t]), float(b.t_flight[t])
+                total = ts + tf
+                facts[int(row)] = {
+                    "failure": None, "t_stance": ts, "t_flight": tf,
+                    "duty_factor": ts / total if total > 0.0 else math.nan,
+                    "period": total,
+                    "info": {key: (v[t].tolist() if np.ndim(v) > 1 else float(v[t]))
+                             for key, v in b.info.items()}}
+    good = [t for t in range(len(items)) if res[t] <= min(tol, NEWTON_TOL)]
+    if not good:
+        return out
+    Js, Gs, Es = [], [], []
+    for t in list(good):
+        cl = cells[items[t][0]]
+        _, Jx, _ = linearize(cl.model, X[t], cl.u, need_action=False)
+        Js.append(Jx)
+        E, gE = None, None
+        if cl.model.conserves_energy:
+            E = float(cl.model.energy(X[t]))
+            gE = energy_gradient(cl.model, X[t])
+            if not (np.isfinite(gE).all() and np.linalg.norm(gE) > 0.0):
+                gE = None
+        Es.append(E)
+        Gs.append(gE)
+    # one stacked classification per kind (with an invariant or without); a root whose
+    # Jacobian is not finite is left to Newton, which decides and reports it
+    for with_inv in (True, False):
+        sel = [q for q, (J, gE) in enumerate(zip(Js, Gs))
+               if np.isfinite(J).all() and (gE is not None) == with_inv]
+        if not sel:
+            continue
+        reports = _classify_many(np.array([Js[q] for q in sel]),
+                                 np.array([Gs[q] for q in sel]) if with_inv else None)
+        for q, (lam, mask, nontriv, max_abs, stable) in zip(sel, reports):
+            t = good[q]
+            cl = cells[items[t][0]]
+            out[t] = FixedPoint(X[t].copy(), cl.u.copy(), True, float(res[t]), 0, lam, mask,
+                                nontriv, max_abs, stable, Js[q], None, Es[q], facts[t])
     return out
 
 
@@ -306,8 +452,10 @@ def _scan_with_edges(spec: SweepSpec, r: float, cells: Sequence[_Cell], k: int) 
                              else (cl.starts[i + 1], cl.starts[i]))
                 edges.append([j, i, good, bad, float(cl.F[i] if ok_a else cl.F[i + 1]), ok_a])
     for _ in range(EDGE_BISECT if edges else 0):
-        mids = np.array([spec.scan_state(r, cells[e[0]].c, 0.5 * (e[2][k] + e[3][k]), e[2], e[3])
-                         for e in edges])
+        G = np.array([e[2] for e in edges])
+        Bd = np.array([e[3] for e in edges])
+        mids = spec.scan_states_at(r, [cells[e[0]].c for e in edges],
+                                   0.5 * (G[:, k] + Bd[:, k]), G, Bd)
         fm = _residuals(cells, [e[0] for e in edges], mids, k)
         for e, m, f in zip(edges, mids, fm):
             if F_ok(f):
@@ -355,12 +503,14 @@ def _bracket_roots(spec: SweepSpec, r: float, cells: Sequence[_Cell], k: int) ->
     for _ in range(BRACKET_ITER):
         if not active:
             break
-        mids = []
-        for w in active:
-            j, _, a, b, fa, fb = w[:6]
-            t = fa / (fa - fb)
-            mids.append(spec.scan_state(r, cells[j].c, a[k] + t * (b[k] - a[k]), a, b))
-        fm_all = _residuals(cells, [w[0] for w in active], np.array(mids), k)
+        Aa = np.array([w[2] for w in active])
+        Bb = np.array([w[3] for w in active])
+        fa = np.array([w[4] for w in active])
+        fb = np.array([w[5] for w in active])
+        t = fa / (fa - fb)
+        mids = spec.scan_states_at(r, [cells[w[0]].c for w in active],
+                                   Aa[:, k] + t * (Bb[:, k] - Aa[:, k]), Aa, Bb)
+        fm_all = _residuals(cells, [w[0] for w in active], mids, k)
         still = []
         for w, m, fm in zip(active, mids, fm_all):
             if not F_ok(fm):
@@ -394,9 +544,11 @@ def _bracket_roots(spec: SweepSpec, r: float, cells: Sequence[_Cell], k: int) ->
 
 def _solver(cl: _Cell, tol: float):
     """``solve(x0)``: Newton from x0 in the cell; keeps a new fixed point (True) or not."""
-    def solve(x0: np.ndarray) -> bool:
-        # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL)
-        fp = find_fixed_point(cl.model, x0, cl.u, energy=cl.E, tol=min(tol, NEWTON_TOL))
+    def solve(x0: np.ndarray, fp: FixedPoint | None = None) -> bool:
+        # iterate to the tight tolerance, accept at the sweep's (see SWEEP_TOL); ``fp``:
+        # the fixed point at x0 if it is one already (_converged_roots)
+        if fp is None:
+            fp = find_fixed_point(cl.model, x0, cl.u, energy=cl.E, tol=min(tol, NEWTON_TOL))
         if not any(_same(fp, q) for q in cl.found) and _accept(fp, tol):
             cl.found.append(fp)
             return True
@@ -455,23 +607,27 @@ def solve_row(spec: SweepSpec, r: float, cols: Sequence[float],
     """
     row_model = _counted(spec.model(r, cols[0]), counter) if (
         spec.model_per_row and len(cols)) else None
-    cells = []
+    cells = _Cells()
     for c in cols:
         c = float(c)
         model = row_model if row_model is not None else _counted(spec.model(r, c), counter)
         starts = np.asarray(spec.scan_states(r, c), dtype=np.float64)
         cells.append(_Cell(c, model, np.asarray(spec.action(r, c), dtype=np.float64),
                            spec.energy(r, c), starts))
+    cells.prepare()
     k = spec.scan_index
     if k is not None:
         _scan_with_edges(spec, r, cells, k)
         _bracket_roots(spec, r, cells, k)
+        items = [(j, x0) for j, cl in enumerate(cells) for x0 in cl.roots]
+        ready = iter(_converged_roots(cells, items, tol))
         for cl in cells:
             solve = _solver(cl, tol)
             for i, x0 in zip(cl.brackets, cl.roots):
+                fp0 = next(ready)
                 a, b = cl.pts[i][k], cl.pts[i + 1][k]
                 lo, hi = min(a, b), max(a, b)
-                if any(lo <= q.state[k] <= hi for q in cl.found) or solve(x0):
+                if any(lo <= q.state[k] <= hi for q in cl.found) or solve(x0, fp0):
                     cl.solved.append((lo, hi))
     prev = list(guesses)
     out = []
@@ -725,7 +881,7 @@ def _folds_between(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]],
     out = [False] * len(tasks)
     if k is None:
         return out
-    cells: list[_Cell] = []
+    cells = _Cells()
     models: dict[tuple[float, float], Model] = {}
     probe = []  # [task index, cell, a, b, lo, hi, lambda_a, sign]
     for t, task in enumerate(tasks):
@@ -750,12 +906,20 @@ def _folds_between(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]],
             probe.append([t, len(cells) - 1, a, b, lo, hi, lam, 0])
 
     def states(items, values):
-        return np.array([spec.scan_state(nb_r(w), cells[w[1]].c, v, w[2], w[3])
-                         for w, v in zip(items, values)])
+        # one call per neighbour row (its r), in the order of the items
+        out = np.empty((len(items), len(tasks[0][2])))
+        by_r: dict[float, list[int]] = {}
+        for q, w in enumerate(items):
+            by_r.setdefault(tasks[w[0]][1][2], []).append(q)
+        vals = np.asarray(values, dtype=np.float64)
+        for r2, qs in by_r.items():
+            its = [items[q] for q in qs]
+            out[qs] = spec.scan_states_at(r2, [cells[w[1]].c for w in its], vals[qs],
+                                          np.array([w[2] for w in its]),
+                                          np.array([w[3] for w in its]))
+        return out
 
-    def nb_r(w):
-        return tasks[w[0]][1][2]
-
+    cells.prepare()
     # the samples of W and the residual at a itself, one batch
     grid = np.linspace(0.0, 1.0, FOLD_SAMPLES)
     items, values = [], []
@@ -968,6 +1132,10 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                     bar.update(size)
             return
         if executor is None:  # made on first use, shut down at the end of the map
+            if engine in (None, "process"):
+                # a model built here loads its compiled kernels (~1 s for SLIP) once:
+                # worker processes forked from here inherit them
+                spec.model(float(rows[0]), float(cols[0]))
             executor = stack.enter_context(open_executor(engine, workers, address))
         futures = {executor.submit(fn, spec, job, *extra[fn]): size for job, size in jobs}
         for fut in as_completed(futures):
