@@ -1,8 +1,8 @@
 """Linearization of a return map P(x, u): Jacobians by central differences or exactly.
 
 * :func:`return_map_jacobian` gives dP/dx at (x, u); under a policy u = pi(x) it gives
-  the closed-loop Jacobian dP/dx + dP/du . dpi/dx (docs/models.md, "Poincaré sections
-  and strides"). ``method="fd"`` uses central differences; ``method="exact"`` uses the
+  the closed-loop Jacobian dP/dx + dP/du . dpi/dx
+  (docs/models.md, "Strides, sections and the return map"). ``method="fd"`` uses central differences; ``method="exact"`` uses the
   model's own exact linearization, the :class:`~slip_envs.models.base.HasExactLinearization`
   ability (for SLIP: variational equations through stance with the event-time
   corrections, :mod:`slip_envs.models._slip_variational`); ``"auto"`` picks the exact

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
@@ -207,6 +208,14 @@ class SLIPTouchdownSweep(SweepSpec):
 
 
 # --- one cell -------------------------------------------------------------------------------
+
+def worker_context() -> multiprocessing.context.BaseContext:
+    """The start method of the sweep's own worker processes: ``forkserver`` where the
+    platform has it (workers fork from a clean server process, never from a parent whose
+    numba thread pool is running — forking that one can kill the child), else ``spawn``."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
 def _same(a: FixedPoint, b: FixedPoint) -> bool:
     return same_point(b.state, a.state, SAME_POINT_TOL)
 
@@ -664,7 +673,7 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
                     bar.update(size)
             return
         if executor is None:
-            own = ProcessPoolExecutor(max_workers=workers)
+            own = ProcessPoolExecutor(max_workers=workers, mp_context=worker_context())
             executor = own
         futures = {executor.submit(fn, spec, job, *extra[fn]): size for job, size in jobs}
         for fut in as_completed(futures):

@@ -288,11 +288,10 @@ def test_energy_abilities_are_used_when_the_model_has_them():
         def with_energy(self, state, energy, index):
             calls.append("with_energy")
             assert index == 1
-            return self.state_from_energy(state[0], energy)
+            return SLIP.with_energy(self, state, energy, index)
 
     m = WithAbilities(P_SLIP)
     assert has_ability(m, HasEnergyGradient) and has_ability(m, HasWithEnergy)
-    assert not has_ability(SLIP(P_SLIP), HasWithEnergy)
     x = project_to_energy(m, np.array([1.0, 4.0]), E_SLIP, 1)
     np.testing.assert_allclose(x, [1.0, 5.0], rtol=1e-14)
     energy_gradient(m, x)
