@@ -23,6 +23,12 @@ the reduced map is z' = (Tᵀ A T) z + (Tᵀ B) δu, z = Tᵀ (x − x*); its ga
 K = K_r Tᵀ. The closed loop A + B K then keeps the trivial multiplier 1 and has the
 designed ones on the level set, and an energy offset produces no action.
 
+Robust variants, each a named baseline of its own, by rules written down before any
+learned policy was compared with them: ``deadbeat_raised`` and ``lqr_raised`` aim at the
+target apex raised by the rough level's ground spread r, on the target's energy level
+(:func:`slip_baselines`); SLIPPER's ``lqr_raised`` and the hopper's reward-matched
+``lqr_reward_pd`` live beside their envs' other baselines.
+
 :func:`baselines_for` builds the named baselines of any registered env id; Hopper and
 SLIPPER baselines come from ``slip_envs.agents.hopper_baselines`` / ``slip_envs.agents.slipper_baselines``
 (each offering ``baselines(env) -> dict[str, Policy]``) when those modules exist.
@@ -37,6 +43,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, minimize_scalar
 
+from slip_envs.agents.disturbance import disturbance
 from slip_envs.agents.policy import LinearPolicy, Policy
 
 #: β samples [count] scanned over the action box to bracket the deadbeat root
@@ -292,17 +299,42 @@ def slip_gait(model: Any, target: Any, low: float, high: float) -> tuple[np.ndar
     return xs, beta
 
 
+def raised_apex(model: Any, target: Any, raise_by: float) -> np.ndarray:
+    """The apex (y* + raise_by, vx) on the energy level of ``target`` = (y*, vx*):
+    vx = sqrt(vx*² − 2 g raise_by) (SLIP's E = ½ m vx² + m g y is conserved, so the
+    runner can trade speed for height but gain neither)."""
+    t = np.asarray(target, dtype=np.float64)
+    y = float(t[0]) + float(raise_by)
+    x = model.state_from_energy(y, float(model.energy(t)))
+    return np.asarray(x, dtype=np.float64)
+
+
 def slip_baselines(env: Any) -> dict[str, Policy]:
-    """FixedAngle, Deadbeat and LQR LinearFeedback at the target gait of a SLIP-v0 env."""
+    """The SLIP-v0 baselines at the env's target gait, and their raised variants.
+
+    ``fixed_angle``, ``deadbeat`` and ``lqr`` hold the target apex (y*, vx*).
+    ``deadbeat_raised`` and ``lqr_raised`` follow the *raised-target rule* (fixed before
+    any learned comparison): aim at the apex raised by the rough level's roughness r
+    (``slip_envs.agents.disturbance``, 0.05 m) on the target's energy level
+    (:func:`raised_apex`). On ground drawn from U(−r, r) a stance ground can be up to r
+    above the last one; the raised apex keeps the nominal flight clearance against the
+    highest step, at the price of missing the reward's target height by r.
+    """
     e = env.unwrapped
     low = float(e.action_space.low[0])
     high = float(e.action_space.high[0])
     xs, beta = slip_gait(e.model, e.target, low, high)
+    xr, beta_r = slip_gait(e.model, raised_apex(e.model, e.target, disturbance(SLIP_ID).rough),
+                           low, high)
     return {
         "fixed_angle": FixedAngle(beta),
         "deadbeat": Deadbeat(e.model, xs[0], low, high, beta_ref=beta),
         "lqr": LinearFeedback.design(e.model, xs, [beta], [low], [high], gain="lqr",
                                      name="lqr"),
+        "deadbeat_raised": Deadbeat(e.model, xr[0], low, high, beta_ref=beta_r,
+                                    name="deadbeat_raised"),
+        "lqr_raised": LinearFeedback.design(e.model, xr, [beta_r], [low], [high], gain="lqr",
+                                            name="lqr_raised"),
     }
 
 

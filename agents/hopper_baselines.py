@@ -100,9 +100,30 @@ def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
     return PitchPD(kp, kd, low=low, high=high, name="lqr_pd")
 
 
+def reward_lqr_pd(params: Any, sigma_theta: float, action_cost: float, dx_max: float,
+                  low: float | None = None, high: float | None = None) -> PitchPD:
+    """The LQR PD of the env's own reward (the *reward-matched rule*, fixed before any
+    learned comparison): Hopper-v0's reward exp(−(θ/σ_θ)²) − c (Δx/dx_max)² is
+    1 − θ²/σ_θ² − c Δx²/dx_max² to second order, so Q = diag(1/σ_θ², 0) [1/rad²] and
+    R = c/dx_max² [1/m²]. For additive zero-mean kicks the optimal linear law does not
+    depend on the kick's size (certainty equivalence), so this is the linear design that
+    maximises the expected reward of the kicked (rough) condition near the gait."""
+    for label, v in (("sigma_theta", sigma_theta), ("dx_max", dx_max)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{label} must be finite and > 0, got {v!r}")
+    if not (math.isfinite(action_cost) and action_cost > 0):
+        raise ValueError(f"action_cost must be finite and > 0 (R > 0), got {action_cost!r}")
+    Q = np.diag([1.0 / sigma_theta ** 2, 0.0])
+    R = np.array([[action_cost / dx_max ** 2]])
+    pol = lqr_pd(params, Q=Q, R=R, low=low, high=high)
+    pol.name = "lqr_reward_pd"
+    return pol
+
+
 def baselines(env: Any) -> dict[str, PitchPD]:
     """The named hopper baselines for a Hopper-v0 env (``slip_envs.agents.baselines.baselines_for``):
-    deadbeat PD and LQR PD for its params, clipped to its action box Δx [m]. With
+    deadbeat PD, LQR PD (Q = I, R = 1) and the reward-matched LQR PD
+    (:func:`reward_lqr_pd`) for its params, clipped to its action box Δx [m]. With
     ``pitch_control="continuous"`` the stance law does the work and the only baseline
     is the zero offset ("continuous_pd")."""
     e = env.unwrapped
@@ -111,4 +132,6 @@ def baselines(env: Any) -> dict[str, PitchPD]:
     if p.pitch_control == "continuous":
         return {"continuous_pd": PitchPD(0.0, 0.0, low=low, high=high, name="continuous_pd")}
     return {"deadbeat_pd": deadbeat_pd(p, low=low, high=high),
-            "lqr_pd": lqr_pd(p, low=low, high=high)}
+            "lqr_pd": lqr_pd(p, low=low, high=high),
+            "lqr_reward_pd": reward_lqr_pd(p, e.sigma_theta, e.action_cost, e.dx_max,
+                                           low=low, high=high)}

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from slip_envs.agents.baselines import LinearFeedback
+from slip_envs.agents.disturbance import SLIPPER_ID, disturbance
 from slip_envs.agents.policy import Policy
 
 #: Newton tolerance of the gait (scaled residual, slip_envs.analysis.fixed_points) [-]
@@ -88,7 +89,11 @@ def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess:
 
 
 def baselines(env: Any) -> dict[str, Policy]:
-    """{"fixed_angle": FixedAction(u*), "lqr": LinearFeedback} at the env's target gait."""
+    """``fixed_angle`` (FixedAction(u*)) and ``lqr`` (LinearFeedback) at the env's target
+    gait, and ``lqr_raised``: the *raised-target rule* (fixed before any learned
+    comparison), LQR at the periodic gait through the apex (y* + r, vx*) with r the rough
+    level's roughness (``slip_envs.agents.disturbance``, 0.03 m): a stance ground up to r
+    above the last one then leaves the nominal flight clearance."""
     e = env.unwrapped
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
@@ -101,5 +106,11 @@ def baselines(env: Any) -> dict[str, Policy]:
     if (us < low).any() or (us > high).any():
         raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
                          f"[{low.tolist()}, {high.tolist()}]")
+    raised = np.asarray(e.target, dtype=np.float64) + [disturbance(SLIPPER_ID).rough, 0.0]
+    xr, ur = slipper_gait(e.model, raised, xs, us)
+    if (ur < low).any() or (ur > high).any():
+        raise ValueError(f"the raised gait's action {ur.tolist()} lies outside the action box")
     return {"fixed_angle": FixedAction(us),
-            "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr")}
+            "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr"),
+            "lqr_raised": LinearFeedback.design(e.model, xr, ur, low, high, gain="lqr",
+                                                name="lqr_raised")}

@@ -1,0 +1,109 @@
+"""The disturbance of every env: its keyword, its "rough" level, and a wrapper that sets it.
+
+Each env has one scalar disturbance, an env keyword of the same name as the env
+attribute that the env reads at every stride:
+
+* ``slip_envs/SLIP-v0``: ``roughness`` r [m], every stance's ground height is drawn from
+  U(−r, r) around the nominal level 0. Rough level 0.05 m, about 60 % of the default
+  gait's flight clearance (apex hip height 1 m − touchdown hip height l0 sin β* ≈ 0.917 m).
+* ``slip_envs/SLIPPER-v0``: ``roughness`` r [m], the same rule; rough level 0.03 m (about
+  60 % of that gait's 5.3 cm clearance).
+* ``slip_envs/Hopper-v0``: ``kick_std`` σ [rad/s], a random pitch-rate kick N(0, σ²) added
+  at the start of every stride after the action is chosen (the impulse hopper has no
+  terrain: its vertical motion is open loop). Rough level 0.3 rad/s.
+
+The rough levels were fixed from the analytic baselines alone, before any learned policy
+was trained. A *level* is the keyword's value; robustness curves run over
+``ROUGH_MULTIPLES`` × the rough level (0 to 2×).
+
+:class:`DisturbanceControl` wraps an env so that training code can change its level
+between episodes (``VecEnv.env_method("set_disturbance", level)``, which SB3 forwards
+through the wrapper chain): the curriculum of :mod:`slip_envs.agents.rl` uses it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from slip_envs.models.base import real_scalar
+
+SLIP_ID = "slip_envs/SLIP-v0"
+HOPPER_ID = "slip_envs/Hopper-v0"
+SLIPPER_ID = "slip_envs/SLIPPER-v0"
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """One env's disturbance.
+
+    Attributes:
+        keyword: the env keyword and attribute (``roughness`` or ``kick_std``).
+        rough: the level the evaluation calls "rough" [unit].
+        unit: its unit, for axis labels.
+        label: a short description for axis labels and reports.
+    """
+
+    keyword: str
+    rough: float
+    unit: str
+    label: str
+
+    @property
+    def axis_label(self) -> str:
+        return f"{self.label} [{self.unit}]"
+
+
+DISTURBANCES: dict[str, Disturbance] = {
+    SLIP_ID: Disturbance("roughness", 0.05, "m", "ground roughness r (stance ground ~ U(−r, r))"),
+    HOPPER_ID: Disturbance("kick_std", 0.3, "rad/s", "pitch-rate kick std σ (every stride)"),
+    SLIPPER_ID: Disturbance("roughness", 0.03, "m", "ground roughness r (stance ground ~ U(−r, r))"),
+}
+
+#: robustness-curve levels as multiples of the rough level [dimensionless]: 9 levels, 0 to 2×
+ROUGH_MULTIPLES: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)
+
+
+def disturbance(env_id: str) -> Disturbance:
+    """The :class:`Disturbance` of ``env_id``; ValueError for an unknown id."""
+    if env_id not in DISTURBANCES:
+        raise ValueError(f"no disturbance known for env id {env_id!r}; known: {sorted(DISTURBANCES)}")
+    return DISTURBANCES[env_id]
+
+
+def rough_kwargs(env_id: str, multiple: float = 1.0) -> dict[str, float]:
+    """The env keyword of ``multiple`` × the rough level, e.g. ``{"roughness": 0.05}``."""
+    d = disturbance(env_id)
+    return {d.keyword: float(multiple) * d.rough}
+
+
+def levels(env_id: str, multiples: tuple[float, ...] = ROUGH_MULTIPLES) -> np.ndarray:
+    """The disturbance levels [unit] of a robustness curve: ``multiples`` × rough."""
+    return np.asarray(multiples, dtype=np.float64) * disturbance(env_id).rough
+
+
+class DisturbanceControl(gym.Wrapper):
+    """Lets the disturbance level of the wrapped env change between episodes.
+
+    ``set_disturbance(level)`` assigns ``level`` [the disturbance's unit] to the env's
+    attribute ``keyword`` (``roughness`` or ``kick_std``), which the env reads at every
+    stride; the new level applies from the next stride on. ``disturbance_level`` reads it.
+    """
+
+    def __init__(self, env: gym.Env, keyword: str) -> None:
+        super().__init__(env)
+        if keyword not in ("roughness", "kick_std"):
+            raise ValueError(f"keyword must be 'roughness' or 'kick_std', got {keyword!r}")
+        self.keyword = keyword
+
+    @property
+    def disturbance_level(self) -> float:
+        return float(getattr(self.env.unwrapped, self.keyword))
+
+    def set_disturbance(self, level: Any) -> None:
+        v = real_scalar(level, f"disturbance level ({self.keyword})")
+        if v < 0.0:
+            raise ValueError(f"disturbance level ({self.keyword}) must be >= 0, got {v!r}")
+        setattr(self.env.unwrapped, self.keyword, v)
