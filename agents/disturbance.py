@@ -84,12 +84,22 @@ def levels(env_id: str, multiples: tuple[float, ...] = ROUGH_MULTIPLES) -> np.nd
     return np.asarray(multiples, dtype=np.float64) * disturbance(env_id).rough
 
 
+def _level(value: Any, what: str) -> float:
+    v = real_scalar(value, what)
+    if v < 0.0:
+        raise ValueError(f"{what} must be >= 0, got {v!r}")
+    return v
+
+
 class DisturbanceControl(gym.Wrapper):
     """Lets the disturbance level of the wrapped env change between episodes.
 
     ``set_disturbance(level)`` assigns ``level`` [the disturbance's unit] to the env's
     attribute ``keyword`` (``roughness`` or ``kick_std``), which the env reads at every
-    stride; the new level applies from the next stride on. ``disturbance_level`` reads it.
+    stride; it applies from the next stride on. ``set_disturbance_range(low, high)``
+    instead draws a new level from U(low, high) at every reset, from the wrapper's own
+    generator (seeded by the first ``reset(seed=...)``, so the env's own random stream is
+    untouched). ``disturbance_level`` reads the current level.
     """
 
     def __init__(self, env: gym.Env, keyword: str) -> None:
@@ -97,13 +107,31 @@ class DisturbanceControl(gym.Wrapper):
         if keyword not in ("roughness", "kick_std"):
             raise ValueError(f"keyword must be 'roughness' or 'kick_std', got {keyword!r}")
         self.keyword = keyword
+        self._range: tuple[float, float] | None = None
+        self._rng: np.random.Generator | None = None
 
     @property
     def disturbance_level(self) -> float:
         return float(getattr(self.env.unwrapped, self.keyword))
 
     def set_disturbance(self, level: Any) -> None:
-        v = real_scalar(level, f"disturbance level ({self.keyword})")
-        if v < 0.0:
-            raise ValueError(f"disturbance level ({self.keyword}) must be >= 0, got {v!r}")
+        """Hold the level at ``level`` [unit] from the next stride on."""
+        v = _level(level, f"disturbance level ({self.keyword})")
+        self._range = None
         setattr(self.env.unwrapped, self.keyword, v)
+
+    def set_disturbance_range(self, low: Any, high: Any) -> None:
+        """Draw the level of every following episode from U(low, high) [unit]."""
+        lo = _level(low, f"disturbance range low ({self.keyword})")
+        hi = _level(high, f"disturbance range high ({self.keyword})")
+        if hi < lo:
+            raise ValueError(f"disturbance range needs low <= high, got ({lo!r}, {hi!r})")
+        self._range = (lo, hi)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        if self._range is not None:
+            lo, hi = self._range
+            setattr(self.env.unwrapped, self.keyword, float(self._rng.uniform(lo, hi)))
+        return self.env.reset(seed=seed, options=options)

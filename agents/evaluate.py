@@ -1,13 +1,16 @@
-"""Evaluate any policy on any registered env id: returns, survival, gait, multipliers.
+"""Evaluate any policy on any registered env id: robustness, returns, gait, multipliers.
 
 For a policy π (callable obs → action, :mod:`slip_envs.agents.policy`) and an env id:
 
-* **Episodes**, nominal and on rough terrain, over fixed seeds: the return (sum of
-  per-stride rewards), whether the episode survived (reached the time limit without a
-  failure), and the strides survived. Episode ``i`` resets with seed ``seed + i``; the
-  rough-terrain run uses the same seeds on the env made with :data:`ROUGH_TERRAIN`
-  keywords. The same seeds and terrain draws serve every policy, so the comparison is
-  paired.
+* **Episodes at every disturbance level** (the robustness curve): the env's disturbance
+  (:mod:`slip_envs.agents.disturbance`: ground roughness for SLIP and SLIPPER, the pitch
+  kick for the hopper) at ``multiples`` × its rough level, by default 0, 0.25, …, 2.
+  Episode ``i`` resets with seed ``seed + i`` at every level, so every policy and every
+  level runs the same reset states and the same random numbers (a level only scales the
+  draws: U(−r, r) = r·U(−1, 1), N(0, σ²) = σ·N(0, 1)): the comparison is paired.
+  Per episode: the return (sum of per-stride rewards), whether it survived (reached the
+  time limit without a failure), the strides survived and the failure. Level 0 is the
+  *nominal* condition and level 1× the *rough* one.
 * **Closed-loop gait**: the fixed point x* = P(x*, π(x*)) by ``slip_envs.analysis.find_fixed_point``
   with the policy, on the energy level of the env's nominal state when the model
   conserves energy (SLIP: the nominal state is the target apex (y*, vx*)).
@@ -30,26 +33,26 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
 
 import slip_envs  # noqa: F401  (registers the ids)
+from slip_envs.agents.disturbance import DISTURBANCES, ROUGH_MULTIPLES, disturbance
+from slip_envs.analysis.fixed_points import FixedPoint
+from slip_envs.models.base import Model
 
-#: keyword overrides that make each env's "rough" condition, of comparable severity:
-#: SLIP and SLIPPER draw every stance's ground height from U(−r, r), r ≈ 60 % of the
-#: default gait's flight clearance (apex hip height − touchdown hip height l0 sin β*):
-#: SLIP 8.3 cm → r = 5 cm, SLIPPER 5.3 cm → r = 3 cm. The Hopper has no terrain (its
-#: vertical motion is open loop): it gets a random pitch-rate kick of std 0.3 rad/s at
-#: every stride instead (the env's ``kick_std``, a disturbance the agent cannot see),
-#: a level picked from the baselines alone, before any PPO run, where they differ
-#: (deadbeat PD survives it, the LQR PD mostly not).
+#: a policy as evaluation sees it: raw section state -> raw action
+PolicyFn = Callable[[np.ndarray], np.ndarray]
+
+#: keyword overrides of each env's "rough" condition (the 1× level of
+#: slip_envs.agents.disturbance): SLIP ground U(±5 cm), SLIPPER U(±3 cm), each about 60 %
+#: of the default gait's flight clearance; the Hopper (no terrain: its vertical motion is
+#: open loop) a pitch-rate kick of std 0.3 rad/s every stride, a disturbance the agent
+#: cannot see, picked from the baselines alone before any learned run.
 ROUGH_TERRAIN: dict[str, dict[str, Any]] = {
-    "slip_envs/SLIP-v0": {"roughness": 0.05},  # [m]
-    "slip_envs/Hopper-v0": {"kick_std": 0.3},  # [rad/s]
-    "slip_envs/SLIPPER-v0": {"roughness": 0.03},  # [m]
-}
+    env_id: {d.keyword: d.rough} for env_id, d in DISTURBANCES.items()}
 #: relative distance to the fixed point that counts as converged [dimensionless]
 CONVERGENCE_TOL = 0.01
 #: strides after which a closed loop that has not converged counts as not converging
@@ -60,13 +63,14 @@ SETTLE_STRIDES = 60
 
 @dataclass
 class EpisodeStats:
-    """Per-episode outcomes over a fixed list of seeds."""
+    """Per-episode outcomes over a fixed list of seeds (one disturbance level)."""
 
     seeds: list[int]
     returns: np.ndarray
     strides: np.ndarray
     survived: np.ndarray
     failures: Counter = field(default_factory=Counter)
+    level: float = 0.0  # the disturbance level [its unit]
 
     @property
     def mean_return(self) -> float:
@@ -85,16 +89,17 @@ class EpisodeStats:
         return float(np.mean(self.strides))
 
 
-def run_episodes(policy: Any, env_id: str, seeds: list[int],
+def run_episodes(policy: PolicyFn, env_id: str, seeds: list[int],
                  env_kwargs: dict[str, Any] | None = None) -> EpisodeStats:
     """Run one episode per seed with ``policy`` (fed the env's float32 observations)."""
     env = gym.make(env_id, **(env_kwargs or {}))
     rets, strides, survived = [], [], []
     fails: Counter = Counter()
+    reset = getattr(policy, "reset", None)  # Policy.reset; plain callables have none
     try:
         for s in seeds:
-            if hasattr(policy, "reset"):
-                policy.reset()
+            if reset is not None:
+                reset()
             obs, _ = env.reset(seed=int(s))
             total, n, terminated, truncated, info = 0.0, 0, False, False, {}
             while not (terminated or truncated):
@@ -109,35 +114,52 @@ def run_episodes(policy: Any, env_id: str, seeds: list[int],
                 fails[str(info.get("failure"))] += 1
     finally:
         env.close()
-    return EpisodeStats(list(map(int, seeds)), np.array(rets), np.array(strides),
-                        np.array(survived, dtype=bool), fails)
+    d = DISTURBANCES.get(env_id)
+    level = float((env_kwargs or {}).get(d.keyword, 0.0)) if d is not None else 0.0
+    return EpisodeStats(list(map(int, seeds)), np.array(rets, dtype=np.float64),
+                        np.array(strides, dtype=np.int64), np.array(survived, dtype=bool),
+                        fails, level)
+
+
+def robustness_curve(policy: PolicyFn, env_id: str, seeds: list[int],
+                     multiples: tuple[float, ...] = ROUGH_MULTIPLES,
+                     env_kwargs: dict[str, Any] | None = None) -> list[EpisodeStats]:
+    """The same episodes (``seeds``) at every level ``multiples`` × the rough level."""
+    d = disturbance(env_id)
+    return [run_episodes(policy, env_id, seeds, {**(env_kwargs or {}), d.keyword: m * d.rough})
+            for m in multiples]
 
 
 # --- the closed-loop gait -------------------------------------------------------------------
 def nominal_state(env: gym.Env) -> np.ndarray:
-    """The env's nominal section state: its ``nominal_state()`` if it has one (SLIPPER),
-    else its ``target`` if that is a full section state (SLIP: the target apex), else the
-    reset state of seed 0 (Hopper), from which Newton finds the gait."""
+    """The env's nominal section state ``env.unwrapped.nominal_state()``.
+
+    FALLBACK (goes away once every env has ``nominal_state()``, the envs rework): SLIP-v0's
+    target apex (its ``target`` is the full section state), and for the hopper the reset
+    state of seed 0, from which Newton finds the gait."""
     e = env.unwrapped
+    try:
+        fn = e.nominal_state
+    except AttributeError:  # FALLBACK, see the docstring
+        fn = None
+    if fn is not None:
+        return np.asarray(fn(), dtype=np.float64).reshape(-1)
     n = len(e.model.state_names)
-    fn = getattr(e, "nominal_state", None)
-    if callable(fn):
-        return np.asarray(fn(), dtype=np.float64)
-    t = getattr(e, "target", None)
+    t = getattr(e, "target", None)  # FALLBACK, see the docstring
     if t is not None and np.shape(t) == (n,):
         return np.asarray(t, dtype=np.float64)
     _, info = e.reset(seed=0)
-    return np.asarray(info.get("state", e.state), dtype=np.float64)
+    return np.asarray(info["state"], dtype=np.float64)
 
 
-def _energy_index(model: Any, x: np.ndarray) -> int:
+def _energy_index(model: Model, x: np.ndarray) -> int:
     """The coordinate that ``slip_envs.analysis.find_fixed_point`` eliminates on an energy level."""
     from slip_envs.analysis.fixed_points import energy_gradient
 
     return int(np.argmax(np.abs(energy_gradient(model, x) * np.maximum(np.abs(x), 1e-12))))
 
 
-def _on_level(model: Any, x: np.ndarray, energy: float | None) -> np.ndarray:
+def _on_level(model: Model, x: np.ndarray, energy: float | None) -> np.ndarray:
     if energy is None:
         return np.asarray(x, dtype=np.float64)
     from slip_envs.analysis.fixed_points import project_to_energy
@@ -145,7 +167,7 @@ def _on_level(model: Any, x: np.ndarray, energy: float | None) -> np.ndarray:
     return project_to_energy(model, x, energy, _energy_index(model, x))
 
 
-def closed_loop_rollout(policy: Any, model: Any, x0: np.ndarray, n: int) -> np.ndarray:
+def closed_loop_rollout(policy: PolicyFn, model: Model, x0: np.ndarray, n: int) -> np.ndarray:
     """Section states x0, x1, … of the closed loop on flat ground (stops at a failure)."""
     xs = [np.asarray(x0, dtype=np.float64)]
     for _ in range(n):
@@ -157,17 +179,17 @@ def closed_loop_rollout(policy: Any, model: Any, x0: np.ndarray, n: int) -> np.n
     return np.array(xs)
 
 
-def closed_loop_fixed_point(policy: Any, env: gym.Env) -> Any:
-    """The closed-loop fixed point (``analysis.FixedPoint``) near the env's nominal state.
+def closed_loop_fixed_point(policy: PolicyFn, env: gym.Env) -> FixedPoint | None:
+    """The closed-loop fixed point near the env's nominal state (None if no guess is finite).
 
     Newton starts from the end of a ``SETTLE_STRIDES`` closed-loop rollout from the
     nominal state (close to x* when the loop is stable), then from the nominal state.
     """
     from slip_envs.analysis import find_fixed_point
 
-    model = env.unwrapped.model
+    model: Model = env.unwrapped.model
     x_nom = nominal_state(env)
-    energy = float(model.energy(x_nom)) if getattr(model, "conserves_energy", False) else None
+    energy = float(model.energy(x_nom)) if model.conserves_energy else None
     guesses = []
     traj = closed_loop_rollout(policy, model, x_nom, SETTLE_STRIDES)
     if len(traj) > 1:
@@ -185,18 +207,17 @@ def closed_loop_fixed_point(policy: Any, env: gym.Env) -> Any:
     return best
 
 
-def closed_loop_multipliers(policy: Any, model: Any, state: np.ndarray) -> Any:
-    """``analysis.MultiplierReport`` of the closed-loop Jacobian at ``state``."""
+def closed_loop_multipliers(policy: PolicyFn, model: Model, state: np.ndarray) -> Any:
+    """(J, ``analysis.MultiplierReport``) of the closed-loop Jacobian at ``state``."""
     from slip_envs.analysis import classify_multipliers, return_map_jacobian
     from slip_envs.analysis.fixed_points import energy_gradient
 
     J = return_map_jacobian(model, state, policy=policy)
-    invariants = ([energy_gradient(model, state)]
-                  if getattr(model, "conserves_energy", False) else None)
+    invariants = [energy_gradient(model, state)] if model.conserves_energy else None
     return J, classify_multipliers(J, invariants=invariants)
 
 
-def convergence_strides(policy: Any, model: Any, x_star: np.ndarray, x0: np.ndarray,
+def convergence_strides(policy: PolicyFn, model: Model, x_star: np.ndarray, x0: np.ndarray,
                         tol: float = CONVERGENCE_TOL,
                         max_strides: int = CONVERGENCE_MAX_STRIDES) -> int | None:
     """Strides until |x_i − x*_i| ≤ tol·max(|x*_i|, |x0_i − x*_i|) for every i (module
@@ -214,6 +235,44 @@ def convergence_strides(policy: Any, model: Any, x_star: np.ndarray, x0: np.ndar
     return None
 
 
+@dataclass
+class GaitAnalysis:
+    """The closed loop at its fixed point (:func:`analyse_gait`)."""
+
+    fixed_point: FixedPoint | None
+    jacobian: np.ndarray
+    all_multipliers: np.ndarray
+    trivial: np.ndarray
+    multipliers: np.ndarray  # the nontrivial ones
+    spectral_radius: float
+    convergence_strides: int | None
+
+
+def analyse_gait(policy: PolicyFn, env_id: str, seed: int = 0,
+                 env_kwargs: dict[str, Any] | None = None) -> GaitAnalysis:
+    """Fixed point, multipliers and convergence of the nominal closed loop (module docstring)."""
+    env = gym.make(env_id, **(env_kwargs or {}))
+    try:
+        model: Model = env.unwrapped.model
+        n = len(model.state_names)
+        fp = closed_loop_fixed_point(policy, env)
+        J = np.full((n, n), np.nan)
+        all_mult = np.zeros(0, dtype=complex)  # none known without a fixed point
+        trivial = np.zeros(0, dtype=bool)
+        mult = all_mult.copy()
+        rho, conv = math.nan, None
+        if fp is not None and fp.converged:
+            J, rep = closed_loop_multipliers(policy, model, fp.state)
+            all_mult, trivial, mult = rep.multipliers, rep.trivial, rep.nontrivial
+            rho = rep.max_abs
+            _, info = env.reset(seed=seed)
+            x0 = _on_level(model, np.asarray(info["state"], dtype=np.float64), fp.energy)
+            conv = convergence_strides(policy, model, fp.state, x0)
+    finally:
+        env.close()
+    return GaitAnalysis(fp, J, all_mult, trivial, mult, rho, conv)
+
+
 # --- the whole evaluation -------------------------------------------------------------------
 @dataclass
 class PolicyEvaluation:
@@ -222,19 +281,51 @@ class PolicyEvaluation:
     name: str
     kind: str
     timesteps: int | None
-    nominal: EpisodeStats
-    rough: EpisodeStats
-    fixed_point: Any  # analysis.FixedPoint (None if no solve was possible)
-    jacobian: np.ndarray
-    all_multipliers: np.ndarray
-    trivial: np.ndarray
-    multipliers: np.ndarray  # the nontrivial ones
-    spectral_radius: float
-    convergence_strides: int | None
+    multiples: tuple[float, ...]
+    curve: list[EpisodeStats]  # one per level of ``multiples``
+    gait: GaitAnalysis
     seconds: float = 0.0  # wall time of the evaluation [s]
 
+    @property
+    def nominal(self) -> EpisodeStats:
+        return self.curve[self.multiples.index(0.0)]
+
+    @property
+    def rough(self) -> EpisodeStats:
+        return self.curve[self.multiples.index(1.0)]
+
+    # the gait, flat
+    @property
+    def fixed_point(self) -> FixedPoint | None:
+        return self.gait.fixed_point
+
+    @property
+    def spectral_radius(self) -> float:
+        return self.gait.spectral_radius
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        return self.gait.multipliers
+
+    @property
+    def all_multipliers(self) -> np.ndarray:
+        return self.gait.all_multipliers
+
+    @property
+    def trivial(self) -> np.ndarray:
+        return self.gait.trivial
+
+    @property
+    def convergence_strides(self) -> int | None:
+        return self.gait.convergence_strides
+
+    def table(self, what: str) -> np.ndarray:
+        """(L levels × E episodes) of "survived" (0/1), "returns" or "strides"."""
+        return np.array([getattr(st, what) for st in self.curve], dtype=np.float64)
+
     def to_report(self) -> dict[str, Any]:
-        """The policy's entry of ``report.json`` (schema in train.py's docstring)."""
+        """This run's entry in ``report.json`` (``runs`` of a policy; schema in
+        :mod:`slip_envs.agents.report`)."""
         fp = self.fixed_point
 
         def finite_list(v: Any) -> list[float]:
@@ -242,11 +333,16 @@ class PolicyEvaluation:
             return [float(x) for x in a] if np.isfinite(a).all() else []
 
         return {
-            "kind": self.kind,
+            "timesteps": self.timesteps,
             "mean_return": self.nominal.mean_return,
             "std_return": self.nominal.std_return,
             "survival_rate": self.nominal.survival_rate,
+            "mean_strides": self.nominal.mean_strides,
+            "mean_return_rough": self.rough.mean_return,
             "survival_rate_rough": self.rough.survival_rate,
+            "mean_strides_rough": self.rough.mean_strides,
+            "failures": {str(m): dict(sorted(st.failures.items()))
+                         for m, st in zip(self.multiples, self.curve) if st.failures},
             "fixed_point": {
                 "state": finite_list(fp.state) if fp is not None else [],
                 "action": finite_list(fp.action) if fp is not None else [],
@@ -256,7 +352,6 @@ class PolicyEvaluation:
                             if np.isfinite(z)],
             "spectral_radius": _json_float(self.spectral_radius),
             "convergence_strides": self.convergence_strides,
-            "timesteps": self.timesteps,
         }
 
 
@@ -264,47 +359,27 @@ def _json_float(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
-def evaluate_policy(policy: Any, env_id: str, *, n_episodes: int = 20, seed: int = 0,
-                    env_kwargs: dict[str, Any] | None = None,
-                    rough_kwargs: dict[str, Any] | None = None, name: str | None = None,
+def evaluate_policy(policy: PolicyFn, env_id: str, *, n_episodes: int = 20, seed: int = 0,
+                    multiples: tuple[float, ...] = ROUGH_MULTIPLES,
+                    env_kwargs: dict[str, Any] | None = None, name: str | None = None,
                     kind: str = "baseline", timesteps: int | None = None) -> PolicyEvaluation:
     """Evaluate ``policy`` on ``env_id`` (module docstring). Deterministic under ``seed``.
 
     Args:
-        n_episodes: episodes per condition (nominal and rough).
-        seed: episode i resets with seed + i.
-        env_kwargs: keyword overrides for both conditions.
-        rough_kwargs: the rough-terrain overrides; default ``ROUGH_TERRAIN[env_id]``.
-        kind: "baseline" or "ppo" (reported as is); timesteps: training steps or None.
+        n_episodes: episodes per level.
+        seed: episode i resets with seed + i, at every level.
+        multiples: the disturbance levels as multiples of the rough level; must contain
+            0 (nominal) and 1 (rough) and increase.
+        env_kwargs: keyword overrides for every level.
+        kind: "baseline" or the algorithm ("ppo", "sac"); timesteps: training steps or None.
     """
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
-    base = dict(env_kwargs or {})
-    rough = {**base, **(ROUGH_TERRAIN.get(env_id, {}) if rough_kwargs is None else rough_kwargs)}
+    if not (isinstance(n_episodes, int) and n_episodes >= 1):
+        raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+    mult = tuple(float(m) for m in multiples)
+    if 0.0 not in mult or 1.0 not in mult or any(b <= a for a, b in zip(mult, mult[1:])):
+        raise ValueError(f"multiples must increase and contain 0 and 1, got {list(mult)}")
     seeds = [seed + i for i in range(n_episodes)]
-    nominal = run_episodes(policy, env_id, seeds, base)
-    rough_stats = run_episodes(policy, env_id, seeds, rough)
-
-    env = gym.make(env_id, **base)
-    try:
-        model = env.unwrapped.model
-        n = len(model.state_names)
-        fp = closed_loop_fixed_point(policy, env)
-        J = np.full((n, n), np.nan)
-        all_mult = np.zeros(0, dtype=complex)  # none known without a fixed point
-        trivial = np.zeros(0, dtype=bool)
-        mult = all_mult.copy()
-        rho = math.nan
-        conv = None
-        if fp is not None and fp.converged:
-            J, rep = closed_loop_multipliers(policy, model, fp.state)
-            all_mult, trivial, mult = rep.multipliers, rep.trivial, rep.nontrivial
-            rho = rep.max_abs
-            _, info = env.reset(seed=seed)
-            x0 = _on_level(model, np.asarray(info.get("state", env.unwrapped.state)),
-                           fp.energy)
-            conv = convergence_strides(policy, model, fp.state, x0)
-    finally:
-        env.close()
-    return PolicyEvaluation(name or getattr(policy, "name", "policy"), kind, timesteps,
-                            nominal, rough_stats, fp, J, all_mult, trivial, mult, rho, conv)
+    curve = robustness_curve(policy, env_id, seeds, mult, env_kwargs)
+    gait = analyse_gait(policy, env_id, seed, env_kwargs)
+    label = name or getattr(policy, "name", "policy")  # a Policy's label; callables have none
+    return PolicyEvaluation(label, kind, timesteps, mult, curve, gait)

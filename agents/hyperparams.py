@@ -1,13 +1,18 @@
-"""PPO hyperparameters per env id, in rl-zoo3's python config format.
+"""PPO and SAC hyperparameters per env id, in rl-zoo3's python config format.
 
-rl-zoo3 reads ``hyperparams`` from this module::
+rl-zoo3 reads ``hyperparams`` from a module: this one for PPO, and
+:mod:`slip_envs.agents.hyperparams_sac` for SAC::
 
     python -m rl_zoo3.train --algo ppo --env slip_envs/SLIP-v0 --gym-packages slip_envs \\
         --conf-file slip_envs.agents.hyperparams
+    python -m rl_zoo3.train --algo sac --env slip_envs/SLIP-v0 --gym-packages slip_envs \\
+        --conf-file slip_envs.agents.hyperparams_sac
+
+:data:`HYPERPARAMS` maps "ppo" and "sac" to the two dicts.
 
 Keys follow rl-zoo3: ``n_timesteps``, ``policy``, ``n_envs``, ``normalize`` (a string
 rl-zoo3 evaluates into VecNormalize keywords), ``env_wrapper`` (``{"module.Class":
-kwargs}``), ``policy_kwargs``; every other key is a ``stable_baselines3.PPO`` argument.
+kwargs}``), ``policy_kwargs``; every other key is a ``stable_baselines3.PPO`` (or ``SAC``) argument.
 :mod:`slip_envs.agents.ppo` and ``train.py`` read the same dict (``train.py --timesteps``
 overrides ``n_timesteps``).
 
@@ -55,3 +60,33 @@ hyperparams: dict[str, dict[str, Any]] = {
     "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 60_000},
     "slip_envs/SLIPPER-v0": {**_COMMON, "n_timesteps": 60_000},
 }
+
+
+_SAC_COMMON: dict[str, Any] = {
+    "policy": "MlpPolicy",
+    "n_envs": 1,
+    "normalize": _NORMALIZE,
+    "env_wrapper": _RESCALE,
+    "learning_rate": 7.3e-4,
+    "buffer_size": 100_000,
+    "batch_size": 256,
+    "learning_starts": 1_000,
+    "gamma": 0.99,
+    "tau": 0.02,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "ent_coef": "auto",
+    "policy_kwargs": {"net_arch": [64, 64]},
+}
+
+#: SAC entries (rl-zoo3 format). One env, one gradient step per stride; [64, 64] nets as
+#: PPO's, which keeps a gradient step cheap on a CPU; a small buffer (the episodes are
+#: at most 200 strides).
+sac_hyperparams: dict[str, dict[str, Any]] = {
+    "slip_envs/SLIP-v0": {**_SAC_COMMON, "n_timesteps": 30_000},
+    "slip_envs/Hopper-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
+    "slip_envs/SLIPPER-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
+}
+
+#: algorithm -> env id -> entry
+HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {"ppo": hyperparams, "sac": sac_hyperparams}
