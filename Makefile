@@ -23,5 +23,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_stride.py
 
+# clean removes build products only: trained models and reports under runs/ are users'
+# results and stay (delete them by hand)
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) build *.egg-info

@@ -2,14 +2,15 @@
 
 ``import slip_envs.agents`` is light: it imports neither torch nor Stable-Baselines3.
 The names below load their module on first use; those that need the ``[train]`` extra
-(``make_vec_env``, ``load_policy``, ``train``, ``SB3Policy``) raise a one-line
+(``make_vec_env``, ``load_policy``, ``SB3Policy``) raise a one-line
 ImportError naming it when it is missing.
 
 - :func:`make_vec_env` — the SB3 env recipe train.py trains on (Monitor, RescaleAction to
   [−1, 1], VecNormalize on the observations; :mod:`slip_envs.agents.rl`).
 - :func:`load_policy` — any PPO/SAC model saved by train.py or rl-zoo3, as a
   :class:`Policy` on the env's own action space, with ``jacobian`` and ``predict``.
-- :func:`train` — one training run (algorithm, training condition, seed).
+- one training run (algorithm, training condition, seed): :func:`slip_envs.agents.rl.train`;
+  the whole comparison: :mod:`slip_envs.agents.train` (``train.py``).
 - :class:`Policy`, :class:`LinearPolicy`, :class:`FunctionPolicy` — the policy interface.
 - Baselines: :class:`FixedAngle`, :class:`Deadbeat`, :class:`LinearFeedback`,
   :func:`baselines_for` (every env's named baselines), :class:`PitchPD`,
@@ -24,7 +25,6 @@ from typing import Any
 _LAZY: dict[str, str] = {
     "make_vec_env": "slip_envs.agents.rl",
     "load_policy": "slip_envs.agents.rl",
-    "train": "slip_envs.agents.rl",
     "SB3Policy": "slip_envs.agents.rl",
     "EnvMismatch": "slip_envs.agents.rl",
     "Policy": "slip_envs.agents.policy",

@@ -113,7 +113,7 @@ def plot_robustness(env_id: str, levels: Sequence[float], curves: dict[str, dict
     axes[1].set_title("strides survived (of at most 200)", fontsize=9)
     _legend_outside(axes[1])
     fig.suptitle(f"{_slug(env_id)}: robustness to the disturbance" + (f"\n{note}" if note else ""),
-                 fontsize=10)
+                 fontsize=10, y=1.06)
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
 

@@ -173,7 +173,7 @@ def test_linear_feedback_clips_and_zeroes_its_jacobian_there():
 def test_registry_slip_and_hopper():
     env = gym.make("slip_envs/SLIP-v0")
     b = baselines_for("slip_envs/SLIP-v0", env)
-    assert set(b) == {"fixed_angle", "deadbeat", "lqr"}
+    assert set(b) == {"fixed_angle", "deadbeat", "lqr", "deadbeat_raised", "lqr_raised"}
     hop = gym.make("slip_envs/Hopper-v0")
     hb = baselines_for("slip_envs/Hopper-v0", hop)
     assert hb, "agents/hopper_baselines.py exists, so its baselines must be picked up"
@@ -200,3 +200,56 @@ def test_registry_skips_a_missing_module_but_not_a_broken_one(monkeypatch):
     monkeypatch.setitem(B.BASELINE_MODULES, "x/Broken-v0", "slip_envs.agents._broken_baselines")
     with pytest.raises(ModuleNotFoundError):
         baselines_for("x/Broken-v0", env)
+
+
+# --- the robust variants (rules fixed before any learned comparison) -------------------------
+ROUGH_SLIP = 0.05  # SLIP-v0's rough roughness [m]
+ROUGH_SLIPPER = 0.03  # SLIPPER-v0's rough roughness [m]
+
+
+def test_raised_slip_baselines_aim_at_the_raised_apex_on_the_same_energy():
+    b = baselines_for("slip_envs/SLIP-v0", gym.make("slip_envs/SLIP-v0"))
+    g = MODEL.params.g
+    vx_r = np.sqrt(TARGET[1] ** 2 - 2.0 * g * ROUGH_SLIP)  # ½vx² + g y conserved
+    xr = np.array([TARGET[0] + ROUGH_SLIP, vx_r])
+    db = b["deadbeat_raised"]
+    assert db.target == pytest.approx(1.05)
+    beta = float(db(TARGET)[0])  # from the nominal apex the next apex is the raised one
+    ref = reference_apex_stride(TARGET, beta)
+    assert ref is not None and ref[0][0] == pytest.approx(1.05, abs=1e-8)
+    assert ref[0][1] == pytest.approx(vx_r, abs=1e-7)
+    lq = b["lqr_raised"]
+    np.testing.assert_allclose(lq.x_star, xr, atol=1e-12)
+    ref = reference_apex_stride(xr, float(lq.u_star[0]))  # a periodic gait there
+    np.testing.assert_allclose(ref[0], xr, atol=1e-8)
+
+
+def test_hopper_reward_matched_lqr_is_the_riccati_solution_of_the_reward():
+    from slip_envs.analysis.hopper_maps import pitch_map_ab
+
+    env = gym.make("slip_envs/Hopper-v0")
+    e = env.unwrapped
+    pol = baselines_for("slip_envs/Hopper-v0", env)["lqr_reward_pd"]
+    A, Bv = pitch_map_ab(e.model.params)
+    Bv = np.asarray(Bv, dtype=float).reshape(2, 1)
+    Q = np.diag([1.0 / e.sigma_theta ** 2, 0.0])  # reward 1 - θ²/σ² - c Δx²/dx_max²
+    R = np.array([[e.action_cost / e.dx_max ** 2]])
+    P = Q.copy()
+    for _ in range(20000):
+        G = np.linalg.solve(R + Bv.T @ P @ Bv, Bv.T @ P @ A)
+        P = Q + A.T @ P @ A - A.T @ P @ Bv @ G
+    K = np.linalg.solve(R + Bv.T @ P @ Bv, Bv.T @ P @ A)
+    assert [pol.kp, pol.kd] == pytest.approx([-K[0, 0], -K[0, 1]], rel=1e-7)
+    M = A + Bv @ np.array([[pol.kp, pol.kd]])
+    assert max(abs(np.linalg.eigvals(M))) < 1.0
+
+
+def test_slipper_raised_lqr_holds_the_raised_gait():
+    env = gym.make("slip_envs/SLIPPER-v0")
+    e = env.unwrapped
+    pol = baselines_for("slip_envs/SLIPPER-v0", env)["lqr_raised"]
+    xr = pol.x_star
+    assert xr[0] == pytest.approx(e.target[0] + ROUGH_SLIPPER, abs=1e-9)
+    assert xr[1] == pytest.approx(e.target[1], abs=1e-9)
+    s = e.model.stride(xr, pol.u_star)  # periodic: the stride returns to x*
+    np.testing.assert_allclose(s.state, xr, atol=1e-8)

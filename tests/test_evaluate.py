@@ -24,9 +24,9 @@ from slip_envs.models import SLIP
 SLIP_ID = "slip_envs/SLIP-v0"
 HOPPER_ID = "slip_envs/Hopper-v0"
 DEG = math.pi / 180.0  # one degree [rad]
-REPORT_KEYS = {"kind", "mean_return", "std_return", "survival_rate", "survival_rate_rough",
-               "fixed_point", "multipliers", "spectral_radius", "convergence_strides",
-               "timesteps"}
+REPORT_KEYS = {"timesteps", "mean_return", "std_return", "survival_rate", "mean_strides",
+               "mean_return_rough", "survival_rate_rough", "mean_strides_rough", "failures",
+               "fixed_point", "multipliers", "spectral_radius", "convergence_strides"}
 
 
 def _beta_star(y: float = 1.0, vx: float = 5.0) -> float:
@@ -99,7 +99,7 @@ def test_report_entry_schema(slip_baselines):
     ev = E.evaluate_policy(slip_baselines["fixed_angle"], SLIP_ID, n_episodes=2, kind="baseline")
     r = ev.to_report()
     assert set(r) == REPORT_KEYS
-    assert r["kind"] == "baseline" and r["timesteps"] is None
+    assert ev.kind == "baseline" and r["timesteps"] is None
     assert set(r["fixed_point"]) == {"state", "action", "converged"}
     assert all(isinstance(v, float) for v in r["fixed_point"]["state"])
     assert all(len(z) == 2 for z in r["multipliers"])
@@ -124,6 +124,59 @@ def test_rough_terrain_keywords_cover_the_registered_envs():
     assert env.unwrapped.roughness > 0
 
 
-def test_bad_episode_count():
+def test_bad_episode_count_and_levels():
     with pytest.raises(ValueError, match="n_episodes"):
         E.evaluate_policy(FixedAngle(1.1), SLIP_ID, n_episodes=0)
+    with pytest.raises(ValueError, match="contain 0 and 1"):
+        E.evaluate_policy(FixedAngle(1.1), SLIP_ID, n_episodes=1, multiples=(0.0, 2.0))
+
+
+class _Recorder(gym.Wrapper):
+    """Records every episode's reset observation and the ground of every stride."""
+
+    log: list = []
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        _Recorder.log.append({"reset": obs.tolist(), "ground": []})
+        return obs, info
+
+    def step(self, action):
+        out = self.env.step(action)
+        _Recorder.log[-1]["ground"].append(out[4]["ground"])
+        return out
+
+
+def test_paired_episodes_are_shared_across_policies_and_levels(monkeypatch, slip_baselines):
+    """Two different policies see the same reset states and the same ground heights at
+    every level, and a level only scales the ground draws (common random numbers)."""
+    real = gym.make
+    monkeypatch.setattr(E.gym, "make", lambda *a, **k: _Recorder(real(*a, **k)))
+    logs = {}
+    for name in ("lqr", "fixed_angle"):
+        _Recorder.log = []
+        E.robustness_curve(slip_baselines[name], SLIP_ID, [3, 4, 5], (0.0, 0.5, 1.0))
+        logs[name] = _Recorder.log
+    a, b = logs["lqr"], logs["fixed_angle"]
+    assert len(a) == len(b) == 9
+    assert max(len(e["ground"]) for e in b[3:]) > 3  # enough strides to compare
+    for ea, eb in zip(a, b):
+        assert ea["reset"] == eb["reset"]
+        # info["ground"] of a failed stride is the last stance's: compare the strides
+        # both completed
+        n = min(len(ea["ground"]), len(eb["ground"])) - 1
+        assert ea["ground"][:n] == eb["ground"][:n]
+    one, two = a[3]["ground"], a[6]["ground"]  # the same episode at 0.5x and 1x rough
+    n = min(len(one), len(two)) - 1
+    assert n >= 3
+    np.testing.assert_allclose(np.array(two[:n]), 2.0 * np.array(one[:n]), rtol=1e-12)
+    assert all(g == 0.0 for g in a[0]["ground"])  # level 0 is flat
+    assert max(abs(g) for g in one) <= 0.025 + 1e-12
+
+
+def test_curve_levels_are_multiples_of_the_rough_level(slip_baselines):
+    ev = E.evaluate_policy(slip_baselines["lqr"], SLIP_ID, n_episodes=2,
+                           multiples=(0.0, 0.5, 1.0))
+    assert [st.level for st in ev.curve] == pytest.approx([0.0, 0.025, 0.05])
+    assert ev.nominal is ev.curve[0] and ev.rough is ev.curve[2]
+    assert ev.table("survived").shape == (3, 2)
