@@ -39,12 +39,15 @@ import importlib
 import math
 from typing import Any, Sequence
 
+import gymnasium as gym
 import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, minimize_scalar
 
 from slip_envs.agents.disturbance import disturbance
 from slip_envs.agents.policy import LinearPolicy, Policy
+from slip_envs.models.base import Model
+from slip_envs.models.slip import SLIP
 
 #: β samples [count] scanned over the action box to bracket the deadbeat root
 DEADBEAT_SCAN = 25
@@ -113,7 +116,7 @@ class Deadbeat(Policy):
         coordinate: index or name of the controlled state coordinate (default 0: y).
     """
 
-    def __init__(self, model: Any, target: float, low: float, high: float,
+    def __init__(self, model: Model, target: float, low: float, high: float,
                  beta_ref: float | None = None, coordinate: int | str = 0,
                  name: str = "deadbeat") -> None:
         if len(model.action_names) != 1:
@@ -206,7 +209,7 @@ class LinearFeedback(LinearPolicy):
     gain: str
 
     @classmethod
-    def design(cls, model: Any, x_star: Any, u_star: Any, low: Any, high: Any,
+    def design(cls, model: Model, x_star: Any, u_star: Any, low: Any, high: Any,
                gain: str = "lqr", Q: np.ndarray | None = None, R: np.ndarray | None = None,
                invariants: Sequence[np.ndarray] | str | None = "auto",
                name: str | None = None) -> "LinearFeedback":
@@ -240,8 +243,7 @@ class LinearFeedback(LinearPolicy):
         if isinstance(invariants, str):
             if invariants != "auto":
                 raise ValueError(f"invariants must be 'auto', None or gradients, got {invariants!r}")
-            invariants = ([energy_gradient(model, xs)]
-                          if getattr(model, "conserves_energy", False) else None)
+            invariants = [energy_gradient(model, xs)] if model.conserves_energy else None
         if invariants is None or np.asarray(invariants).size == 0:
             T = np.eye(xs.size)
         else:
@@ -283,7 +285,7 @@ def _deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 # --- SLIP gait and registry -----------------------------------------------------------------
-def slip_gait(model: Any, target: Any, low: float, high: float) -> tuple[np.ndarray, float]:
+def slip_gait(model: Model, target: Any, low: float, high: float) -> tuple[np.ndarray, float]:
     """The periodic gait through the apex state ``target`` = (y*, vx*) and its β*.
 
     With energy conserved, P(x*, β) = x* reduces to one equation y'(β) = y*, solved by
@@ -299,7 +301,7 @@ def slip_gait(model: Any, target: Any, low: float, high: float) -> tuple[np.ndar
     return xs, beta
 
 
-def raised_apex(model: Any, target: Any, raise_by: float) -> np.ndarray:
+def raised_apex(model: SLIP, target: Any, raise_by: float) -> np.ndarray:
     """The apex (y* + raise_by, vx) on the energy level of ``target`` = (y*, vx*):
     vx = sqrt(vx*² − 2 g raise_by) (SLIP's E = ½ m vx² + m g y is conserved, so the
     runner can trade speed for height but gain neither)."""
@@ -309,7 +311,7 @@ def raised_apex(model: Any, target: Any, raise_by: float) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
-def slip_baselines(env: Any) -> dict[str, Policy]:
+def slip_baselines(env: gym.Env) -> dict[str, Policy]:
     """The SLIP-v0 baselines at the env's target gait, and their raised variants.
 
     ``fixed_angle``, ``deadbeat`` and ``lqr`` hold the target apex (y*, vx*).
@@ -338,7 +340,7 @@ def slip_baselines(env: Any) -> dict[str, Policy]:
     }
 
 
-def baselines_for(env_id: str, env: Any) -> dict[str, Policy]:
+def baselines_for(env_id: str, env: gym.Env) -> dict[str, Policy]:
     """The named baseline policies of a registered env id, built for ``env``.
 
     SLIP-v0: :func:`slip_baselines`. Other ids: ``baselines(env)`` of the module named
@@ -357,20 +359,4 @@ def baselines_for(env_id: str, env: Any) -> dict[str, Policy]:
         if exc.name == mod_name:
             return {}
         raise
-    fn = getattr(mod, "baselines", None)
-    if callable(fn):
-        return dict(fn(env))
-    if env_id == HOPPER_ID:
-        return hopper_baselines(env, mod)
-    raise ValueError(f"{mod_name} has no baselines(env) function")
-
-
-def hopper_baselines(env: Any, mod: Any) -> dict[str, Policy]:
-    """Deadbeat PD and LQR PD of ``slip_envs.agents.hopper_baselines`` for a Hopper-v0 env (discrete
-    pitch control), clipped to its action box (foot placement Δx [m])."""
-    e = env.unwrapped
-    low = float(e.action_space.low[0])
-    high = float(e.action_space.high[0])
-    p = e.model.params
-    return {"deadbeat_pd": mod.deadbeat_pd(p, low=low, high=high),
-            "lqr_pd": mod.lqr_pd(p, low=low, high=high)}
+    return dict(mod.baselines(env))

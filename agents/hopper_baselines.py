@@ -10,9 +10,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from slip_envs.agents.policy import LinearPolicy
+from slip_envs.models.hopper import HopperParams
 
 
 class PitchPD(LinearPolicy):
@@ -64,13 +66,13 @@ class PitchPD(LinearPolicy):
         return f"PitchPD(kp={self.kp!r}, kd={self.kd!r}, name={self.name!r})"
 
 
-def _discrete_params(params: Any) -> None:
-    if getattr(params, "pitch_control", "discrete") != "discrete":
+def _discrete_params(params: HopperParams) -> None:
+    if params.pitch_control != "discrete":
         raise ValueError("these gains are for discrete foot placement; use params with "
                          "pitch_control='discrete'")
 
 
-def deadbeat_pd(params: Any, low: float | None = None, high: float | None = None) -> PitchPD:
+def deadbeat_pd(params: HopperParams, low: float | None = None, high: float | None = None) -> PitchPD:
     """The deadbeat discrete PD (both multipliers 0; notes §2.2.3) for ``params``.
 
     ``impulse``: K = 1/(2αT), C = (2 − α²K)/(2α), converted to (kp, kd).
@@ -87,7 +89,7 @@ def deadbeat_pd(params: Any, low: float | None = None, high: float | None = None
     return PitchPD(kp, kd, low=low, high=high, name="deadbeat_pd")
 
 
-def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
+def lqr_pd(params: HopperParams, Q: Any = None, R: Any = None, low: float | None = None,
            high: float | None = None) -> PitchPD:
     """Discrete LQR on the pitch map, Δx = −K_lqr (θ, θ̇), as a :class:`PitchPD`.
 
@@ -100,7 +102,7 @@ def lqr_pd(params: Any, Q: Any = None, R: Any = None, low: float | None = None,
     return PitchPD(kp, kd, low=low, high=high, name="lqr_pd")
 
 
-def reward_lqr_pd(params: Any, sigma_theta: float, action_cost: float, dx_max: float,
+def reward_lqr_pd(params: HopperParams, sigma_theta: float, action_cost: float, dx_max: float,
                   low: float | None = None, high: float | None = None) -> PitchPD:
     """The LQR PD of the env's own reward (the *reward-matched rule*, fixed before any
     learned comparison): Hopper-v0's reward exp(−(θ/σ_θ)²) − c (Δx/dx_max)² is
@@ -120,7 +122,7 @@ def reward_lqr_pd(params: Any, sigma_theta: float, action_cost: float, dx_max: f
     return pol
 
 
-def baselines(env: Any) -> dict[str, PitchPD]:
+def baselines(env: gym.Env) -> dict[str, PitchPD]:
     """The named hopper baselines for a Hopper-v0 env (``slip_envs.agents.baselines.baselines_for``):
     deadbeat PD, LQR PD (Q = I, R = 1) and the reward-matched LQR PD
     (:func:`reward_lqr_pd`) for its params, clipped to its action box Δx [m]. With

@@ -23,11 +23,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from slip_envs.agents.baselines import LinearFeedback
 from slip_envs.agents.disturbance import SLIPPER_ID, disturbance
 from slip_envs.agents.policy import Policy
+from slip_envs.models.base import Model
 
 #: Newton tolerance of the gait (scaled residual, slip_envs.analysis.fixed_points) [-]
 GAIT_TOL = 1e-11
@@ -54,7 +56,7 @@ class FixedAction(Policy):
         return np.zeros((self.u.size, np.asarray(state).size))
 
 
-def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess: Any = None,
+def slipper_gait(model: Model, target: Any, state_guess: Any = None, action_guess: Any = None,
                  tol: float = GAIT_TOL) -> tuple[np.ndarray, np.ndarray]:
     """The periodic gait (x*, u*) of a SLIPPER apex model through the apex (y*, vx*).
 
@@ -88,7 +90,7 @@ def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess:
     return fp.state, fp.action
 
 
-def baselines(env: Any) -> dict[str, Policy]:
+def baselines(env: gym.Env) -> dict[str, Policy]:
     """``fixed_angle`` (FixedAction(u*)) and ``lqr`` (LinearFeedback) at the env's target
     gait, and ``lqr_raised``: the *raised-target rule* (fixed before any learned
     comparison), LQR at the periodic gait through the apex (y* + r, vx*) with r the rough
@@ -97,8 +99,7 @@ def baselines(env: Any) -> dict[str, Policy]:
     e = env.unwrapped
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
-    nominal = getattr(e, "nominal_state", None)
-    guess = nominal() if callable(nominal) else None
+    guess = e.nominal_state()
     from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
 
     u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)

@@ -91,6 +91,8 @@ class Args:
     """evaluation episodes per policy and disturbance level (the same for every policy)"""
     eval_seed: int = 0
     """evaluation episode i resets with eval_seed + i"""
+    selection_episodes: int = 10
+    """episodes per best-model evaluation during training (EvalCallback; 8 evaluations per run)"""
     jobs: int = 1
     """worker processes for training and evaluation (the machine's cores at most)"""
     resume: bool = False
@@ -158,6 +160,7 @@ def _env_id(allow_all: bool):
 
 _TYPES: dict[str, Any] = {"timesteps": _positive_int, "n_envs": _positive_int,
                           "eval_episodes": _positive_int, "jobs": _positive_int,
+                          "selection_episodes": _positive_int,
                           "n_seeds": _positive_int, "seeds": _seed, "eval_seed": _seed}
 _CHOICES: dict[str, list[str]] = {"vec_env": ["dummy", "subproc"], "algo": list(ALGOS),
                                   "train_condition": list(CONDITIONS), "preset": list(PRESETS)}
@@ -245,6 +248,7 @@ class TrainJob:
     out_dir: str
     resume: bool
     progress_bar: bool
+    selection_episodes: int = 10
 
 
 def run_train_job(job: TrainJob) -> dict[str, Any]:
@@ -253,7 +257,8 @@ def run_train_job(job: TrainJob) -> dict[str, Any]:
 
     res = train(job.env_id, job.algo, job.out_dir, condition=job.condition,
                 timesteps=job.timesteps, seed=job.seed, n_envs=job.n_envs, vec_env=job.vec_env,
-                progress_bar=job.progress_bar, resume=job.resume)
+                progress_bar=job.progress_bar, resume=job.resume,
+                eval_episodes=job.selection_episodes)
     return {"out_dir": str(res.out_dir), "timesteps": res.timesteps, "seconds": res.seconds,
             "used_best": res.used_best, "resumed": res.resumed}
 
@@ -471,7 +476,7 @@ def main_train(args: Args) -> int:
     # 1. train every learner on every seed and condition
     train_jobs = [TrainJob(e, a, c, s, _budget(e, a, args), args.n_envs, args.vec_env,
                            str(model_dir(out, e, a, c, s)), args.resume,
-                           args.progress_bar and args.jobs == 1)
+                           args.progress_bar and args.jobs == 1, args.selection_episodes)
                   for e in env_ids for a in args.algo for c in args.train_condition
                   for s in args.seeds]
     print(f"training {len(train_jobs)} runs ({', '.join(args.algo)} × "

@@ -93,6 +93,7 @@ def tiny_run(tmp_path_factory):
     proc = subprocess.run(
         [sys.executable, "train.py", "--seeds", *map(str, SEEDS), "--env", "slip_envs/SLIP-v0",
          "--algo", "ppo", "sac", "--train-condition", "disturbed", "--timesteps", "300",
+         "--selection-episodes", "1",
          "--eval-episodes", str(EPISODES), "--out", str(out), "--no-progress-bar"],
         cwd=ROOT, capture_output=True, text=True, timeout=400)
     return out, proc
@@ -164,7 +165,8 @@ def test_evaluate_refuses_a_model_of_another_env(tiny_run, other, tmp_path, caps
 
 def test_every_env_runs_through_the_trainer(tmp_path):
     """Hopper and SLIPPER too (PPO, one seed: the interval is absent, not faked)."""
-    rc = train.main(["--env", "all", "--timesteps", "128", "--eval-episodes", "1", "--out",
+    rc = train.main(["--env", "all", "--timesteps", "128", "--eval-episodes", "1",
+                     "--selection-episodes", "1", "--out",
                      str(tmp_path), "--no-progress-bar", "--no-figures"])
     assert rc == 0
     report = _strict_json(tmp_path / "report.json")
