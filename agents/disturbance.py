@@ -96,8 +96,9 @@ class DisturbanceControl(gym.Wrapper):
 
     ``set_disturbance(level)`` assigns ``level`` [the disturbance's unit] to the env's
     attribute ``keyword`` (``roughness`` or ``kick_std``), which the env reads at every
-    stride; it applies from the next stride on. ``set_disturbance_range(low, high)``
-    instead draws a new level from U(low, high) at every reset, from the wrapper's own
+    stride; it applies from the next stride on. ``set_disturbance_range(low, high, share)``
+    instead draws a new level at every reset (0 with probability ``share``, else from
+    U(low, high)), from the wrapper's own
     generator (seeded by the first ``reset(seed=...)``, so the env's own random stream is
     untouched). ``disturbance_level`` reads the current level.
     """
@@ -107,7 +108,7 @@ class DisturbanceControl(gym.Wrapper):
         if keyword not in ("roughness", "kick_std"):
             raise ValueError(f"keyword must be 'roughness' or 'kick_std', got {keyword!r}")
         self.keyword = keyword
-        self._range: tuple[float, float] | None = None
+        self._range: tuple[float, float, float] | None = None
         self._rng: np.random.Generator | None = None
 
     @property
@@ -120,18 +121,23 @@ class DisturbanceControl(gym.Wrapper):
         self._range = None
         setattr(self.env.unwrapped, self.keyword, v)
 
-    def set_disturbance_range(self, low: Any, high: Any) -> None:
-        """Draw the level of every following episode from U(low, high) [unit]."""
+    def set_disturbance_range(self, low: Any, high: Any, nominal_share: Any = 0.0) -> None:
+        """Draw the level of every following episode: 0 with probability
+        ``nominal_share``, else from U(low, high) [unit]."""
         lo = _level(low, f"disturbance range low ({self.keyword})")
         hi = _level(high, f"disturbance range high ({self.keyword})")
         if hi < lo:
             raise ValueError(f"disturbance range needs low <= high, got ({lo!r}, {hi!r})")
-        self._range = (lo, hi)
+        share = real_scalar(nominal_share, "nominal_share")
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"nominal_share must be in [0, 1], got {share!r}")
+        self._range = (lo, hi, share)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         if self._range is not None:
-            lo, hi = self._range
-            setattr(self.env.unwrapped, self.keyword, float(self._rng.uniform(lo, hi)))
+            lo, hi, share = self._range
+            u, level = self._rng.random(), self._rng.uniform(lo, hi)
+            setattr(self.env.unwrapped, self.keyword, 0.0 if u < share else float(level))
         return self.env.reset(seed=seed, options=options)

@@ -10,10 +10,11 @@ under ``VecNormalize`` for the observations only (rewards are O(1) per stride al
 ``disturbed`` — the env made with its rough level (``roughness`` or ``kick_std``,
 :mod:`slip_envs.agents.disturbance`: the distribution the evaluation calls "rough");
 ``curriculum`` — :class:`CurriculumCallback` widens the range from which every training
-episode draws its level, U(0, m(t)) with m rising linearly from 0 to
-``CURRICULUM_TOP`` × rough over the first ``CURRICULUM_RAMP`` of the budget (through
-``VecEnv.env_method("set_disturbance_range", 0, m)``), so the policy ends up trained on
-every level from nominal to the top. Best-model selection (``EvalCallback``) runs on the
+episode draws its level: nominal (level 0) with probability ``CURRICULUM_NOMINAL_SHARE``,
+else U(0, m(t)), m rising linearly from 0 to ``CURRICULUM_TOP`` × rough over the first
+``CURRICULUM_RAMP`` of the budget (through ``VecEnv.env_method("set_disturbance_range",
+0, m, share)``), so the policy ends up trained on every level from nominal to the top,
+with flat ground (where holding the target pays) kept frequent. Best-model selection (``EvalCallback``) runs on the
 condition's final distribution, on fixed episodes (:class:`PairedEvalCallback`).
 
 **Layout** of a training run's directory (:func:`model_dir`:
@@ -98,6 +99,8 @@ EVAL_SEED_OFFSET = 100_000
 CURRICULUM_TOP = 2.0
 #: curriculum: fraction of the budget over which the range widens to the top [dimensionless]
 CURRICULUM_RAMP = 0.5
+#: curriculum: share of the episodes on flat ground (level 0) [dimensionless]
+CURRICULUM_NOMINAL_SHARE = 0.5
 #: curriculum: the range is pushed to the envs when it has grown by this fraction of the top
 CURRICULUM_UPDATE = 0.01
 MODEL_FILE = "model.zip"
@@ -269,7 +272,8 @@ def make_eval_vec(env_id: str, seeds: list[int], *, algo: str = "ppo",
         env = _wrap(Monitor(_make_env(env_id, **kwargs)), wrapper_specs(hp.get("env_wrapper")),
                     d.keyword)
         if condition == "curriculum":
-            env.get_wrapper_attr("set_disturbance_range")(0.0, CURRICULUM_TOP * d.rough)
+            env.get_wrapper_attr("set_disturbance_range")(0.0, CURRICULUM_TOP * d.rough,
+                                                          CURRICULUM_NOMINAL_SHARE)
         return SeedCycle(env, seeds)
 
     return DummyVecEnv([fn])
@@ -293,13 +297,16 @@ class SaveVecNormalizeCallback(BaseCallback):
 
 
 class CurriculumCallback(BaseCallback):
-    """Widen the training envs' disturbance range: every episode draws its level from
-    U(0, m(t)), m(t) = top · min(1, t / (ramp · total)) [the disturbance's unit], t the
+    """Widen the training envs' disturbance range: every episode is nominal with
+    probability ``nominal_share``, else draws its level from U(0, m(t)),
+    m(t) = top · min(1, t / (ramp · total)) [the disturbance's unit], t the
     timesteps so far (module docstring). Pushed through ``env_method`` whenever m has
     grown by ``CURRICULUM_UPDATE`` of the top; ``level`` is the current m."""
 
-    def __init__(self, top: float, total: int, ramp: float = CURRICULUM_RAMP) -> None:
+    def __init__(self, top: float, total: int, ramp: float = CURRICULUM_RAMP,
+                 nominal_share: float = CURRICULUM_NOMINAL_SHARE) -> None:
         super().__init__()
+        self.nominal_share = float(nominal_share)
         if not (math.isfinite(top) and top >= 0.0):
             raise ValueError(f"top must be finite and >= 0, got {top!r}")
         if not (0.0 < ramp <= 1.0) or total < 1:
@@ -313,7 +320,7 @@ class CurriculumCallback(BaseCallback):
     def _push(self) -> None:
         m = self.target(self.num_timesteps)
         if m - self.level >= CURRICULUM_UPDATE * self.top or (m == self.top != self.level):
-            self.training_env.env_method("set_disturbance_range", 0.0, m)
+            self.training_env.env_method("set_disturbance_range", 0.0, m, self.nominal_share)
             self.level = m
             self.logger.record("curriculum/level_max", m)
 
@@ -750,7 +757,8 @@ def train(env_id: str, algo: str, out_dir: str | os.PathLike, *, condition: str 
     vn = model.get_vec_normalize_env()
     meta = {**wanted, "timesteps": int(model.num_timesteps),
             "disturbance": {"keyword": d.keyword, "rough": d.rough, "unit": d.unit},
-            "curriculum": ({"top": CURRICULUM_TOP * d.rough, "ramp": CURRICULUM_RAMP}
+            "curriculum": ({"top": CURRICULUM_TOP * d.rough, "ramp": CURRICULUM_RAMP,
+                            "nominal_share": CURRICULUM_NOMINAL_SHARE}
                            if condition == "curriculum" else None),
             "action_low": np.asarray(low, np.float64).tolist(),
             "action_high": np.asarray(high, np.float64).tolist(),

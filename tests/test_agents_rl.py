@@ -209,8 +209,19 @@ def test_curriculum_widens_the_level_range_of_every_episode():
         assert all(0.0 <= v <= 0.08 for v in levels)
         drawn.update(levels)
     assert len(drawn) >= 8  # a new level every episode, different across the copies
+    venv.env_method("set_disturbance_range", 0.0, 0.08, 1.0)  # every episode nominal
+    venv.reset()
+    assert venv.get_attr("roughness") == [0.0, 0.0]
+    venv.env_method("set_disturbance_range", 0.0, 0.08, 0.5)
+    flat = 0
+    for _ in range(20):
+        venv.reset()
+        flat += sum(v == 0.0 for v in venv.get_attr("roughness"))
+    assert 8 <= flat <= 32  # about half of 40 episodes on flat ground
     with pytest.raises(ValueError, match="low <= high"):
         venv.env_method("set_disturbance_range", 0.1, 0.0)
+    with pytest.raises(ValueError, match="nominal_share"):
+        venv.env_method("set_disturbance_range", 0.0, 0.1, 1.5)
     venv.close()
 
 
