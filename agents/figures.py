@@ -51,9 +51,10 @@ STYLES: tuple[tuple[str, str], ...] = (("-", "o"), ("--", "s"), ("-.", "^"), (":
 
 
 def coordinate_label(name: str, index: str = "") -> str:
-    """``θ̇_n [rad/s]`` for ``("theta_dot", "n")``; unknown names keep their own text."""
+    """``θ̇_n [rad/s]`` for ``("theta_dot", "n")``, ``y_(n+1) [m]`` for ``("y", "n+1")``;
+    unknown names keep their own text."""
     sym, unit = COORDINATES.get(name, (name, ""))
-    text = f"{sym}_{index}" if index else sym
+    text = (f"{sym}_{index}" if len(index) == 1 else f"{sym}_({index})") if index else sym
     return f"{text} [{unit}]" if unit else text
 
 

@@ -26,9 +26,13 @@ the models under ``<Env>/<algo>/<condition>/seed<k>/`` (layout and ``meta.json``
 
 Presets (explicit options win): ``default`` — PPO, training condition ``disturbed``,
 seed 0, 20 episodes per level; ``demo`` — as default at half the PPO budgets with 10
-episodes; ``full`` — every env, ``FULL_ALGOS``, ``FULL_CONDITION``, seeds 0–2, 30
-episodes per level, two worker processes, resumable (a finished training run with the
-same settings is loaded instead of retrained).
+episodes; ``full`` — every env, ``FULL_ALGOS`` (PPO and SAC), ``FULL_CONDITION``
+(curriculum), seeds 0–2, ``FULL_TIMESTEPS``, 30 episodes per level, two worker
+processes, output in ``runs/full``, resumable (a finished training run with the same
+settings is loaded instead of retrained, so running the same command again after an
+interruption continues where it stopped). Deterministic: every
+run is seeded, torch uses one thread per process, and the jobs' results do not depend on
+which worker ran them.
 """
 from __future__ import annotations
 
@@ -55,16 +59,25 @@ DEMO_FRACTION = 0.5
 #: the training conditions and algorithms
 CONDITIONS = ("nominal", "disturbed", "curriculum")
 ALGOS = ("ppo", "sac")
-#: the full preset's learners and training condition (chosen by the tuning runs of the
-#: README's "Learned vs analytic" section, at other seeds than the preset's)
-FULL_ALGOS = ("ppo",)
+#: the full preset's learners and training condition (chosen by the tuning runs of
+#: agents/TUNING.md, at other seeds than the preset's): both learners, the curriculum
+FULL_ALGOS = ("ppo", "sac")
 FULL_CONDITION = "curriculum"
+#: the full preset's budgets [strides per run]; unlisted pairs use n_timesteps of
+#: agents/hyperparams.py. PPO gets twice its default on every env (the curriculum's
+#: second half then trains on the whole range as long as the first half widened it).
+FULL_TIMESTEPS: dict[tuple[str, str], int] = {
+    ("ppo", "slip_envs/SLIP-v0"): 300_000,
+    ("ppo", "slip_envs/Hopper-v0"): 120_000,
+    ("ppo", "slip_envs/SLIPPER-v0"): 120_000,
+}
 #: presets: option values that replace the defaults (explicit options win)
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "demo": {"eval_episodes": 10},
     "full": {"env": "all", "algo": list(FULL_ALGOS), "train_condition": [FULL_CONDITION],
-             "seeds": [0, 1, 2], "eval_episodes": 30, "jobs": 2, "resume": True},
+             "seeds": [0, 1, 2], "eval_episodes": 30, "jobs": 2, "resume": True,
+             "out": "runs/full"},
 }
 
 
@@ -440,6 +453,8 @@ def _budget(env_id: str, algo: str, args: Args) -> int:
 
     if args.timesteps is not None:
         return int(args.timesteps)
+    if args.preset == "full" and (algo, env_id) in FULL_TIMESTEPS:
+        return FULL_TIMESTEPS[(algo, env_id)]
     total = int(HYPERPARAMS[algo][env_id]["n_timesteps"])
     return max(1, int(DEMO_FRACTION * total)) if args.demo else total
 
