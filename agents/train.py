@@ -24,7 +24,7 @@ one line per policy, 95 % intervals shaded), ``<Env>_learning_curve.png``,
 the models under ``<Env>/<algo>/<condition>/seed<k>/`` (layout and ``meta.json`` in
 :mod:`slip_envs.agents.rl`; load any of them with :func:`slip_envs.agents.load_policy`).
 
-Presets (explicit options win): ``default`` — PPO, training condition ``disturbed``,
+Presets (explicit options win): ``default`` — PPO, training condition ``curriculum``,
 seed 0, 20 episodes per level; ``demo`` — as default at half the PPO budgets with 10
 episodes; ``full`` — every env, ``FULL_ALGOS`` (PPO and SAC), ``FULL_CONDITION``
 (curriculum), seeds 0–2, ``FULL_TIMESTEPS``, 30 episodes per level, two worker
@@ -92,8 +92,8 @@ class Args:
     """training seeds: every learner is trained once per seed"""
     n_seeds: int | None = None
     """train on seeds 0 .. n-1 instead of --seeds"""
-    train_condition: list[str] = field(default_factory=lambda: ["disturbed"])
-    """training conditions: nominal, disturbed (the rough level), curriculum (levels widening from 0 to 2x rough)"""
+    train_condition: list[str] = field(default_factory=lambda: ["curriculum"])
+    """training conditions: nominal, disturbed (the rough level), curriculum (half the episodes flat, the others at a level drawn up to a top that widens from 0 to 2x rough)"""
     timesteps: int | None = None
     """timesteps (strides) per training run; default: n_timesteps of agents/hyperparams.py"""
     n_envs: int | None = None
@@ -300,8 +300,9 @@ def run_eval_job(job: EvalJob) -> Any:
         pol = baselines_for(job.env_id, env)[job.name]
         env.close()
     else:
-        from slip_envs.agents.rl import load_policy
+        from slip_envs.agents.rl import load_policy, th
 
+        th.set_num_threads(1)  # these nets are small: one thread is fastest, and fair to others
         pol = load_policy(job.source, env_id=job.env_id, name=job.name)
     ev = evaluate_policy(pol, job.env_id, n_episodes=job.episodes, seed=job.eval_seed,
                          name=job.name, kind=job.kind, timesteps=job.timesteps)

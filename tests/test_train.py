@@ -173,9 +173,9 @@ def test_every_env_runs_through_the_trainer(tmp_path):
     _check_report(report, list(slip_envs.ENV_IDS))
     assert set(report["envs"]) == set(slip_envs.ENV_IDS)
     for entry in report["envs"].values():
-        p = entry["policies"]["ppo_disturbed"]
+        p = entry["policies"]["ppo_curriculum"]  # the default training condition
         assert p["summary"]["survival_rough"]["ci"] is None
-        assert entry["comparison"]["learned"]["ppo_disturbed"]["target"]["auc"] is None
+        assert entry["comparison"]["learned"]["ppo_curriculum"]["target"]["auc"] is None
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -219,7 +219,8 @@ def test_real_cli_exit_status_and_help():
     for flag in ("--env", "--timesteps", "--seeds", "--n-seeds", "--algo", "--train-condition",
                  "--n-envs", "--eval-episodes", "--out", "--demo", "--preset", "evaluate"):
         assert flag in ok.stdout
-    assert "(default: ppo)" in ok.stdout and "(default: 20)" in ok.stdout  # defaults shown
+    text = " ".join(ok.stdout.split())  # argparse wraps lines
+    assert "(default: ppo)" in text and "(default: 20)" in text  # defaults shown
 
 
 def test_short_env_names_are_accepted():
@@ -236,7 +237,7 @@ def test_seeds_and_presets():
     demo = train.parse_args(["--demo"])
     assert demo.demo and demo.seeds == [0] and demo.eval_episodes == 10
     args = train.parse_args(["evaluate", "--model", "m"])
-    assert isinstance(args, train.EvaluateArgs) and args.model == "m"
+    assert isinstance(args, train.EvaluateArgs) and args.model == ["m"]
 
 
 @pytest.mark.parametrize("sub", [[], ["evaluate", "--model", "MODEL"]])
