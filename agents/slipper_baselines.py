@@ -95,7 +95,9 @@ def baselines(env: gym.Env) -> dict[str, Policy]:
     gait, and ``lqr_raised``: the *raised-target rule* (fixed before any learned
     comparison), LQR at the periodic gait through the apex (y* + r, vx*) with r the rough
     level's roughness (``slip_envs.agents.disturbance``, 0.03 m): a stance ground up to r
-    above the last one then leaves the nominal flight clearance."""
+    above the last one then leaves the nominal flight clearance. A runner without hip work
+    (energy conserved) cannot gain height: its raised apex is (y* + r, sqrt(vx*² − 2 g r)),
+    the COM's height bought with its speed."""
     e = env.unwrapped
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
@@ -107,7 +109,10 @@ def baselines(env: gym.Env) -> dict[str, Policy]:
     if (us < low).any() or (us > high).any():
         raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
                          f"[{low.tolist()}, {high.tolist()}]")
-    raised = np.asarray(e.target, dtype=np.float64) + [disturbance(SLIPPER_ID).rough, 0.0]
+    r = disturbance(SLIPPER_ID).rough
+    raised = np.asarray(e.target, dtype=np.float64) + [r, 0.0]
+    if e.model.conserves_energy:  # no hip work: trade the COM's speed for height, as SLIP
+        raised[1] = math.sqrt(raised[1] ** 2 - 2.0 * e.model.params.g * r)
     xr, ur = slipper_gait(e.model, raised, xs, us)
     if (ur < low).any() or (ur > high).any():
         raise ValueError(f"the raised gait's action {ur.tolist()} lies outside the action box")

@@ -232,7 +232,7 @@ def test_baselines_for_registry():
 
     env = gym.make(ENV_ID, vertical="spring")
     pols = baselines_for(ENV_ID, env)
-    assert set(pols) == {"deadbeat_pd", "lqr_pd"}
+    assert set(pols) == {"deadbeat_pd", "lqr_pd", "lqr_reward_pd"}
     assert pols["deadbeat_pd"].high[0] == pytest.approx(env.action_space.high[0])
     cont = gym.make(ENV_ID, params={"pitch_control": "continuous", "kp": 0.5, "kd": 0.2})
     assert set(baselines_for(ENV_ID, cont)) == {"continuous_pd"}

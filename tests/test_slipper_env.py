@@ -189,7 +189,7 @@ def test_baselines_fixed_action_and_lqr():
 
     env = gym.make(ENV_ID)
     pols = baselines_for(ENV_ID, env)
-    assert set(pols) == {"fixed_angle", "lqr"}
+    assert set(pols) == {"fixed_angle", "lqr", "lqr_raised"}
     model = env.unwrapped.model
     lqr = pols["lqr"]
     assert np.allclose(lqr.x_star, DEFAULT_GAIT_STATE, atol=1e-9)
