@@ -46,7 +46,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from slip_envs.agents.disturbance import disturbance
 from slip_envs.agents.policy import LinearPolicy, Policy
-from slip_envs.models.base import Model
+from slip_envs.models.base import HasStrideBatch, Model
 from slip_envs.models.slip import SLIP
 
 #: β samples [count] scanned over the action box to bracket the deadbeat root
@@ -145,9 +145,18 @@ class Deadbeat(Policy):
             return math.nan
         return float(s.state[self.index]) - self.target
 
+    def _scan(self, state: np.ndarray, grid: np.ndarray) -> np.ndarray:
+        """P(x, β)_i − target at every β of ``grid`` (NaN where the stride fails): one
+        compiled call when the model has ``stride_batch`` (rows bit-identical to ``stride``)."""
+        if isinstance(self.model, HasStrideBatch):
+            b = self.model.stride_batch(np.repeat(state[None, :], grid.size, axis=0),
+                                        grid[:, None])
+            return np.where(b.ok, b.state[:, self.index] - self.target, np.nan)
+        return np.array([self.miss(state, beta) for beta in grid])
+
     def _solve(self, state: np.ndarray) -> tuple[float, str]:
         grid = np.linspace(self.low, self.high, DEADBEAT_SCAN)
-        f = np.array([self.miss(state, b) for b in grid])
+        f = self._scan(state, grid)
         ok = np.isfinite(f)
         if not ok.any():
             return self.beta_ref, "no_stride"

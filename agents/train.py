@@ -213,7 +213,7 @@ def parse_args(argv: list[str] | None = None) -> Args | EvaluateArgs:
     parser = argparse.ArgumentParser(
         prog="train.py", description="Train PPO/SAC on slip-envs over seeds and training "
         "conditions, compare with the analytic baselines on the same episodes at every "
-        "disturbance level (robustness curves, 95 %% intervals, closed-loop Floquet "
+        "disturbance level (robustness curves, 95 % intervals, closed-loop Floquet "
         "multipliers), write a report.")
     _add_fields(parser, Args, allow_all=True)
     sub = parser.add_subparsers(dest="command")

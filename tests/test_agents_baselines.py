@@ -253,3 +253,36 @@ def test_slipper_raised_lqr_holds_the_raised_gait():
     assert xr[1] == pytest.approx(e.target[1], abs=1e-9)
     s = e.model.stride(xr, pol.u_star)  # periodic: the stride returns to x*
     np.testing.assert_allclose(s.state, xr, atol=1e-8)
+
+
+def test_deadbeat_scans_in_one_batch_when_the_model_can():
+    """A model with stride_batch (HasStrideBatch) gets the whole scan in one call; the
+    angle is the same as the stride-by-stride scan's."""
+    from slip_envs.models.base import FAILURES, StrideBatch
+
+    class Batched:
+        def __init__(self, m):
+            self.m, self.calls = m, 0
+            self.params, self.state_names, self.action_names = m.params, m.state_names, m.action_names
+            self.conserves_energy = m.conserves_energy
+
+        def stride(self, state, action, **kw):
+            return self.m.stride(state, action, **kw)
+
+        def energy(self, state):
+            return self.m.energy(state)
+
+        def stride_batch(self, states, actions, grounds=None):
+            self.calls += 1
+            rows = [self.m.stride(x, u) for x, u in zip(states, actions)]
+            code = np.array([0 if r.failure is None else FAILURES.index(r.failure) + 1
+                             for r in rows])
+            return StrideBatch(np.array([r.state for r in rows]), code,
+                               np.array([r.t_stance for r in rows]),
+                               np.array([r.t_flight for r in rows]))
+
+    fake = Batched(MODEL)
+    x = np.array([1.05, 4.9])
+    beta_batch = float(Deadbeat(fake, 1.0, LOW, HIGH)(x)[0])
+    assert fake.calls == 1
+    assert beta_batch == float(Deadbeat(MODEL, 1.0, LOW, HIGH)(x)[0])
