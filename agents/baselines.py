@@ -23,6 +23,12 @@ the reduced map is z' = (Tᵀ A T) z + (Tᵀ B) δu, z = Tᵀ (x − x*); its ga
 K = K_r Tᵀ. The closed loop A + B K then keeps the trivial multiplier 1 and has the
 designed ones on the level set, and an energy offset produces no action.
 
+Robust variants, each a named baseline of its own, by rules written down before any
+learned policy was compared with them: ``deadbeat_raised`` and ``lqr_raised`` aim at the
+target apex raised by the rough level's ground spread r, on the target's energy level
+(:func:`slip_baselines`); SLIPPER's ``lqr_raised`` and the hopper's reward-matched
+``lqr_reward_pd`` live beside their envs' other baselines.
+
 :func:`baselines_for` builds the named baselines of any registered env id; Hopper and
 SLIPPER baselines come from ``slip_envs.agents.hopper_baselines`` / ``slip_envs.agents.slipper_baselines``
 (each offering ``baselines(env) -> dict[str, Policy]``) when those modules exist.
@@ -33,11 +39,15 @@ import importlib
 import math
 from typing import Any, Sequence
 
+import gymnasium as gym
 import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, minimize_scalar
 
+from slip_envs.agents.disturbance import disturbance
 from slip_envs.agents.policy import LinearPolicy, Policy
+from slip_envs.models.base import HasStrideBatch, Model
+from slip_envs.models.slip import SLIP
 
 #: β samples [count] scanned over the action box to bracket the deadbeat root
 DEADBEAT_SCAN = 25
@@ -106,7 +116,7 @@ class Deadbeat(Policy):
         coordinate: index or name of the controlled state coordinate (default 0: y).
     """
 
-    def __init__(self, model: Any, target: float, low: float, high: float,
+    def __init__(self, model: Model, target: float, low: float, high: float,
                  beta_ref: float | None = None, coordinate: int | str = 0,
                  name: str = "deadbeat") -> None:
         if len(model.action_names) != 1:
@@ -135,9 +145,18 @@ class Deadbeat(Policy):
             return math.nan
         return float(s.state[self.index]) - self.target
 
+    def _scan(self, state: np.ndarray, grid: np.ndarray) -> np.ndarray:
+        """P(x, β)_i − target at every β of ``grid`` (NaN where the stride fails): one
+        compiled call when the model has ``stride_batch`` (rows bit-identical to ``stride``)."""
+        if isinstance(self.model, HasStrideBatch):
+            b = self.model.stride_batch(np.repeat(state[None, :], grid.size, axis=0),
+                                        grid[:, None])
+            return np.where(b.ok, b.state[:, self.index] - self.target, np.nan)
+        return np.array([self.miss(state, beta) for beta in grid])
+
     def _solve(self, state: np.ndarray) -> tuple[float, str]:
         grid = np.linspace(self.low, self.high, DEADBEAT_SCAN)
-        f = np.array([self.miss(state, b) for b in grid])
+        f = self._scan(state, grid)
         ok = np.isfinite(f)
         if not ok.any():
             return self.beta_ref, "no_stride"
@@ -199,7 +218,7 @@ class LinearFeedback(LinearPolicy):
     gain: str
 
     @classmethod
-    def design(cls, model: Any, x_star: Any, u_star: Any, low: Any, high: Any,
+    def design(cls, model: Model, x_star: Any, u_star: Any, low: Any, high: Any,
                gain: str = "lqr", Q: np.ndarray | None = None, R: np.ndarray | None = None,
                invariants: Sequence[np.ndarray] | str | None = "auto",
                name: str | None = None) -> "LinearFeedback":
@@ -233,8 +252,7 @@ class LinearFeedback(LinearPolicy):
         if isinstance(invariants, str):
             if invariants != "auto":
                 raise ValueError(f"invariants must be 'auto', None or gradients, got {invariants!r}")
-            invariants = ([energy_gradient(model, xs)]
-                          if getattr(model, "conserves_energy", False) else None)
+            invariants = [energy_gradient(model, xs)] if model.conserves_energy else None
         if invariants is None or np.asarray(invariants).size == 0:
             T = np.eye(xs.size)
         else:
@@ -276,7 +294,7 @@ def _deadbeat_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 # --- SLIP gait and registry -----------------------------------------------------------------
-def slip_gait(model: Any, target: Any, low: float, high: float) -> tuple[np.ndarray, float]:
+def slip_gait(model: Model, target: Any, low: float, high: float) -> tuple[np.ndarray, float]:
     """The periodic gait through the apex state ``target`` = (y*, vx*) and its β*.
 
     With energy conserved, P(x*, β) = x* reduces to one equation y'(β) = y*, solved by
@@ -292,21 +310,46 @@ def slip_gait(model: Any, target: Any, low: float, high: float) -> tuple[np.ndar
     return xs, beta
 
 
-def slip_baselines(env: Any) -> dict[str, Policy]:
-    """FixedAngle, Deadbeat and LQR LinearFeedback at the target gait of a SLIP-v0 env."""
+def raised_apex(model: SLIP, target: Any, raise_by: float) -> np.ndarray:
+    """The apex (y* + raise_by, vx) on the energy level of ``target`` = (y*, vx*):
+    vx = sqrt(vx*² − 2 g raise_by) (SLIP's E = ½ m vx² + m g y is conserved, so the
+    runner can trade speed for height but gain neither)."""
+    t = np.asarray(target, dtype=np.float64)
+    y = float(t[0]) + float(raise_by)
+    x = model.state_from_energy(y, float(model.energy(t)))
+    return np.asarray(x, dtype=np.float64)
+
+
+def slip_baselines(env: gym.Env) -> dict[str, Policy]:
+    """The SLIP-v0 baselines at the env's target gait, and their raised variants.
+
+    ``fixed_angle``, ``deadbeat`` and ``lqr`` hold the target apex (y*, vx*).
+    ``deadbeat_raised`` and ``lqr_raised`` follow the *raised-target rule* (fixed before
+    any learned comparison): aim at the apex raised by the rough level's roughness r
+    (``slip_envs.agents.disturbance``, 0.05 m) on the target's energy level
+    (:func:`raised_apex`). On ground drawn from U(−r, r) a stance ground can be up to r
+    above the last one; the raised apex keeps the nominal flight clearance against the
+    highest step, at the price of missing the reward's target height by r.
+    """
     e = env.unwrapped
     low = float(e.action_space.low[0])
     high = float(e.action_space.high[0])
     xs, beta = slip_gait(e.model, e.target, low, high)
+    xr, beta_r = slip_gait(e.model, raised_apex(e.model, e.target, disturbance(SLIP_ID).rough),
+                           low, high)
     return {
         "fixed_angle": FixedAngle(beta),
         "deadbeat": Deadbeat(e.model, xs[0], low, high, beta_ref=beta),
         "lqr": LinearFeedback.design(e.model, xs, [beta], [low], [high], gain="lqr",
                                      name="lqr"),
+        "deadbeat_raised": Deadbeat(e.model, xr[0], low, high, beta_ref=beta_r,
+                                    name="deadbeat_raised"),
+        "lqr_raised": LinearFeedback.design(e.model, xr, [beta_r], [low], [high], gain="lqr",
+                                            name="lqr_raised"),
     }
 
 
-def baselines_for(env_id: str, env: Any) -> dict[str, Policy]:
+def baselines_for(env_id: str, env: gym.Env) -> dict[str, Policy]:
     """The named baseline policies of a registered env id, built for ``env``.
 
     SLIP-v0: :func:`slip_baselines`. Other ids: ``baselines(env)`` of the module named
@@ -325,20 +368,4 @@ def baselines_for(env_id: str, env: Any) -> dict[str, Policy]:
         if exc.name == mod_name:
             return {}
         raise
-    fn = getattr(mod, "baselines", None)
-    if callable(fn):
-        return dict(fn(env))
-    if env_id == HOPPER_ID:
-        return hopper_baselines(env, mod)
-    raise ValueError(f"{mod_name} has no baselines(env) function")
-
-
-def hopper_baselines(env: Any, mod: Any) -> dict[str, Policy]:
-    """Deadbeat PD and LQR PD of ``slip_envs.agents.hopper_baselines`` for a Hopper-v0 env (discrete
-    pitch control), clipped to its action box (foot placement Δx [m])."""
-    e = env.unwrapped
-    low = float(e.action_space.low[0])
-    high = float(e.action_space.high[0])
-    p = e.model.params
-    return {"deadbeat_pd": mod.deadbeat_pd(p, low=low, high=high),
-            "lqr_pd": mod.lqr_pd(p, low=low, high=high)}
+    return dict(mod.baselines(env))
