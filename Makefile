@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench fuzz clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_stride.py
+
+# seeded fuzz over every model and mode (tools/fuzz; `make fuzz FUZZ_ARGS="--quick"`)
+fuzz: $(STAMP)
+	$(PY) tools/fuzz $(FUZZ_ARGS)
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

@@ -1,0 +1,490 @@
+"""Adapters from the fuzzer to the independent scipy references that live in tests/.
+
+Nothing here integrates a model's physics from scratch; each adapter calls the
+reference the tests already trust and adds what the fuzzer needs around it:
+
+* SLIP: ``tests/reference_slip.py`` (polar-coordinate stance, DOP853 at 1e-12). That
+  reference returns ``None`` for every failure; the adapter names the failure by
+  integrating the same polar right-hand side (``reference_slip._stance_polar``) with one
+  terminal event per failure of the vocabulary and taking the first in time, and checks
+  the touchdown instant in closed form (``oracle.slip_apex_flight``).
+* Hopper: ``reference_impulse`` and ``reference_spring`` of ``tests/test_hopper_model.py``
+  (the full (y, y_dot, theta, theta_dot) ODE with events). The adapter adds the section
+  checks (no_flight at a liftoff with y_dot <= 0, no_touchdown below the next ground) and
+  declines (``UNDECIDED``) where the reference's fixed horizons would end the run early.
+* SLIPPER: ``reference_stride`` and ``reference_touchdown_stride`` of
+  ``tests/test_slipper_eom_generated.py`` (lambdified sympy Lagrange equations). The
+  first flight is judged in closed form (``oracle``); a reference result that carries a
+  ``"failure"`` key (None or a name) is taken as a first-event reference, one that does
+  not (the current one) as a success-only reference whose exceptions mean "could not
+  decide". Reference flights that the closed-form check shows to have skipped an
+  earlier event are declined, not compared.
+
+Each adapter returns a :class:`RefResult`: the set of acceptable outcome names (None
+for a success), the reference state, and flags saying how far it can be trusted.
+"""
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from . import oracle
+
+ROOT = Path(__file__).resolve().parents[2]
+TESTS = ROOT / "tests"
+RTOL = ATOL = 1e-12  #: reference tolerances (the tests' own)
+LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
+SLIP_HORIZON_HALF_PERIODS = 100.0  #: stance horizon of the SLIP adapter [half periods]
+NEAR_TIE = 1e-8  #: a stance margin below this (natural units) makes a disagreement a near tie
+HOPPER_FLIGHT_HORIZON = 90.0  #: reference_spring stops flights at 100 s [s]
+HOPPER_STANCE_HORIZON = 9.0  #: ... and each stance phase at 10 s [s]
+UNDECIDED = "undecided"
+
+
+@dataclass
+class RefResult:
+    """What a reference says about one stride.
+
+    Attributes:
+        accept: acceptable outcomes: None (success) and/or failure names; ``{UNDECIDED}``
+            if the reference could not decide (``note`` says why).
+        state: the reference's next section state (successes).
+        t_event: time of the deciding stance event [s] (liftoff or the failure), NaN
+            if unknown; a model's no_liftoff at a cap before it is accepted.
+        first_event: False if the reference cannot name failures in stance (a model's
+            physical failure against its success is then unverified, not an anomaly).
+        near_tie: a margin of the deciding events is below NEAR_TIE natural units.
+    """
+
+    accept: frozenset
+    state: np.ndarray | None = None
+    t_event: float = math.nan
+    first_event: bool = True
+    near_tie: bool = False
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def undecided(note: str, near_tie: bool = False) -> RefResult:
+    return RefResult(frozenset({UNDECIDED}), note=note, near_tie=near_tie)
+
+
+def failure(*names: str, t_event: float = math.nan, near_tie: bool = False,
+            note: str = "") -> RefResult:
+    return RefResult(frozenset(names), t_event=t_event, near_tie=near_tie, note=note)
+
+
+_TOKEN_NAMES = {"no_touchdown": "no_touchdown", "reversed": "reversed", "fell": "fell",
+                "fell@flight": "fell"}
+
+
+def _pre_stance(tokens: frozenset[str] | None, why: str = "") -> RefResult | None:
+    """A RefResult for a stride decided before any stance, or None if a stance begins."""
+    if tokens is None:
+        return undecided(f"near tie before the stance ({why or 'at the touchdown instant'})",
+                         near_tie=True)
+    if tokens == {"stance"}:
+        return None
+    return failure(*sorted({_TOKEN_NAMES[t] for t in tokens if t in _TOKEN_NAMES}),
+                   t_event=0.0, note="decided before the stance (closed form)")
+
+
+@functools.lru_cache(maxsize=None)
+def _module(name: str):
+    if str(TESTS) not in sys.path:
+        sys.path.insert(0, str(TESTS))
+    return importlib.import_module(name)
+
+
+# --- SLIP ------------------------------------------------------------------------------
+def _slip_stance(beta: float, vx: float, vy: float, m: float, k: float, l0: float,
+                 g: float) -> tuple[str | None, float, np.ndarray, float]:
+    """Polar stance (reference_slip's right-hand side) from touchdown with hip velocity
+    (vx, vy) to its first event: (outcome, time, liftoff (x, y, vx, vy), margin).
+
+    Outcomes: None (liftoff), "fell" (height l sin(theta) <= 0, which is also theta
+    leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (horizontal velocity <= 0),
+    "no_liftoff" (none within the horizon). ``margin``: the smallest of the horizontal
+    speed, the height and the leg length above collapse over the stance, and the
+    vertical speed at liftoff, in natural units (a near tie if tiny).
+    """
+    rsl = _module("reference_slip")
+    rhs = rsl._stance_polar
+    omega = math.sqrt(k / m)
+    horizon = SLIP_HORIZON_HALF_PERIODS * math.pi / omega
+    v_unit = math.sqrt(g * l0)
+    ld0 = -vx * math.cos(beta) + vy * math.sin(beta)
+    thd0 = (vx * math.sin(beta) + vy * math.cos(beta)) / l0
+
+    def liftoff(t, s, *a):
+        return s[0] - l0
+
+    def rev(t, s, *a):
+        return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
+
+    def fell(t, s, *a):
+        return s[0] * math.sin(s[1])
+
+    def collapse(t, s, *a):
+        return s[0] - LEG_COLLAPSE * l0
+
+    for ev, d in ((liftoff, 1), (rev, -1), (fell, -1), (collapse, -1)):
+        ev.terminal = True
+        ev.direction = d
+    sol = solve_ivp(rhs, (0.0, horizon), [l0, beta, ld0, thd0], method="DOP853", rtol=RTOL,
+                    atol=ATOL, events=(liftoff, rev, fell, collapse), args=(k / m, l0, g),
+                    dense_output=True)
+    times = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+    # the first event in time; exact ties: fell, then reversed, then liftoff
+    priority = {2: 0, 3: 0, 1: 1, 0: 2}
+    ts = np.linspace(0.0, sol.t[-1], 400)
+    q = sol.sol(ts)
+    vxs = -q[2] * np.cos(q[1]) + q[0] * q[3] * np.sin(q[1])
+    margin = min(float(np.min(vxs[1:-1], initial=np.inf)) / v_unit,
+                 float(np.min((q[0] * np.sin(q[1]))[1:-1], initial=np.inf)) / l0,
+                 float(np.min(q[0][1:-1] - LEG_COLLAPSE * l0, initial=np.inf)) / l0)
+    if not times:
+        return "no_liftoff", horizon, np.full(4, np.nan), margin
+    t_ev, idx = min(times, key=lambda p: (p[0], priority[p[1]]))
+    l, th, ld, thd = sol.sol(t_ev)
+    lo = np.array([-l * math.cos(th), l * math.sin(th),
+                   -ld * math.cos(th) + l * thd * math.sin(th),
+                   ld * math.sin(th) + l * thd * math.cos(th)])
+    if idx == 0:
+        margin = min(margin, abs(lo[3]) / v_unit)
+        return None, t_ev, lo, margin
+    return ("fell" if idx in (2, 3) else "reversed"), t_ev, lo, margin
+
+
+def slip_apex(model: Any, state: np.ndarray, action: np.ndarray, ground: float) -> RefResult:
+    """SLIP apex (y, vx) -> next apex, by reference_slip.reference_apex_stride."""
+    p = model.params
+    y, vx = (float(v) for v in state)
+    beta = float(action[0])
+    pre = _pre_stance(oracle.slip_apex_flight(y, vx, beta, p.l0, p.g, ground))
+    if pre is not None:
+        return pre
+    if not all(math.isfinite(v) and abs(v) < 1e150 for v in (y, vx, ground)):
+        return undecided("state beyond the reference's range")
+    vy = -math.sqrt(2.0 * p.g * (y - ground - p.l0 * math.sin(beta)))
+    out, t_ev, lo, margin = _slip_stance(beta, vx, vy, p.m, p.k, p.l0, p.g)
+    tie = margin <= NEAR_TIE
+    if out is not None:
+        return failure(out, t_event=t_ev, near_tie=tie)
+    if lo[3] <= 0.0:
+        return failure("no_flight", t_event=t_ev, near_tie=tie)
+    ref = _module("reference_slip").reference_apex_stride(
+        [y, vx], beta, m=p.m, k=p.k, l0=p.l0, g=p.g, ground=ground)
+    if ref is None:
+        return undecided("reference_apex_stride fails where the event integration lifts off",
+                         near_tie=tie)
+    return RefResult(frozenset({None}), np.asarray(ref[0], float), t_event=float(ref[1]),
+                     near_tie=tie)
+
+
+def slip_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
+                   ground: float) -> RefResult:
+    """SLIP touchdown section (delta,) at the model's speed: reference_slip's stance,
+    then the ballistic flight to the next touchdown in closed form."""
+    p = model.params
+    delta = float(state[0])
+    beta = float(action[0])
+    v = float(model.speed)
+    pre = _pre_stance(oracle.slip_touchdown_start(delta, v, beta, p.l0, p.g))
+    if pre is not None:
+        return pre
+    vx, vy = v * math.cos(delta), -v * math.sin(delta)
+    out, t_ev, lo, margin = _slip_stance(beta, vx, vy, p.m, p.k, p.l0, p.g)
+    tie = margin <= NEAR_TIE
+    if out is not None:
+        return failure(out, t_event=t_ev, near_tie=tie)
+    if lo[3] <= 0.0:
+        return failure("no_flight", t_event=t_ev, near_tie=tie)
+    st = _module("reference_slip").reference_stance(beta, vx, vy, p.m, p.k, p.l0, p.g,
+                                                    t_max=t_ev * 2 + 1.0)
+    if st is None:
+        return undecided("reference_stance fails where the event integration lifts off",
+                         near_tie=tie)
+    t_st, x, y, vxl, vyl = st
+    drop = y + 0.5 * vyl * vyl / p.g - p.l0 * math.sin(beta)
+    v_unit = math.sqrt(p.g * p.l0)
+    if abs(drop) <= NEAR_TIE * p.l0:
+        tie = True
+    if drop < 0.0:
+        return failure("no_touchdown", t_event=t_st, near_tie=tie,
+                       note="the next apex is below the touchdown height")
+    vy_td = -math.sqrt(2.0 * p.g * drop)
+    ld = -vxl * math.cos(beta) + vy_td * math.sin(beta)
+    if abs(ld) <= NEAR_TIE * v_unit:
+        tie = True
+    if ld >= 0.0:
+        return failure("no_touchdown", t_event=t_st, near_tie=tie,
+                       note="l_dot >= 0 at the next touchdown")
+    return RefResult(frozenset({None}), np.array([math.atan2(-vy_td, vxl)]), t_event=t_st,
+                     near_tie=tie)
+
+
+# --- Hopper ------------------------------------------------------------------------------
+def _finite_or_failed(state: np.ndarray, res: RefResult) -> RefResult:
+    if not np.all(np.isfinite(state)):
+        return failure("integration_failed", note="the reference's numbers overflow")
+    return res
+
+
+def hopper_impulse(model: Any, state: np.ndarray, action: np.ndarray,
+                   ground: float) -> RefResult:
+    """Impulse hopper (theta, theta_dot) by tests/test_hopper_model.reference_impulse."""
+    if not np.all(np.abs(state) < 1e150) or abs(float(action[0])) > 1e150:
+        return undecided("state beyond the reference's range")
+    ref = np.asarray(_module("test_hopper_model").reference_impulse(
+        model.params, [float(v) for v in state], float(action[0])), float)
+    return _finite_or_failed(ref, RefResult(frozenset({None}), ref,
+                                            t_event=model.params.contact_time))
+
+
+def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
+                  ground: float) -> RefResult:
+    """Spring hopper (theta, theta_dot, y_dot) by tests/test_hopper_model.reference_spring."""
+    p = model.params
+    th, om, v0 = (float(v) for v in state)
+    v_unit = math.sqrt(p.g * p.l0)
+    if abs(v0) <= NEAR_TIE * v_unit and v0 != 0.0:
+        return undecided("liftoff speed near 0", near_tie=True)
+    if v0 <= 0.0:
+        return failure("no_flight", note="y_dot <= 0 at the liftoff section")
+    disc = v0 * v0 - 2.0 * p.g * ground
+    if abs(disc) <= NEAR_TIE * v_unit ** 2:
+        return undecided("the apex grazes the next ground", near_tie=True)
+    if disc < 0.0:
+        return failure("no_touchdown", note="the next ground is above the apex")
+    if (v0 + math.sqrt(disc)) / p.g > HOPPER_FLIGHT_HORIZON:
+        return undecided("flight longer than reference_spring's horizon")
+    if 1.5 * p.damped_period > HOPPER_STANCE_HORIZON:
+        return undecided("stance longer than reference_spring's horizon")
+    if not (abs(th) < 1e150 and abs(om) < 1e150 and abs(float(action[0])) < 1e150):
+        return undecided("state beyond the reference's range")
+    out = _module("test_hopper_model").reference_spring(p, [th, om, v0], float(action[0]),
+                                                       ground)
+    if isinstance(out[0], str):
+        return failure(out[0])
+    ref = np.asarray(out[0], float)
+    return _finite_or_failed(ref, RefResult(frozenset({None}), ref, t_event=float(out[2])))
+
+
+# --- SLIPPER -----------------------------------------------------------------------------
+def _slipper_result(res: Any) -> tuple[bool, str | None, np.ndarray | None, float, float]:
+    """(named, failure, state, t_stance, t_flight) from a SLIPPER reference's result: a
+    dict (or object) with "state", "t_stance", "t_flight" and, for a first-event
+    reference, "failure"."""
+    get = res.get if isinstance(res, dict) else (lambda k, d=None: getattr(res, k, d))
+    named = (isinstance(res, dict) and "failure" in res) or hasattr(res, "failure")
+    fail = get("failure", None) if named else None
+    state = get("state", None)
+    state = None if state is None else np.asarray(state, float)
+    return named, fail, state, float(get("t_stance", math.nan)), float(get("t_flight",
+                                                                            math.nan))
+
+
+@functools.lru_cache(maxsize=None)
+def slipper_reference_names_failures() -> bool:
+    """Does tests/test_slipper_eom_generated.reference_stride name failures (a result
+    with a "failure" key)? Probed once on the source's gait."""
+    mod = _module("test_slipper_eom_generated")
+    from slip_envs.models import SLIPPERParams
+    try:
+        res = mod.reference_stride(SLIPPERParams.source(), [1.0, 1.0, 0.1, 0.2],
+                                   [math.radians(66.0)])
+    except Exception:  # noqa: BLE001
+        return False
+    return _slipper_result(res)[0]
+
+
+REF_RANGE = 1e4  #: SLIPPER references are run for |lengths, speeds, rates| below this
+#: many natural units (beyond, the scipy runs take minutes and say nothing new) [-]
+
+
+def _in_range(p: Any, lengths_speeds, rate: float, ground: float) -> bool:
+    scale = max(p.l0, math.sqrt(p.g * p.l0))
+    return bool(np.all(np.abs(lengths_speeds) < REF_RANGE * scale)
+                and abs(rate) < REF_RANGE * math.sqrt(p.g / p.l0)
+                and abs(ground) < REF_RANGE * p.l0)
+
+
+#: stance horizon of the event-augmented SLIPPER fallback: twice the kernels' cap of four
+#: spring periods 2 pi sqrt(M/k) (a later liftoff is a no_liftoff for both) [periods]
+SLIPPER_HORIZON_PERIODS = 8.0
+
+
+def _slipper_stance_events(p: Any, y0: np.ndarray, c0: float, kp: float):
+    """The module's Lagrange equations (lambdified sympy) from touchdown to the first
+    event: (outcome, t, y) with outcome None (liftoff), "fell" (body or hip at the
+    ground, theta leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (COM vx <= 0) or
+    "no_liftoff" (none within the horizon)."""
+    mod = _module("test_slipper_eom_generated")
+    Mf, ff, _ = mod.lambdified()
+    pr = mod._pvec(p)
+    M = p.m_f + p.m_b
+    rho_f = p.m_b * p.r_c / M
+
+    def rhs(t, y):
+        tau = c0 - kp * y[5]
+        a = np.linalg.solve(np.array(Mf(*y, tau, *pr), dtype=float),
+                            np.array(ff(*y, tau, *pr), dtype=float).ravel())
+        return [y[3], y[4], y[5], a[0], a[1], a[2]]
+
+    def liftoff(t, y):
+        return y[0] - p.l0
+
+    def hip(t, y):
+        return y[0] * math.sin(y[1])
+
+    def body(t, y):
+        return y[0] * math.sin(y[1]) - p.r_c * math.cos(y[2])
+
+    def collapse(t, y):
+        return y[0] - LEG_COLLAPSE * p.l0
+
+    def com_vx(t, y):
+        vx_hip = -y[3] * math.cos(y[1]) + y[0] * y[4] * math.sin(y[1])
+        return vx_hip - rho_f * y[5] * math.cos(y[2])
+
+    events = (liftoff, hip, body, collapse, com_vx)
+    for ev, d in zip(events, (1, -1, -1, -1, -1)):
+        ev.terminal = True
+        ev.direction = d
+    horizon = SLIPPER_HORIZON_PERIODS * 2.0 * math.pi * math.sqrt(M / p.k)
+    sol = solve_ivp(rhs, (0.0, horizon), y0, method="DOP853", rtol=RTOL, atol=ATOL,
+                    events=events)
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+    if not hits:
+        if sol.status != 0:
+            return "integration_failed", sol.t[-1], sol.y[:, -1]
+        return "no_liftoff", horizon, sol.y[:, -1]
+    # the first event in time; exact ties: fell, then reversed, then liftoff
+    t_ev, idx = min(hits, key=lambda h: (h[0], {1: 0, 2: 0, 3: 0, 4: 1, 0: 2}[h[1]]))
+    y = sol.y_events[idx][0]
+    return (None, "fell", "fell", "fell", "reversed")[idx], t_ev, y
+
+
+def _slipper_fallback(p: Any, action, z_td: np.ndarray, beta: float, ground_td: float,
+                      next_ground: float | None) -> RefResult:
+    """From a COM touchdown state z_td = (x, y, vx, vy, phi, phi_dot) (start frame, stance
+    ground at ``ground_td``): event-augmented stance, then the rise to the apex and, if
+    ``next_ground`` is given (touchdown section), the fall to the next touchdown, both
+    in closed form (``oracle``)."""
+    mod = _module("test_slipper_eom_generated")
+    pd = oracle.Pendulum.of(p)
+    c0, kp = mod._torque_law(p, action)
+    x_foot, y_td = mod.com_to_stance(p, z_td, beta, ground_td)
+    out, t_st, y_lo = _slipper_stance_events(p, y_td, c0, kp)
+    if out is not None:
+        return failure(out, t_event=t_st)
+    zB = mod.stance_to_com(p, y_lo, x_foot, ground_td)
+    if zB[3] <= 0.0:
+        return failure("no_flight", t_event=t_st)
+    t_rise = zB[3] / p.g
+    y_apex = zB[1] - ground_td + 0.5 * zB[3] ** 2 / p.g  # above the stance ground
+    ph_apex = zB[4] + zB[5] * t_rise
+    apex = np.array([y_apex, zB[2], math.remainder(ph_apex, 2 * math.pi), zB[5]])
+    if oracle.slipper_rise_check(pd, apex, t_rise, 0.0):
+        return failure("fell", t_event=t_st, note="the body reaches the ground in the rise")
+    if next_ground is None:
+        return RefResult(frozenset({None}), apex, t_event=t_st)
+    start = np.array([y_apex, zB[2], ph_apex, zB[5]])
+    v = oracle.slipper_apex_flight(pd, start, beta, next_ground)
+    if v.tokens is None:
+        return undecided("near tie in the flight to the next touchdown", near_tie=True)
+    if v.tokens != {"stance"}:
+        return failure(*sorted({_TOKEN_NAMES[t] for t in v.tokens}), t_event=t_st,
+                       note="at the next touchdown")
+    t = v.t_touchdown
+    vy = -p.g * t
+    ph = ph_apex + zB[5] * t
+    return RefResult(frozenset({None}), np.array([math.hypot(zB[2], vy), math.atan2(-vy, zB[2]),
+                                                  math.remainder(ph, 2 * math.pi), zB[5]]),
+                     t_event=t_st)
+
+
+def slipper_apex(model: Any, state: np.ndarray, action: np.ndarray,
+                 ground: float) -> RefResult:
+    """SLIPPER apex section: test_slipper_eom_generated.reference_stride if it names
+    failures, else its Lagrange equations with the vocabulary's events
+    (:func:`_slipper_fallback`); the first flight in closed form either way."""
+    p = model.params
+    pd = oracle.Pendulum.of(p)
+    beta = float(action[0])
+    verdict = oracle.slipper_apex_flight(pd, state, beta, ground)
+    pre = _pre_stance(verdict.tokens, verdict.why)
+    if pre is not None:
+        return pre
+    if not _in_range(p, state[:2], state[3], ground):
+        return undecided("state beyond the reference's range")
+    if not slipper_reference_names_failures():
+        y_c, vx, ph, phd = (float(v) for v in state)
+        t = verdict.t_touchdown
+        z = np.array([vx * t, y_c - 0.5 * p.g * t * t, vx, -p.g * t, ph + phd * t, phd])
+        return _slipper_fallback(p, action, z, beta, ground, None)
+    mod = _module("test_slipper_eom_generated")
+    try:
+        res = mod.reference_stride(p, [float(v) for v in state], [float(a) for a in action],
+                                   ground)
+    except Exception as e:  # noqa: BLE001
+        return undecided(f"reference raised {type(e).__name__}: {e}"[:200])
+    named, fail, ref_state, t_st, t_fl = _slipper_result(res)
+    if fail is not None:
+        return failure(fail, t_event=t_st)
+    if ref_state is None or not np.all(np.isfinite(ref_state)):
+        return undecided("reference returned no finite state")
+    return RefResult(frozenset({None}), ref_state, t_event=t_st)
+
+
+def slipper_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
+                      ground: float) -> RefResult:
+    """SLIPPER touchdown section: reference_touchdown_stride if the module's references
+    name failures (flat ground), else :func:`_slipper_fallback`. Held speed: the state is
+    (delta, phi, phi_dot) at model.speed."""
+    p = model.params
+    pd = oracle.Pendulum.of(p)
+    beta = float(action[0])
+    held = model.speed is not None
+    full = np.concatenate([[model.speed], state]) if held else np.asarray(state, float)
+    if full[0] <= 0.0:
+        return failure("reversed", note="touchdown speed <= 0")
+    pre = _pre_stance(oracle.slipper_touchdown_start(pd, p.r_c, full, beta))
+    if pre is not None:
+        return pre
+    if not _in_range(p, full[:1], full[3], ground):
+        return undecided("state beyond the reference's range")
+    v, delta, ph, phd = (float(x) for x in full)
+    if not slipper_reference_names_failures():
+        M = p.m_f + p.m_b
+        yc = p.l0 * math.sin(beta) - p.m_b / M * p.r_c * math.cos(ph)
+        z = np.array([0.0, yc, v * math.cos(delta), -v * math.sin(delta), ph, phd])
+        res = _slipper_fallback(p, action, z, beta, 0.0, ground)
+    else:
+        if ground != 0.0:
+            return undecided("reference_touchdown_stride is for flat ground only")
+        mod = _module("test_slipper_eom_generated")
+        try:
+            out = mod.reference_touchdown_stride(p, [float(x) for x in full],
+                                                 [float(a) for a in action])
+        except Exception as e:  # noqa: BLE001
+            return undecided(f"reference raised {type(e).__name__}: {e}"[:200])
+        _, fail, ref_state, t_st, _ = _slipper_result(out)
+        if fail is not None:
+            return failure(fail, t_event=t_st)
+        if ref_state is None or not np.all(np.isfinite(ref_state)):
+            return undecided("reference returned no finite state")
+        res = RefResult(frozenset({None}), ref_state, t_event=t_st)
+    if held and res.state is not None:
+        res.extra["speed"] = float(res.state[0])
+        res.state = res.state[1:]
+    return res
