@@ -104,6 +104,65 @@ def _module(name: str):
     return importlib.import_module(name)
 
 
+# --- first events of a stance ----------------------------------------------------------
+@dataclass
+class Event:
+    """A terminal stance event: ``fn(y)`` crosses 0 in ``direction``; ``outcome`` is its
+    failure name (None: liftoff); ``rank`` breaks exact ties (fell 0, reversed 1,
+    liftoff 2); ``scale`` is its natural unit (for the near-tie margin)."""
+
+    fn: Any
+    direction: int
+    outcome: str | None
+    rank: int
+    scale: float
+
+
+def first_event(rhs, y0: np.ndarray, horizon: float, events: list[Event],
+                extra_margins=()) -> tuple[str | None, float, np.ndarray, float]:
+    """Integrate ``rhs`` (DOP853, rtol = atol = 1e-12) from touchdown to its first event.
+
+    Returns (outcome, time, state there, margin): ``outcome`` None at liftoff,
+    "no_liftoff" if no event comes within ``horizon``, "undecided" if scipy fails;
+    ``margin`` the smallest value, in natural units, that an event function other than
+    the deciding one reaches before the event (a near tie if tiny).
+
+    Two traps of event location at a touchdown are avoided: a function that starts at
+    exactly 0 (l = l0) would be "found" at t = 0, and one that starts at +1e-16 and
+    returns above 0 within the first step would be missed. So every event function is
+    made negative of its direction at t = 0 exactly (the events are decided by the
+    pre-stance checks there).
+    """
+    def wrap(ev: Event):
+        def g(t, y):
+            if t == 0.0:
+                return -ev.direction * 1.0
+            return ev.fn(y)
+        g.terminal = True
+        g.direction = ev.direction
+        return g
+
+    sol = solve_ivp(rhs, (0.0, horizon), y0, method="DOP853", rtol=RTOL, atol=ATOL,
+                    events=[wrap(e) for e in events], dense_output=True)
+    if sol.status == -1:
+        return UNDECIDED, sol.t[-1], sol.y[:, -1], math.inf
+    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+    t_end = sol.t[-1]
+    ts = np.linspace(0.0, t_end, 401)[1:-1]
+    ys = sol.sol(ts) if ts.size else np.zeros((len(y0), 0))
+    margin = math.inf
+    for e in events:
+        if ts.size:
+            vals = np.array([e.fn(ys[:, k]) for k in range(ts.size)]) * -e.direction
+            margin = min(margin, float(vals.min()) / e.scale)
+    for fn, scale in extra_margins:
+        margin = min(margin, abs(fn(y0)) / scale)
+    if not hits:
+        return "no_liftoff", horizon, sol.y[:, -1], margin
+    t_ev, idx = min(hits, key=lambda h: (h[0], events[h[1]].rank))
+    return events[idx].outcome, t_ev, sol.y_events[idx][0], margin
+
+
 # --- SLIP ------------------------------------------------------------------------------
 def _slip_stance(beta: float, vx: float, vy: float, m: float, k: float, l0: float,
                  g: float) -> tuple[str | None, float, np.ndarray, float]:
@@ -112,56 +171,38 @@ def _slip_stance(beta: float, vx: float, vy: float, m: float, k: float, l0: floa
 
     Outcomes: None (liftoff), "fell" (height l sin(theta) <= 0, which is also theta
     leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (horizontal velocity <= 0),
-    "no_liftoff" (none within the horizon). ``margin``: the smallest of the horizontal
-    speed, the height and the leg length above collapse over the stance, and the
-    vertical speed at liftoff, in natural units (a near tie if tiny).
+    "no_liftoff" (none within the horizon). ``margin``: see :func:`first_event`, with the
+    vertical speed at liftoff.
     """
     rsl = _module("reference_slip")
-    rhs = rsl._stance_polar
     omega = math.sqrt(k / m)
     horizon = SLIP_HORIZON_HALF_PERIODS * math.pi / omega
-    v_unit = math.sqrt(g * l0)
+    v_unit = max(math.sqrt(g * l0), math.hypot(vx, vy))
     ld0 = -vx * math.cos(beta) + vy * math.sin(beta)
     thd0 = (vx * math.sin(beta) + vy * math.cos(beta)) / l0
 
-    def liftoff(t, s, *a):
-        return s[0] - l0
+    def rhs(t, s):
+        return rsl._stance_polar(t, s, k / m, l0, g)
 
-    def rev(t, s, *a):
-        return -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1])
-
-    def fell(t, s, *a):
-        return s[0] * math.sin(s[1])
-
-    def collapse(t, s, *a):
-        return s[0] - LEG_COLLAPSE * l0
-
-    for ev, d in ((liftoff, 1), (rev, -1), (fell, -1), (collapse, -1)):
-        ev.terminal = True
-        ev.direction = d
-    sol = solve_ivp(rhs, (0.0, horizon), [l0, beta, ld0, thd0], method="DOP853", rtol=RTOL,
-                    atol=ATOL, events=(liftoff, rev, fell, collapse), args=(k / m, l0, g),
-                    dense_output=True)
-    times = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
-    # the first event in time; exact ties: fell, then reversed, then liftoff
-    priority = {2: 0, 3: 0, 1: 1, 0: 2}
-    ts = np.linspace(0.0, sol.t[-1], 400)
-    q = sol.sol(ts)
-    vxs = -q[2] * np.cos(q[1]) + q[0] * q[3] * np.sin(q[1])
-    margin = min(float(np.min(vxs[1:-1], initial=np.inf)) / v_unit,
-                 float(np.min((q[0] * np.sin(q[1]))[1:-1], initial=np.inf)) / l0,
-                 float(np.min(q[0][1:-1] - LEG_COLLAPSE * l0, initial=np.inf)) / l0)
-    if not times:
-        return "no_liftoff", horizon, np.full(4, np.nan), margin
-    t_ev, idx = min(times, key=lambda p: (p[0], priority[p[1]]))
-    l, th, ld, thd = sol.sol(t_ev)
+    events = [
+        Event(lambda s: s[0] - l0, 1, None, 2, l0),
+        Event(lambda s: -s[2] * math.cos(s[1]) + s[0] * s[3] * math.sin(s[1]), -1,
+              "reversed", 1, v_unit),
+        Event(lambda s: s[0] * math.sin(s[1]), -1, "fell", 0, l0),
+        Event(lambda s: s[0] - LEG_COLLAPSE * l0, -1, "fell", 0, l0),
+    ]
+    out, t_ev, (l, th, ld, thd), margin = first_event(
+        rhs, np.array([l0, beta, ld0, thd0]), horizon, events)
     lo = np.array([-l * math.cos(th), l * math.sin(th),
                    -ld * math.cos(th) + l * thd * math.sin(th),
                    ld * math.sin(th) + l * thd * math.cos(th)])
-    if idx == 0:
+    if out is None:
         margin = min(margin, abs(lo[3]) / v_unit)
-        return None, t_ev, lo, margin
-    return ("fell" if idx in (2, 3) else "reversed"), t_ev, lo, margin
+    return out, t_ev, lo, margin
+
+
+def _slip_apex_from_liftoff(lo: np.ndarray, g: float) -> np.ndarray:
+    return np.array([lo[1] + 0.5 * lo[3] ** 2 / g, lo[2]])
 
 
 def slip_apex(model: Any, state: np.ndarray, action: np.ndarray, ground: float) -> RefResult:
@@ -177,15 +218,20 @@ def slip_apex(model: Any, state: np.ndarray, action: np.ndarray, ground: float) 
     vy = -math.sqrt(2.0 * p.g * (y - ground - p.l0 * math.sin(beta)))
     out, t_ev, lo, margin = _slip_stance(beta, vx, vy, p.m, p.k, p.l0, p.g)
     tie = margin <= NEAR_TIE
+    if out == UNDECIDED:
+        return undecided("the stance integration failed")
     if out is not None:
         return failure(out, t_event=t_ev, near_tie=tie)
     if lo[3] <= 0.0:
         return failure("no_flight", t_event=t_ev, near_tie=tie)
     ref = _module("reference_slip").reference_apex_stride(
         [y, vx], beta, m=p.m, k=p.k, l0=p.l0, g=p.g, ground=ground)
-    if ref is None:
-        return undecided("reference_apex_stride fails where the event integration lifts off",
-                         near_tie=tie)
+    mine = _slip_apex_from_liftoff(lo, p.g)
+    units = np.array([p.l0, math.sqrt(p.g * p.l0)])
+    if ref is None or float(np.max(np.abs(ref[0] - mine) / np.maximum(np.abs(mine), units))) \
+            > 1e-9:
+        return undecided("reference_apex_stride and the event integration disagree "
+                         "(an event missed by one of them)", near_tie=tie)
     return RefResult(frozenset({None}), np.asarray(ref[0], float), t_event=float(ref[1]),
                      near_tie=tie)
 
@@ -204,18 +250,21 @@ def slip_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
     vx, vy = v * math.cos(delta), -v * math.sin(delta)
     out, t_ev, lo, margin = _slip_stance(beta, vx, vy, p.m, p.k, p.l0, p.g)
     tie = margin <= NEAR_TIE
+    if out == UNDECIDED:
+        return undecided("the stance integration failed")
     if out is not None:
         return failure(out, t_event=t_ev, near_tie=tie)
     if lo[3] <= 0.0:
         return failure("no_flight", t_event=t_ev, near_tie=tie)
     st = _module("reference_slip").reference_stance(beta, vx, vy, p.m, p.k, p.l0, p.g,
                                                     t_max=t_ev * 2 + 1.0)
-    if st is None:
-        return undecided("reference_stance fails where the event integration lifts off",
-                         near_tie=tie)
+    v_unit = math.sqrt(p.g * p.l0)
+    if st is None or float(np.max(np.abs(np.array(st[1:]) - lo) / np.maximum(
+            np.abs(lo), [p.l0, p.l0, v_unit, v_unit]))) > 1e-9:
+        return undecided("reference_stance and the event integration disagree (an event "
+                         "missed by one of them)", near_tie=tie)
     t_st, x, y, vxl, vyl = st
     drop = y + 0.5 * vyl * vyl / p.g - p.l0 * math.sin(beta)
-    v_unit = math.sqrt(p.g * p.l0)
     if abs(drop) <= NEAR_TIE * p.l0:
         tie = True
     if drop < 0.0:
@@ -325,9 +374,9 @@ SLIPPER_HORIZON_PERIODS = 8.0
 
 def _slipper_stance_events(p: Any, y0: np.ndarray, c0: float, kp: float):
     """The module's Lagrange equations (lambdified sympy) from touchdown to the first
-    event: (outcome, t, y) with outcome None (liftoff), "fell" (body or hip at the
-    ground, theta leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (COM vx <= 0) or
-    "no_liftoff" (none within the horizon)."""
+    event: (outcome, t, y, margin) with outcome None (liftoff), "fell" (body or hip at
+    the ground, theta leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (COM vx <= 0),
+    "no_liftoff" (none within the horizon), "undecided" (scipy failed)."""
     mod = _module("test_slipper_eom_generated")
     Mf, ff, _ = mod.lambdified()
     pr = mod._pvec(p)
@@ -340,38 +389,27 @@ def _slipper_stance_events(p: Any, y0: np.ndarray, c0: float, kp: float):
                             np.array(ff(*y, tau, *pr), dtype=float).ravel())
         return [y[3], y[4], y[5], a[0], a[1], a[2]]
 
-    def liftoff(t, y):
-        return y[0] - p.l0
-
-    def hip(t, y):
-        return y[0] * math.sin(y[1])
-
-    def body(t, y):
-        return y[0] * math.sin(y[1]) - p.r_c * math.cos(y[2])
-
-    def collapse(t, y):
-        return y[0] - LEG_COLLAPSE * p.l0
-
-    def com_vx(t, y):
+    def com_vx(y):
         vx_hip = -y[3] * math.cos(y[1]) + y[0] * y[4] * math.sin(y[1])
         return vx_hip - rho_f * y[5] * math.cos(y[2])
 
-    events = (liftoff, hip, body, collapse, com_vx)
-    for ev, d in zip(events, (1, -1, -1, -1, -1)):
-        ev.terminal = True
-        ev.direction = d
+    y0 = np.array(y0, float)
+    y0[0] = p.l0  # touchdown: the leg is at rest length (not l0 +- round-off)
+    v_unit = max(math.sqrt(p.g * p.l0), math.hypot(y0[3], p.l0 * y0[4]),
+                 rho_f * abs(y0[5]))
+    events = [
+        Event(lambda y: y[0] - p.l0, 1, None, 2, p.l0),
+        Event(lambda y: y[0] * math.sin(y[1]), -1, "fell", 0, p.l0),
+        Event(lambda y: y[0] * math.sin(y[1]) - p.r_c * math.cos(y[2]), -1, "fell", 0, p.l0),
+        Event(lambda y: y[0] - LEG_COLLAPSE * p.l0, -1, "fell", 0, p.l0),
+        Event(com_vx, -1, "reversed", 1, v_unit),
+    ]
     horizon = SLIPPER_HORIZON_PERIODS * 2.0 * math.pi * math.sqrt(M / p.k)
-    sol = solve_ivp(rhs, (0.0, horizon), y0, method="DOP853", rtol=RTOL, atol=ATOL,
-                    events=events)
-    hits = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
-    if not hits:
-        if sol.status != 0:
-            return "integration_failed", sol.t[-1], sol.y[:, -1]
-        return "no_liftoff", horizon, sol.y[:, -1]
-    # the first event in time; exact ties: fell, then reversed, then liftoff
-    t_ev, idx = min(hits, key=lambda h: (h[0], {1: 0, 2: 0, 3: 0, 4: 1, 0: 2}[h[1]]))
-    y = sol.y_events[idx][0]
-    return (None, "fell", "fell", "fell", "reversed")[idx], t_ev, y
+    out, t_ev, y, margin = first_event(
+        rhs, y0, horizon, events,
+        extra_margins=[(com_vx, v_unit), (lambda y: y[3], v_unit),
+                       (lambda y: y[0] * math.sin(y[1]) - p.r_c * math.cos(y[2]), p.l0)])
+    return out, t_ev, y, margin
 
 
 def _slipper_fallback(p: Any, action, z_td: np.ndarray, beta: float, ground_td: float,
@@ -384,33 +422,40 @@ def _slipper_fallback(p: Any, action, z_td: np.ndarray, beta: float, ground_td: 
     pd = oracle.Pendulum.of(p)
     c0, kp = mod._torque_law(p, action)
     x_foot, y_td = mod.com_to_stance(p, z_td, beta, ground_td)
-    out, t_st, y_lo = _slipper_stance_events(p, y_td, c0, kp)
+    out, t_st, y_lo, margin = _slipper_stance_events(p, y_td, c0, kp)
+    tie = margin <= NEAR_TIE
+    if out == UNDECIDED:
+        return undecided("the stance integration failed", near_tie=tie)
     if out is not None:
-        return failure(out, t_event=t_st)
+        return failure(out, t_event=t_st, near_tie=tie)
     zB = mod.stance_to_com(p, y_lo, x_foot, ground_td)
+    v_unit = max(math.sqrt(p.g * p.l0), math.hypot(zB[2], zB[3]))
+    if abs(zB[3]) <= NEAR_TIE * v_unit:
+        tie = True
     if zB[3] <= 0.0:
-        return failure("no_flight", t_event=t_st)
+        return failure("no_flight", t_event=t_st, near_tie=tie)
     t_rise = zB[3] / p.g
     y_apex = zB[1] - ground_td + 0.5 * zB[3] ** 2 / p.g  # above the stance ground
     ph_apex = zB[4] + zB[5] * t_rise
     apex = np.array([y_apex, zB[2], math.remainder(ph_apex, 2 * math.pi), zB[5]])
     if oracle.slipper_rise_check(pd, apex, t_rise, 0.0):
-        return failure("fell", t_event=t_st, note="the body reaches the ground in the rise")
+        return failure("fell", t_event=t_st, near_tie=tie,
+                       note="the body reaches the ground in the rise")
     if next_ground is None:
-        return RefResult(frozenset({None}), apex, t_event=t_st)
+        return RefResult(frozenset({None}), apex, t_event=t_st, near_tie=tie)
     start = np.array([y_apex, zB[2], ph_apex, zB[5]])
     v = oracle.slipper_apex_flight(pd, start, beta, next_ground)
     if v.tokens is None:
         return undecided("near tie in the flight to the next touchdown", near_tie=True)
     if v.tokens != {"stance"}:
         return failure(*sorted({_TOKEN_NAMES[t] for t in v.tokens}), t_event=t_st,
-                       note="at the next touchdown")
+                       near_tie=tie, note="at the next touchdown")
     t = v.t_touchdown
     vy = -p.g * t
     ph = ph_apex + zB[5] * t
     return RefResult(frozenset({None}), np.array([math.hypot(zB[2], vy), math.atan2(-vy, zB[2]),
                                                   math.remainder(ph, 2 * math.pi), zB[5]]),
-                     t_event=t_st)
+                     t_event=t_st, near_tie=tie)
 
 
 def slipper_apex(model: Any, state: np.ndarray, action: np.ndarray,
