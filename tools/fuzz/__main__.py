@@ -46,6 +46,8 @@ def parse(argv: list[str] | None = None) -> Options:
     ap.add_argument("--json", default=d.json_path, help="anomaly file ('' for none)")
     ap.add_argument("--show", type=int, default=d.show,
                     help="reproducers printed per case and kind")
+    ap.add_argument("--max-stored", type=int, default=d.max_stored,
+                    help="anomalies kept per case and kind in the JSON file (0: all)")
     ap.add_argument("--quick", action="store_true",
                     help="a small run (a few thousand strides, < 1 min)")
     a = ap.parse_args(argv)
@@ -54,7 +56,7 @@ def parse(argv: list[str] | None = None) -> Options:
                    reference_sample=a.reference_sample, oracle_sample=a.oracle_sample,
                    time_budget=a.time_budget, reference_timeout=a.reference_timeout,
                    block=a.block, workers=a.workers, tol=a.tol, energy_tol=a.energy_tol,
-                   json_path=a.json or None, show=a.show)
+                   json_path=a.json or None, show=a.show, max_stored=a.max_stored)
     if a.quick:
         for k, v in QUICK.items():
             if getattr(opts, k) == getattr(d, k):

@@ -323,6 +323,9 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
     out = _module("test_hopper_model").reference_spring(p, [th, om, v0], float(action[0]),
                                                        ground)
     if isinstance(out[0], str):
+        if out[0] == "no_touchdown":  # the closed form above found the touchdown: a big
+            # step of the (polynomial, error-free) flight skipped the event
+            return undecided("reference_spring's flight step skipped the touchdown")
         return failure(out[0])
     ref = np.asarray(out[0], float)
     return _finite_or_failed(ref, RefResult(frozenset({None}), ref, t_event=float(out[2])))

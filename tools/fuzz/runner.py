@@ -46,7 +46,6 @@ PC = time.perf_counter
 RETIMES = 1  #: re-runs of a stride slower than SLOW, to confirm it (the faster counts) [-]
 BATCH_CHECK_ROWS = 8  #: rows per block compared between stride_batch and stride [-]
 WARMUP_ROWS = 4  #: untimed strides per case and process before timing [-]
-MAX_STORED = 20_000  #: anomalies kept per (case, kind) for the JSON file [-]
 POSITIVE_FIELDS = frozenset({"m", "k", "l0", "g", "I", "contact_time", "omega_n", "m_f",
                              "m_b", "r_c", "hip_gain", "r_g"})  #: negative is invalid
 
@@ -60,7 +59,7 @@ class Options:
     models: tuple[str, ...] = ()  #: case names or patterns (fnmatch; "X" also means "X/*")
     reference_sample: int = 10_000  #: strides re-run by the scipy references
     oracle_sample: int = 60_000  #: strides given the (costly) flight oracle
-    time_budget: float = 420.0  #: seconds for the reference phase [s]
+    time_budget: float = 600.0  #: seconds for the reference phase [s]
     reference_timeout: float = 3.0  #: per reference stride [s]
     block: int = 250  #: strides per random parameter set
     workers: int = 2
@@ -68,6 +67,7 @@ class Options:
     energy_tol: float = C.ENERGY_TOL
     json_path: str | None = "runs/fuzz/anomalies.json"
     show: int = 10  #: reproducers printed per (case, kind)
+    max_stored: int = 5000  #: anomalies kept per (case, kind) for the JSON file (0: all)
 
 
 @dataclass
@@ -83,11 +83,16 @@ class Acc:
     max_energy: float = 0.0
     candidates: list = field(default_factory=list)
 
-    def merge(self, other: "Acc") -> None:
+    def merge(self, other: "Acc", cap: int = 0) -> None:
+        """Add ``other``'s counts; keep at most ``cap`` anomalies per kind (0: all)."""
         self.outcomes.update(other.outcomes)
         self.counts.update(other.counts)
         self.bins.update(other.bins)
-        self.anomalies.extend(other.anomalies)
+        for a in other.anomalies:
+            if cap and self.counts[("kept", a.kind)] >= cap:
+                continue
+            self.counts[("kept", a.kind)] += 1
+            self.anomalies.append(a)
         self.errors.extend(other.errors)
         self.max_seconds = max(self.max_seconds, other.max_seconds)
         self.max_energy = max(self.max_energy, other.max_energy)
@@ -120,7 +125,7 @@ def _built(ci: int, block: int) -> tuple[Built, np.random.Generator]:
 def _anomaly(acc: Acc, kind: str, case: Case, b: Built, detail: str, x, a, g,
              result: dict | None = None, bins: dict | None = None) -> None:
     acc.counts[("anomaly", kind)] += 1
-    if acc.counts[("stored", kind)] < MAX_STORED:
+    if not _OPTS.max_stored or acc.counts[("stored", kind)] < _OPTS.max_stored:
         acc.counts[("stored", kind)] += 1
         acc.anomalies.append(C.Anomaly(kind, case.name, detail,
                                        C.reproducer(b.src, x, a, g), result or {},
@@ -683,7 +688,7 @@ def run(options: Options | None = None, cases: list[Case] | None = None,
         done = 0
         next_note = 0.1
         for ci, acc in _imap(pool, _run_block_task, tasks):
-            accs[_CASES[ci].name].merge(acc)
+            accs[_CASES[ci].name].merge(acc, opts.max_stored)
             accs[_CASES[ci].name].candidates.extend(acc.candidates)
             done += 1
             if progress and done / len(tasks) >= next_note:
@@ -692,7 +697,7 @@ def run(options: Options | None = None, cases: list[Case] | None = None,
         phase["strides"] = PC() - t0
         t0 = PC()
         for ci, acc in _imap(pool, _run_bad_task, range(len(_CASES))):
-            accs[_CASES[ci].name].merge(acc)
+            accs[_CASES[ci].name].merge(acc, opts.max_stored)
         phase["bad_input"] = PC() - t0
         # references
         t0 = PC()
@@ -755,6 +760,9 @@ def _take_reference(out: dict, accs, reference, ref_max, examples, errors) -> No
             _count_bins(acc, check, c["bins"], kind != "agree")
     if kind in C.ANOMALY_KINDS:
         acc.counts[("anomaly", kind)] += 1
+        if _OPTS.max_stored and acc.counts[("kept", kind)] >= _OPTS.max_stored:
+            return
+        acc.counts[("kept", kind)] += 1
         acc.anomalies.append(C.Anomaly(
             kind, case.name, out["detail"], C.reproducer(out["src"], c["x"], c["a"], g),
             C.result_dict(c["failure"], c["state"], c["t_stance"], c["t_flight"]), c["bins"]))
@@ -858,8 +866,12 @@ def format_report(rep: Report) -> str:
         out.append("\nHARNESS ERRORS (bugs of the fuzzer, not of the models):")
         out.extend(rep.errors[:10])
     total = rep.anomaly_count()
-    out.append(f"\n{total} anomalies" + (f"; all written to {o.json_path}" if o.json_path
-                                         and total else "") + ".")
+    where = ""
+    if o.json_path and total:
+        kept = len(rep.anomalies)
+        where = (f"; written to {o.json_path}" + ("" if kept == total else
+                 f" ({kept} kept: at most {o.max_stored} per case and kind, --max-stored)"))
+    out.append(f"\n{total} anomalies{where}.")
     return "\n".join(out)
 
 
@@ -879,6 +891,7 @@ def write_json(rep: Report, path: str | os.PathLike) -> None:
         "bins": [{"case": c, "check": k[0], "bin": k[1], "range": k[2], "what": k[3], "count": v}
                  for c, a in rep.acc.items() for k, v in a.bins.items()],
         "errors": rep.errors,
+        "anomalies_kept_per_case_and_kind": rep.options.max_stored or "all",
         "anomalies": [a.as_dict() for a in rep.anomalies],
     }
     with open(path, "w") as fh:
