@@ -26,7 +26,12 @@ from fuzz import oracle as OR  # noqa: E402
 from fuzz import references as RF  # noqa: E402
 from fuzz.runner import Options, format_report, run, select  # noqa: E402
 from slip_envs.models import SLIP, SLIPParams  # noqa: E402
-from slip_envs.models.base import Stride, as_vector  # noqa: E402
+from slip_envs.models.base import (  # noqa: E402
+    Stride,
+    as_vector,
+    check_nonnegative,
+    check_positive,
+)
 
 QUICK = dict(strides=240, block=60, reference_sample=40, oracle_sample=0, workers=1,
              json_path=None, time_budget=60.0)
@@ -270,3 +275,67 @@ def test_oracle_finds_a_dip_between_coarse_samples():
     v = OR.slipper_apex_flight(pd, [y, 3.0, 0.0, w], beta, 0.0)
     assert v.tokens == {"stance"}
     assert v.t_touchdown == pytest.approx(t_min, rel=2e-2)
+
+
+# --- the spoked-runner entries pick up models of those names when they appear ---------------
+def _spoked_stand_ins():
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class SpokedParams:
+        m: float = 80.0
+        k: float = 20_000.0
+        l0: float = 1.0
+        g: float = 9.81
+        r_g: float = 0.2
+        d: int = 4
+
+        def __post_init__(self):
+            check_positive(self, "m", "k", "l0", "g")
+            check_nonnegative(self, "r_g")
+
+    class StandIn:
+        """Keeps its state (energy unchanged: passes the dissipation check)."""
+
+        conserves_energy = False
+
+        def __init__(self, params=None):
+            self.params = params or SpokedParams()
+
+        def stride(self, state, action, *, ground=0.0, record=False):
+            x = as_vector(state, len(self.state_names), "state", self.state_names)
+            u = as_vector(action, 1, "action", self.action_names)
+            if self.action_names == ("beta",) and not 0.0 < u[0] < math.pi:
+                raise ValueError("beta must be in (0, pi)")
+            if self.action_names == ("kappa",) and not u[0] > 0.0:
+                raise ValueError("kappa must be > 0")
+            if not (isinstance(ground, float) and ground == 0.0):
+                raise ValueError("flat ground only")
+            return Stride(x.copy(), None, 0.1, 0.2, {})
+
+        def energy(self, state):
+            return 0.0
+
+    class FlywheelSLIP(StandIn):
+        state_names = ("y", "vx", "omega")
+        action_names = ("beta",)
+
+    class SpokedRunner(StandIn):
+        state_names = ("theta", "l_dot", "theta_dot")
+        action_names = ("kappa",)
+
+    return FlywheelSLIP, SpokedRunner
+
+
+def test_spoked_entries_run_when_the_models_exist(monkeypatch):
+    import slip_envs.models as models
+    cases = [FC.CASES_BY_NAME["FlywheelSLIP"], FC.CASES_BY_NAME["SpokedRunner"]]
+    fly, spoked = _spoked_stand_ins()
+    monkeypatch.setattr(models, "FlywheelSLIP", fly, raising=False)
+    monkeypatch.setattr(models, "SpokedRunner", spoked, raising=False)
+    rep = run(Options(**{**QUICK, "reference_sample": 0}), cases=cases, progress=False)
+    assert not rep.unavailable and not rep.errors
+    for name in ("FlywheelSLIP", "SpokedRunner"):
+        assert rep.acc[name].outcomes["ok"] == 120
+        assert rep.acc[name].counts[("energy", "checked")] > 100
+    assert rep.anomaly_count() == 0, format_report(rep)

@@ -376,8 +376,8 @@ def _check_row(acc: Acc, case: Case, b: Built, x, a, g, fail, state, t_st, t_fl,
     if t_st == 0.0 and fail in (None, "no_flight", "no_liftoff"):
         flag("zero_stance", f"{fail or 'success'} with t_stance 0")
     # energy
-    if fail is None and case.energy is not None and case.conserves is not None \
-            and (case.dissipative or case.conserves(b, a)):
+    if fail is None and case.energy is not None and (
+            case.dissipative or (case.conserves is not None and case.conserves(b, a))):
         e0 = case.energy(b, x, a)
         e1 = case.energy(b, state, a) + b.weight * (g or 0.0)
         if math.isfinite(e0) and math.isfinite(e1):
