@@ -296,32 +296,30 @@ def _warm(model, X, U, G) -> None:
             pass
 
 
-def _per_case(total: int, ci_blocks: int) -> int:
-    return int(math.ceil(total / max(ci_blocks, 1)))
+_PLAN: dict[int, int] = {}  #: case index -> number of blocks (set by run)
 
 
-def _blocks_of(ci: int) -> int:
-    return _PLAN.get(ci, 1)
-
-
-_PLAN: dict[int, int] = {}  # case index -> number of blocks (set by run)
-_N_CASES = [1]
+def _per_block(sample: int, ci: int) -> int:
+    """Rows per block of case ``ci`` for a sample of ``sample`` strides over all cases."""
+    return int(math.ceil(sample / max(len(_CASES), 1) / max(_PLAN.get(ci, 1), 1)))
 
 
 def _candidate_rows(ci: int, block: int, n: int) -> set[int]:
-    k = _per_case(_OPTS.reference_sample // _N_CASES[0], _blocks_of(ci))
+    """The rows of a block re-run by the reference (its own random stream)."""
     if _OPTS.reference_sample <= 0 or _CASES[ci].reference is None:
         return set()
+    k = _per_block(_OPTS.reference_sample, ci)
     rng = _rng(ci, block, 1)
     return set(rng.choice(n, size=min(k, n), replace=False).tolist())
 
 
 def _oracle_rows(case: Case, ci: int, block: int, n: int) -> set[int]:
+    """The rows of a block given the flight oracle: all if it is cheap, else a sample."""
     if case.oracle is None:
         return set()
     if case.cheap_oracle:
         return set(range(n))
-    k = _per_case(_OPTS.oracle_sample // _N_CASES[0], _blocks_of(ci))
+    k = _per_block(_OPTS.oracle_sample, ci)
     rng = _rng(ci, block, 2)
     return set(rng.choice(n, size=min(k, n), replace=False).tolist())
 
@@ -382,7 +380,8 @@ def _check_row(acc: Acc, case: Case, b: Built, x, a, g, fail, state, t_st, t_fl,
         e1 = case.energy(b, state, a) + b.weight * (g or 0.0)
         if math.isfinite(e0) and math.isfinite(e1):
             err = (e1 - e0) / max(abs(e0), b.energy_unit)
-            bad = err > case_energy_tol() if case.dissipative else abs(err) > case_energy_tol()
+            tol = _OPTS.energy_tol
+            bad = err > tol if case.dissipative else abs(err) > tol
             acc.counts[("energy", "checked")] += 1
             acc.max_energy = max(acc.max_energy, abs(err))
             _count_bins(acc, "energy", bins, bad)
@@ -401,10 +400,6 @@ def _check_row(acc: Acc, case: Case, b: Built, x, a, g, fail, state, t_st, t_fl,
             _count_bins(acc, "oracle", bins, status == "anomaly")
         if status == "anomaly":
             flag("flight_oracle", msg)
-
-
-def case_energy_tol() -> float:
-    return _OPTS.energy_tol
 
 
 def _check_batch(acc: Acc, case: Case, b: Built, X, U, G, rows, rng) -> None:
@@ -662,9 +657,7 @@ def run(options: Options | None = None, cases: list[Case] | None = None,
     _OPTS = opts
     _WARM.clear()
     _BUILT.clear()
-    n_cases = max(len(_CASES), 1)
-    _N_CASES[0] = n_cases
-    per_case = opts.strides // n_cases
+    per_case = opts.strides // max(len(_CASES), 1)
     tasks = []
     _PLAN.clear()
     for ci in range(len(_CASES)):
