@@ -232,6 +232,7 @@ def run_block(task: tuple[int, int, int]) -> Acc:
     ci, block, n = task
     case = _CASES[ci]
     acc = Acc()
+    cpu0 = time.process_time()
     try:
         b, rng = _built(ci, block)
         X, U, G = case.sample(rng, b, n)
@@ -279,6 +280,7 @@ def run_block(task: tuple[int, int, int]) -> Acc:
             _check_batch(acc, case, b, X0, U0, G, rows, rng)
     except Exception:  # noqa: BLE001 - a bug of the harness: reported, never hidden
         acc.errors.append(f"{case.name} block {block}: {traceback.format_exc()}")
+    acc.counts[("cpu", "strides")] += time.process_time() - cpu0
     return acc
 
 
@@ -546,6 +548,7 @@ def run_reference(c: dict) -> dict:
         _BUILT[key] = _built(ci, c["block"])[0]
     b = _BUILT[key]
     out = {"ci": ci, "c": c}
+    cpu0 = time.process_time()
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.setitimer(signal.ITIMER_REAL, _OPTS.reference_timeout)
     t0 = PC()
@@ -561,7 +564,8 @@ def run_reference(c: dict) -> dict:
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, old)
-    out.update(kind=kind, detail=detail, distance=d, seconds=PC() - t0, src=b.src)
+    out.update(kind=kind, detail=detail, distance=d, seconds=PC() - t0, src=b.src,
+               cpu=time.process_time() - cpu0)
     return out
 
 
@@ -738,6 +742,7 @@ def _take_reference(out: dict, accs, reference, ref_max, examples, errors) -> No
     kind = out["kind"]
     reference[case.name][kind] += 1
     reference[case.name]["compared"] += 1
+    accs[case.name].counts[("cpu", "references")] += out.get("cpu", 0.0)
     if kind == "agree":
         reference[case.name]["agree_success" if c["failure"] is None else "agree_failure"] += 1
     if math.isfinite(out["distance"]):
@@ -789,6 +794,10 @@ def format_report(rep: Report) -> str:
                f"(strides {rep.phase_seconds.get('strides', 0):.0f} s, bad input "
                f"{rep.phase_seconds.get('bad_input', 0):.0f} s, references "
                f"{rep.phase_seconds.get('references', 0):.0f} s; {o.workers} workers)")
+    cpu = {k: sum(a.counts.get(("cpu", k), 0.0) for a in rep.acc.values())
+           for k in ("strides", "references")}
+    out.append(f"  CPU time of the workers: strides {cpu['strides']:.0f} s, references "
+               f"{cpu['references']:.0f} s (wall time depends on the machine's load)")
     for name, why in rep.unavailable.items():
         out.append(f"  (skipped {name}: {why})")
     names = ["ok", *FAILURES, "exception", "other"]
@@ -874,6 +883,8 @@ def write_json(rep: Report, path: str | os.PathLike) -> None:
         "options": dataclasses.asdict(rep.options),
         "runtime_seconds": rep.runtime,
         "phase_seconds": rep.phase_seconds,
+        "cpu_seconds": {k: sum(a.counts.get(("cpu", k), 0.0) for a in rep.acc.values())
+                        for k in ("strides", "references")},
         "cases": rep.cases,
         "unavailable": rep.unavailable,
         "outcomes": {c: dict(a.outcomes) for c, a in rep.acc.items()},
