@@ -556,6 +556,7 @@ def run_reference(c: dict) -> dict:
         ref = case.reference(b.model, c["x"], c["a"], c["g"])
         kind, detail, d = C.compare_reference(c["failure"], c["state"], c["t_stance"], ref,
                                               b.units, case.angles, _OPTS.tol)
+        out["ref"] = "|".join(sorted("success" if v is None else v for v in ref.accept))
     except _Timeout:
         kind, detail, d = "undecided", f"reference timeout ({_OPTS.reference_timeout} s)", math.nan
     except Exception as e:  # noqa: BLE001 - an adapter that breaks: undecided, and counted
@@ -743,6 +744,8 @@ def _take_reference(out: dict, accs, reference, ref_max, examples, errors) -> No
     reference[case.name][kind] += 1
     reference[case.name]["compared"] += 1
     accs[case.name].counts[("cpu", "references")] += out.get("cpu", 0.0)
+    model = "success" if c["failure"] is None else c["failure"]
+    accs[case.name].counts[("confusion", f"{model} -> {out.get('ref', 'undecided')}")] += 1
     if kind == "agree":
         reference[case.name]["agree_success" if c["failure"] is None else "agree_failure"] += 1
     if math.isfinite(out["distance"]):
@@ -891,6 +894,8 @@ def write_json(rep: Report, path: str | os.PathLike) -> None:
         "anomaly_counts": {c: {k: v for (t, k), v in a.counts.items() if t == "anomaly"}
                            for c, a in rep.acc.items()},
         "reference": {c: dict(v) for c, v in rep.reference.items()},
+        "reference_confusion": {c: {k: v for (t, k), v in a.counts.items() if t == "confusion"}
+                                for c, a in rep.acc.items()},
         "reference_strides": {"done": rep.ref_done, "planned": rep.ref_planned},
         "bins": [{"case": c, "check": k[0], "bin": k[1], "range": k[2], "what": k[3], "count": v}
                  for c, a in rep.acc.items() for k, v in a.bins.items()],
