@@ -97,6 +97,15 @@ def _pre_stance(tokens: frozenset[str] | None, why: str = "") -> RefResult | Non
                    t_event=0.0, note="decided before the stance (closed form)")
 
 
+def _call(fn, *args, **kwargs):
+    """A reference function's result, or a ``RefResult`` saying it raised (the tests'
+    references were written for ordinary strides; their errors mean "cannot decide")."""
+    try:
+        return fn(*args, **kwargs)
+    except Exception as e:  # noqa: BLE001
+        return undecided(f"{fn.__name__} raised {type(e).__name__}: {e}"[:200])
+
+
 @functools.lru_cache(maxsize=None)
 def _module(name: str):
     if str(TESTS) not in sys.path:
@@ -224,8 +233,10 @@ def slip_apex(model: Any, state: np.ndarray, action: np.ndarray, ground: float) 
         return failure(out, t_event=t_ev, near_tie=tie)
     if lo[3] <= 0.0:
         return failure("no_flight", t_event=t_ev, near_tie=tie)
-    ref = _module("reference_slip").reference_apex_stride(
-        [y, vx], beta, m=p.m, k=p.k, l0=p.l0, g=p.g, ground=ground)
+    ref = _call(_module("reference_slip").reference_apex_stride,
+                [y, vx], beta, m=p.m, k=p.k, l0=p.l0, g=p.g, ground=ground)
+    if isinstance(ref, RefResult):
+        return ref
     mine = _slip_apex_from_liftoff(lo, p.g)
     units = np.array([p.l0, math.sqrt(p.g * p.l0)])
     if ref is None or float(np.max(np.abs(ref[0] - mine) / np.maximum(np.abs(mine), units))) \
@@ -256,8 +267,10 @@ def slip_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
         return failure(out, t_event=t_ev, near_tie=tie)
     if lo[3] <= 0.0:
         return failure("no_flight", t_event=t_ev, near_tie=tie)
-    st = _module("reference_slip").reference_stance(beta, vx, vy, p.m, p.k, p.l0, p.g,
-                                                    t_max=t_ev * 2 + 1.0)
+    st = _call(_module("reference_slip").reference_stance, beta, vx, vy, p.m, p.k, p.l0,
+               p.g, t_max=t_ev * 2 + 1.0)
+    if isinstance(st, RefResult):
+        return st
     v_unit = math.sqrt(p.g * p.l0)
     if st is None or float(np.max(np.abs(np.array(st[1:]) - lo) / np.maximum(
             np.abs(lo), [p.l0, p.l0, v_unit, v_unit]))) > 1e-9:
@@ -293,8 +306,11 @@ def hopper_impulse(model: Any, state: np.ndarray, action: np.ndarray,
     """Impulse hopper (theta, theta_dot) by tests/test_hopper_model.reference_impulse."""
     if not np.all(np.abs(state) < 1e150) or abs(float(action[0])) > 1e150:
         return undecided("state beyond the reference's range")
-    ref = np.asarray(_module("test_hopper_model").reference_impulse(
-        model.params, [float(v) for v in state], float(action[0])), float)
+    ref = _call(_module("test_hopper_model").reference_impulse,
+                model.params, [float(v) for v in state], float(action[0]))
+    if isinstance(ref, RefResult):
+        return ref
+    ref = np.asarray(ref, float)
     return _finite_or_failed(ref, RefResult(frozenset({None}), ref,
                                             t_event=model.params.contact_time))
 
@@ -320,8 +336,10 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
         return undecided("stance longer than reference_spring's horizon")
     if not (abs(th) < 1e150 and abs(om) < 1e150 and abs(float(action[0])) < 1e150):
         return undecided("state beyond the reference's range")
-    out = _module("test_hopper_model").reference_spring(p, [th, om, v0], float(action[0]),
-                                                       ground)
+    out = _call(_module("test_hopper_model").reference_spring, p, [th, om, v0],
+                float(action[0]), ground)
+    if isinstance(out, RefResult):
+        return out
     if isinstance(out[0], str):
         if out[0] == "no_touchdown":  # the closed form above found the touchdown: a big
             # step of the (polynomial, error-free) flight skipped the event

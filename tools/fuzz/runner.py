@@ -553,7 +553,10 @@ def run_reference(c: dict) -> dict:
     signal.setitimer(signal.ITIMER_REAL, _OPTS.reference_timeout)
     t0 = PC()
     try:
-        ref = case.reference(b.model, c["x"], c["a"], c["g"])
+        # a fresh floating-point state per task: a timeout inside numpy can leave a
+        # handler behind (e.g. linalg's "raise on invalid") that would fire later
+        with np.errstate(all="ignore", call=None):
+            ref = case.reference(b.model, c["x"], c["a"], c["g"])
         kind, detail, d = C.compare_reference(c["failure"], c["state"], c["t_stance"], ref,
                                               b.units, case.angles, _OPTS.tol)
         out["ref"] = "|".join(sorted("success" if v is None else v for v in ref.accept))
