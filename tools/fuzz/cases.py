@@ -276,19 +276,36 @@ def _hopper_conserves(b: Built, a: np.ndarray) -> bool:
 # ======================================================================================
 # SLIPPER
 # ======================================================================================
+SOURCE_LIKE = 0.3  #: share of SLIPPER blocks drawn near the source's configuration [-]
+
+
 def _slipper_params(rng: Rng, hip: str, rate_action: bool):
+    """Wide draws (log-uniform over decades), or, for a share SOURCE_LIKE of the blocks,
+    draws near the source's configuration (m_f/m_b ~ 0.37, r_c ~ 0.57 l0, I ~ M (0.18
+    l0)^2, k~ in 7..11 at g~ = 0.2): a heavy body far below the hip, where the pendulum
+    moves the hip most (the COM -> hip distance m_b r_c / M is ~0.4 l0)."""
     m = _models()
     u = S.random_units(rng)
     m_b = _f(S.logu(rng, 1e-2, 1e3))
-    ratio = _f(S.logu(rng, 1e-3, 1e3))
+    if rng.random() < SOURCE_LIKE:
+        ratio = _f(0.37 * S.logu(rng, 0.5, 2.0))
+        M = m_b * (1.0 + ratio)
+        r_c = _f(u.l0 * rng.uniform(0.3, 0.8))
+        inertia = _f(M * (0.18 * u.l0) ** 2 * S.logu(rng, 1 / 3, 3.0))
+        v_td = math.sqrt(u.g * u.l0 / 0.2)  # the touchdown speed of g~ = 0.2 [m/s]
+        k = _f(rng.uniform(7.0, 11.0) * m_b * v_td ** 2 / u.l0 ** 2)
+        k_rel = k * u.l0 / (M * u.g)
+    else:
+        ratio = _f(S.logu(rng, 1e-3, 1e3))
+        M = m_b * (1.0 + ratio)
+        k_rel = _f(S.logu(rng, 2.0, 1e3))
+        k = k_rel * M * u.g / u.l0
+        r_c = 0.0 if rng.random() < 0.08 else _f(u.l0 * S.logu(rng, 1e-3, 1.0))
+        inertia = (0.0 if (rng.random() < 0.2 and r_c > 0)
+                   else _f(M * u.l0 ** 2 * S.logu(rng, 1e-4, 1.0)))
     m_f = ratio * m_b
-    M = m_f + m_b
-    k_rel = _f(S.logu(rng, 2.0, 1e3))
-    r_c = 0.0 if rng.random() < 0.08 else _f(u.l0 * S.logu(rng, 1e-3, 1.0))
-    inertia = (0.0 if (rng.random() < 0.2 and r_c > 0)
-               else _f(M * u.l0 ** 2 * S.logu(rng, 1e-4, 1.0)))
-    kw: dict[str, Any] = dict(m_f=m_f, m_b=m_b, r_c=r_c, I=inertia, k=k_rel * M * u.g / u.l0,
-                              l0=u.l0, g=u.g, hip_mode=hip)
+    kw: dict[str, Any] = dict(m_f=m_f, m_b=m_b, r_c=r_c, I=inertia, k=k, l0=u.l0, g=u.g,
+                              hip_mode=hip)
     if hip == "constant":
         kw["hip_torque"] = _f(S.signed(rng, np.array([M * u.g * u.l0 * S.logu(rng, 1e-4, 1.0)]))[0])
     if hip == "p":
@@ -297,7 +314,8 @@ def _slipper_params(rng: Rng, hip: str, rate_action: bool):
             rng, np.array([u.rate * S.logu(rng, 1e-3, 1e2)]))[0])
         kw["pitch_rate_action"] = rate_action
     p = m.SLIPPERParams(**kw)
-    bins = {"m_f/m_b": _decade(ratio), "k l0/(M g)": _decade(k_rel)}
+    bins = {"m_f/m_b": _decade(ratio), "k l0/(M g)": _decade(k_rel),
+            "m_b r_c/(M l0)": "<0.1" if m_b * r_c / (M * u.l0) < 0.1 else ">=0.1"}
     return p, u, bins
 
 
@@ -378,10 +396,44 @@ def _passive(b: Built, a: np.ndarray) -> bool:
     return b.model.params.hip_mode == "none"
 
 
+TOUCHDOWN_MATCH = 1e-6  #: reported touchdown vs the first crossing, natural units [-]
+
+
+def _touchdown_mismatch(b: Built, x, beta: float, t_td: float, td) -> str | None:
+    """The model's reported touchdown state (l, theta, phi, l_dot, theta_dot, phi_dot),
+    if it reports one, against the closed-form first crossing at ``t_td``: phi and
+    l_dot must match (a later crossing has another phase and vertical speed)."""
+    if td is None or not math.isfinite(t_td):
+        return None
+    td = np.asarray(td, float)
+    if td.shape != (6,) or not np.all(np.isfinite(td)):
+        return None
+    pd = b.extra["pd"]
+    y_c, vx, ph, phd = (float(v) for v in x)
+    ph_td = ph + phd * t_td
+    vxf = vx + pd.rho_f * phd * math.cos(ph_td)
+    vyf = -pd.g * t_td - pd.rho_f * phd * math.sin(ph_td)
+    ld = -vxf * math.cos(beta) + vyf * math.sin(beta)
+    turns = max(1.0, abs(phd * t_td))
+    d_phi = abs(math.remainder(float(td[2]) - ph_td, 2 * math.pi))
+    v_scale = abs(vxf) + abs(vyf) + math.sqrt(pd.g * pd.l0)
+    d_ld = abs(float(td[3]) - ld) / v_scale
+    if d_phi <= TOUCHDOWN_MATCH * turns and d_ld <= TOUCHDOWN_MATCH * turns:
+        return None
+    return (f"touchdown at phi {float(td[2])!r}, l_dot {float(td[3])!r}; the first crossing "
+            f"of the touchdown height is {t_td!r} s after the apex, at phi "
+            f"{math.remainder(ph_td, 2 * math.pi)!r}, l_dot {ld!r}: a touchdown was missed")
+
+
 def _slipper_apex_oracle(b, x, a, ground, row):
     pd = b.extra["pd"]
     v = oracle.slipper_apex_flight(pd, x, float(a[0]), ground)
     status, msg = _oracle_tokens(v.tokens, row, "first flight")
+    if status == "ok" and "stance" in (v.tokens or ()) and math.isfinite(row["t_stance"]):
+        bad = _touchdown_mismatch(b, x, float(a[0]), v.t_touchdown,
+                                  row["info"].get("touchdown_state"))
+        if bad:
+            return "anomaly", bad
     if status != "ok" or row["failure"] is not None or not math.isfinite(v.t_touchdown):
         return status, msg
     bad = oracle.slipper_rise_check(pd, row["state"], row["t_flight"] - v.t_touchdown, 0.0)
@@ -507,7 +559,7 @@ def _slipper_cases() -> list[Case]:
                 reference=references.slipper_apex if apex else references.slipper_touchdown,
                 oracle=_slipper_apex_oracle if apex else _slipper_td_oracle,
                 requires=("SLIPPER", "SLIPPERTouchdown"), starts_in_stance=not apex,
-                keep_info=() if apex else ("speed",),
+                keep_info=("touchdown_state",) if apex else ("speed",),
                 bad_ctor=None if apex else _slipper_td_bad_ctor,
                 bins=_slipper_bins))
     return out
