@@ -27,11 +27,11 @@ bench: $(STAMP)
 fuzz: $(STAMP)
 	$(PY) tools/fuzz $(FUZZ_ARGS)
 
-# clean removes build products only: trained models and reports under runs/ are users'
-# results and stay (delete them by hand)
 # fresh venvs outside the repo: the core install (no torch) and [train] with the console script
 install-check:
 	tools/check_install.sh
 
+# clean removes build products only: trained models and reports under runs/ are users'
+# results and stay (delete them by hand)
 clean:
 	rm -rf $(VENV) build *.egg-info
