@@ -23,10 +23,13 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from slip_envs.agents.baselines import LinearFeedback
+from slip_envs.agents.disturbance import SLIPPER_ID, disturbance
 from slip_envs.agents.policy import Policy
+from slip_envs.models.base import Model
 
 #: Newton tolerance of the gait (scaled residual, slip_envs.analysis.fixed_points) [-]
 GAIT_TOL = 1e-11
@@ -53,7 +56,7 @@ class FixedAction(Policy):
         return np.zeros((self.u.size, np.asarray(state).size))
 
 
-def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess: Any = None,
+def slipper_gait(model: Model, target: Any, state_guess: Any = None, action_guess: Any = None,
                  tol: float = GAIT_TOL) -> tuple[np.ndarray, np.ndarray]:
     """The periodic gait (x*, u*) of a SLIPPER apex model through the apex (y*, vx*).
 
@@ -87,13 +90,18 @@ def slipper_gait(model: Any, target: Any, state_guess: Any = None, action_guess:
     return fp.state, fp.action
 
 
-def baselines(env: Any) -> dict[str, Policy]:
-    """{"fixed_angle": FixedAction(u*), "lqr": LinearFeedback} at the env's target gait."""
+def baselines(env: gym.Env) -> dict[str, Policy]:
+    """``fixed_angle`` (FixedAction(u*)) and ``lqr`` (LinearFeedback) at the env's target
+    gait, and ``lqr_raised``: the *raised-target rule* (fixed before any learned
+    comparison), LQR at the periodic gait through the apex (y* + r, vx*) with r the rough
+    level's roughness (``slip_envs.agents.disturbance``, 0.03 m): a stance ground up to r
+    above the last one then leaves the nominal flight clearance. A runner without hip work
+    (energy conserved) cannot gain height: its raised apex is (y* + r, sqrt(vx*² − 2 g r)),
+    the COM's height bought with its speed."""
     e = env.unwrapped
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
-    nominal = getattr(e, "nominal_state", None)
-    guess = nominal() if callable(nominal) else None
+    guess = e.nominal_state()
     from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
 
     u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
@@ -101,5 +109,14 @@ def baselines(env: Any) -> dict[str, Policy]:
     if (us < low).any() or (us > high).any():
         raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
                          f"[{low.tolist()}, {high.tolist()}]")
+    r = disturbance(SLIPPER_ID).rough
+    raised = np.asarray(e.target, dtype=np.float64) + [r, 0.0]
+    if e.model.conserves_energy:  # no hip work: trade the COM's speed for height, as SLIP
+        raised[1] = math.sqrt(raised[1] ** 2 - 2.0 * e.model.params.g * r)
+    xr, ur = slipper_gait(e.model, raised, xs, us)
+    if (ur < low).any() or (ur > high).any():
+        raise ValueError(f"the raised gait's action {ur.tolist()} lies outside the action box")
     return {"fixed_angle": FixedAction(us),
-            "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr")}
+            "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr"),
+            "lqr_raised": LinearFeedback.design(e.model, xr, ur, low, high, gain="lqr",
+                                                name="lqr_raised")}

@@ -70,7 +70,8 @@ from slip_envs.analysis._cli import jsonable
 from slip_envs.analysis._metrics import (SAME_POINT_TOL, same_point, scaled_distance,
                                           scaled_residual)
 from slip_envs.analysis.continuation import Parameter, Setting, continue_branch
-from slip_envs.analysis.engines import batch_strides, check_engine, numba_threads, open_executor
+from slip_envs.analysis.engines import (batch_strides, check_engine, numba_threads,
+                                        open_executor, process_context)
 from slip_envs.analysis.fixed_points import (FixedPoint, energy_gradient, find_fixed_point,
                                              has_ability)
 from slip_envs.analysis.linearize import linearize
@@ -262,6 +263,11 @@ class SLIPTouchdownSweep(SweepSpec):
 
 
 # --- one row of cells ------------------------------------------------------------------------
+#: the start method of the sweep's own worker processes (engines.process_context: a fork
+#: while no numba thread has run in this process, else a fork server)
+worker_context = process_context
+
+
 def _same(a: FixedPoint, b: FixedPoint) -> bool:
     return same_point(b.state, a.state, SAME_POINT_TOL)
 

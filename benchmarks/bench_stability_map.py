@@ -9,7 +9,8 @@ Prints, in one run:
   every analysis routine falls back to), to show what the batches buy;
 * with ``--baseline-rev REV`` (e.g. the main branch before the batched analysis), the same
   two maps computed by that revision's code, checked out into a temporary folder and run
-  in a subprocess now, so that both sides see the same machine load; then the ratios.
+  in a subprocess now, in rounds that alternate with this code's (``--rounds``, best
+  wall time of each side), so that both see the same machine load; then the ratios.
   Without it, the ratios are taken against the numbers measured on main before the
   change (``MAIN_BEFORE``, another run: only indicative on a shared machine);
 * a 5 x 5 subset, serially, with the compiled stride and with the scipy reference stride
@@ -144,6 +145,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--baseline-rev", default=None,
                     help="git revision whose code is timed beside (e.g. 499fa12)")
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="alternating rounds of both sides, best wall time kept (default 2)")
     ap.add_argument("--ref-n", type=int, default=5, help="reference subset size (default 5)")
     ap.add_argument("--no-stride-path", action="store_true",
                     help="skip the per-stride version of the map")
@@ -156,10 +159,21 @@ def main() -> None:
     print(f"SLIP stability map {args.n} x {args.n} (k {K_RANGE[0]:.0f}-{K_RANGE[1]:.0f} N/m, "
           f"beta {BETA_RANGE_DEG[0]:.0f}-{BETA_RANGE_DEG[1]:.0f} deg, E = {spec.total_energy:.1f} J)"
           f" on {args.workers} workers")
-    ours = {}
-    for name, refine in (("refined", True), ("plain", False)):
-        ours[name] = stability_map(spec, ks, betas, workers=args.workers, progress=False,
-                                   refine=refine)
+    # rounds alternate between this code and the baseline's (the machine's load changes
+    # within minutes); each side keeps its best wall time
+    ours: dict = {}
+    b: dict = {}
+    for _ in range(args.rounds):
+        for name, refine in (("refined", True), ("plain", False)):
+            sm = stability_map(spec, ks, betas, workers=args.workers, progress=False,
+                               refine=refine)
+            if name not in ours or sm.wall_time < ours[name].wall_time:
+                ours[name] = sm
+        if args.baseline_rev:
+            for name, v in _baseline(args.baseline_rev, args.n).items():
+                if name not in b or v["wall"] < b[name]["wall"]:
+                    b[name] = v
+    for name in ("refined", "plain"):
         print(_line(f"batched, {name}", ours[name]))
     r = ours["refined"]
     print(f"  refinement: {r.meta['refine_segments']} segments, "
@@ -175,7 +189,6 @@ def main() -> None:
     base = MAIN_BEFORE
     where = "MAIN_BEFORE (another run)"
     if args.baseline_rev:
-        b = _baseline(args.baseline_rev, args.n)
         base = {k: v["wall"] for k, v in b.items()}
         where = f"revision {args.baseline_rev}, this run"
         for name in ("refined", "plain"):

@@ -334,3 +334,41 @@ def test_fd_jacobians_are_one_batch_and_identical():
     b = linearize(LoopSpringHopper(p), x, u, method="fd", ground=0.01)
     for ma, mb in zip(a, b):
         assert np.array_equal(ma, mb)
+
+
+def test_stacked_classification_is_classify_multipliers():
+    """sweeps._classify_many (stacked eigenvalues and QR) against
+    stability.classify_multipliers one matrix at a time, with and without an invariant."""
+    from slip_envs.analysis.stability import classify_multipliers
+
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3):
+        J = rng.normal(size=(40, n, n))
+        G = rng.normal(size=(40, n))
+        for inv in (G, None):
+            got = sweeps._classify_many(J, inv)
+            for i, (lam, mask, nontriv, max_abs, stable) in enumerate(got):
+                ref = classify_multipliers(J[i], invariants=None if inv is None else [inv[i]])
+                np.testing.assert_allclose(lam, ref.multipliers, rtol=1e-12, atol=1e-12)
+                assert np.array_equal(mask, ref.trivial)
+                np.testing.assert_allclose(nontriv, ref.nontrivial, rtol=1e-12, atol=1e-12)
+                assert max_abs == pytest.approx(ref.max_abs, rel=1e-12, abs=1e-14)
+                assert stable == ref.stable
+
+
+def test_gaits_without_newton_are_find_fixed_points_gaits():
+    """A map's bracket roots at Newton's tolerance become fixed points without Newton;
+    find_fixed_point from the same state agrees (state, multiplier, stability, period)."""
+    from slip_envs.analysis.fixed_points import find_fixed_point
+
+    spec = SLIPApexSweep()
+    for k, beta in ((20_000.0, 68.0), (12_000.0, 60.0), (30_000.0, 72.0)):
+        for fp in sweeps.solve_cell(spec, k, math.radians(beta)):
+            ref = find_fixed_point(spec.model(k, 0.0), fp.state, fp.action,
+                                   energy=spec.total_energy)
+            assert ref.converged and fp.converged
+            np.testing.assert_allclose(fp.state, ref.state, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(fp.nontrivial, ref.nontrivial, atol=1e-8)
+            assert fp.stable == ref.stable
+            assert fp.stride["period"] == pytest.approx(ref.stride["period"], rel=1e-9)
+            assert fp.energy == pytest.approx(ref.energy, rel=1e-12)
