@@ -784,25 +784,21 @@ def refine_segment(spec: SweepSpec, cell: tuple[int, int, float, float],
 
 
 def _run_refine(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float,
-                threads: int | None = None) -> tuple[list[dict[str, Any]], int, float, int]:
-    """Worker task: refine_segment for each task. Returns (points, strides, CPU seconds,
-    tasks whose fold was certain without continuation)."""
+                threads: int | None = None) -> tuple[list[dict[str, Any]], int, float]:
+    """Worker task: refine_segment for each task. Returns (points, strides, CPU seconds)."""
     with numba_threads(threads):
         return _refine_all(spec, tasks, tol)
 
 
 def _refine_all(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
-                ) -> tuple[list[dict[str, Any]], int, float, int]:
+                ) -> tuple[list[dict[str, Any]], int, float]:
     t0 = time.thread_time()
     counter = [0]
     points = []
     # a segment that turned back at a fold returns the other branch of its own cell: the
     # segment from that point to the same neighbour would only find the first one again
     partners: dict[tuple[Any, ...], list[np.ndarray]] = {}
-    certain = _folds_between(spec, tasks, counter)
-    for (cell, nb, state, _, _), fold in zip(tasks, certain):
-        if fold:
-            continue  # the branch folds back before the neighbour: nothing new there
+    for cell, nb, state, _, _ in tasks:
         key = (cell[:2], nb[:2])
         if any(same_point(state, q, FOLD_PARTNER_TOL) for q in partners.get(key, ())):
             continue
@@ -810,7 +806,7 @@ def _refine_all(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]], tol: float
             points.append(_point_record(ii, jj, rr, cc, fp))
             if (ii, jj) == cell[:2]:
                 partners.setdefault(key, []).append(fp.state)
-    return points, counter[0], time.thread_time() - t0, int(sum(certain))
+    return points, counter[0], time.thread_time() - t0
 
 
 def _refine_tasks(by_cell: dict[tuple[int, int], list[dict[str, Any]]], rows: np.ndarray,
@@ -1167,19 +1163,28 @@ def stability_map(spec: SweepSpec, row_values: Sequence[float], col_values: Sequ
             done: set[tuple[Any, ...]] = set()
             for _ in range(REFINE_ROUNDS):
                 tasks = _refine_tasks(by_cell, rows, cols, done)
+                n_refine_tasks += len(tasks)
+                # the certain folds need no continuation: decided here, in a few batches,
+                # so that only the others are spread over the workers
+                t_fold = time.thread_time()
+                counter = [0]
+                with numba_threads(1):
+                    certain = _folds_between(spec, tasks, counter)
+                strides += counter[0]
+                cpu += time.thread_time() - t_fold
+                certain_folds += sum(certain)
+                tasks = [t for t, fold in zip(tasks, certain) if not fold]
                 if not tasks:
                     break
-                n_refine_tasks += len(tasks)
                 size = max(1, math.ceil(len(tasks) / n_tasks_target))
                 jobs = [(tasks[k:k + size], len(tasks[k:k + size]))
                         for k in range(0, len(tasks), size)]
                 bar = progress_bar(len(tasks), "refining edges", "segment") if progress else None
                 new = 0
                 try:
-                    for p_new, n, dt, n_certain in run(_run_refine, jobs, bar):
+                    for p_new, n, dt in run(_run_refine, jobs, bar):
                         strides += n
                         cpu += dt
-                        certain_folds += n_certain
                         for p in p_new:
                             cell = by_cell.setdefault((p["row"], p["col"]), [])
                             if not any(same_point(p["state"], q["state"]) for q in cell):
