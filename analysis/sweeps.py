@@ -871,8 +871,9 @@ def _folds_between(spec: SweepSpec, tasks: Sequence[tuple[Any, ...]],
     multipliers on either side of +1) and a scan coordinate k. On the neighbour's return
     map the residual f(y) = P(x(y))_k - y is sampled at ``FOLD_SAMPLES`` points of the
     window W = [min(a, b) - |a - b|, max(a, b) + |a - b|] (in k, clipped to the
-    neighbour's scan range), one batch for all tasks; then the sample closest to zero is refined by ``FOLD_GOLDEN`` golden-section
-    steps towards the extremum of f (each one batch). The fold is certain when every
+    neighbour's scan range), one batch for all tasks; then the sample closest to zero is
+    refined by ``FOLD_GOLDEN`` golden-section steps towards the extremum of f (each one
+    batch). The fold is certain when every
     value has one sign (no root of f in W, also not two close ones around the extremum),
     the extremum is inside W and farther than ``FOLD_MARGIN`` from zero, and the linear
     prediction of the gait a on the neighbour, a - f(a) / (lambda_a - 1), lies inside W:

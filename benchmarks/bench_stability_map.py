@@ -157,8 +157,8 @@ def main() -> None:
     betas = np.deg2rad(np.linspace(*BETA_RANGE_DEG, args.n))
     stability_map(spec, ks[:2], betas[:2], workers=args.workers, progress=False)  # warm-up
     print(f"SLIP stability map {args.n} x {args.n} (k {K_RANGE[0]:.0f}-{K_RANGE[1]:.0f} N/m, "
-          f"beta {BETA_RANGE_DEG[0]:.0f}-{BETA_RANGE_DEG[1]:.0f} deg, E = {spec.total_energy:.1f} J)"
-          f" on {args.workers} workers")
+          f"beta {BETA_RANGE_DEG[0]:.0f}-{BETA_RANGE_DEG[1]:.0f} deg, "
+          f"E = {spec.total_energy:.1f} J) on {args.workers} workers")
     # rounds alternate between this code and the baseline's (the machine's load changes
     # within minutes); each side keeps its best wall time
     ours: dict = {}
