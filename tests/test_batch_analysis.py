@@ -372,3 +372,38 @@ def test_gaits_without_newton_are_find_fixed_points_gaits():
             assert fp.stable == ref.stable
             assert fp.stride["period"] == pytest.approx(ref.stride["period"], rel=1e-9)
             assert fp.energy == pytest.approx(ref.energy, rel=1e-12)
+
+
+def test_worker_processes_start_safely_after_numba_threads_ran(tmp_path):
+    """A fork while no numba thread has run here (quick); after a threaded batch ran in
+    this process (its OpenMP pool does not survive a fork) the workers come from a fork
+    server, and a two-worker map still works. In a fresh interpreter."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = tmp_path / "fork_check.py"
+    script.write_text(textwrap.dedent("""
+        import multiprocessing, numpy as np
+        from slip_envs.analysis.engines import numba_threading_layer, process_context
+        from slip_envs.analysis.sweeps import SLIPApexSweep, stability_map
+        from slip_envs.models import SLIP
+        if __name__ == "__main__":
+            fork = "fork" in multiprocessing.get_all_start_methods()
+            before = process_context().get_start_method()
+            SLIP().stride_batch(np.tile([1.0, 5.0], (8192, 1)), np.full((8192, 1), 1.18))
+            layer = numba_threading_layer()
+            after = process_context().get_start_method()
+            sm = stability_map(SLIPApexSweep(), [20000.0], np.deg2rad([66.0, 68.0]),
+                               workers=2, progress=False, refine=False)
+            print(fork, before, layer, after, int(sm.stable.sum()))
+    """))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    fork, before, layer, after, stable = out.stdout.split()
+    if fork == "True":
+        assert before == "fork"
+        if layer not in ("tbb", "workqueue"):
+            assert after in ("forkserver", "spawn")
+    assert int(stable) >= 1
