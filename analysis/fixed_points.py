@@ -77,6 +77,10 @@ class FixedPoint:
             the iteration cap).
         energy: E(x*) for energy-conserving models, else None.
         stride: facts of the stride at x*: t_stance, t_flight, duty_factor, info.
+        solver: "single_shooting", "multiple_shooting" or "collocation".
+        solver_info: what the solver reports beside the common fields (multiple
+            shooting: its defect, segments, phase durations; collocation: its mesh,
+            IPOPT's status and the collocation result before the Newton polish).
     """
 
     state: np.ndarray
@@ -93,6 +97,8 @@ class FixedPoint:
     failure: str | None = None
     energy: float | None = None
     stride: dict[str, Any] = field(default_factory=dict)
+    solver: str = "single_shooting"
+    solver_info: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (complex multipliers as [re, im] pairs)."""
@@ -108,7 +114,26 @@ class FixedPoint:
             "energy": None if self.energy is None else float(self.energy),
             "stride": {k: (float(v) if isinstance(v, (float, int, np.floating)) else v)
                        for k, v in self.stride.items() if k != "info"},
+            "solver": self.solver,
+            "solver_info": _json_ready(self.solver_info),
         }
+
+
+def _json_ready(value: Any) -> Any:
+    """``value`` with arrays as lists and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    return value
 
 
 # --- helpers -----------------------------------------------------------------------------
@@ -360,39 +385,101 @@ def _failed_result(problem: _Problem, x, u, residual, iterations, reason) -> Fix
                       False, np.full((n, n), np.nan), reason, None, {})
 
 
+#: the solvers of :func:`find_fixed_point` (its ``method=``)
+SOLVERS = ("single_shooting", "multiple_shooting", "collocation")
+#: the Jacobian methods of ``linearize`` (``jacobian=``; formerly ``method=``, still accepted)
+JACOBIAN_METHODS = ("auto", "exact", "fd")
+
+
+def _solver_and_jacobian(method: Any, jacobian: Any) -> tuple[str, str]:
+    """(solver, Jacobian method) from ``method=`` and ``jacobian=``. ``method`` names a
+    solver ("single" is short for "single_shooting"); a Jacobian method given as
+    ``method`` (the keyword's former meaning) selects single shooting with that
+    Jacobian."""
+    if jacobian not in JACOBIAN_METHODS:
+        raise ValueError(f"jacobian must be one of {JACOBIAN_METHODS}, got {jacobian!r}")
+    if method == "single":
+        method = "single_shooting"
+    if method in JACOBIAN_METHODS:
+        if jacobian not in ("auto", method):
+            raise ValueError(f"method={method!r} (a Jacobian method: the keyword's former "
+                             f"meaning) conflicts with jacobian={jacobian!r}; use "
+                             f"method='single_shooting', jacobian=...")
+        return "single_shooting", method
+    if method not in SOLVERS:
+        raise ValueError(f"method must be one of {SOLVERS} (or, as formerly, a Jacobian "
+                         f"method {JACOBIAN_METHODS}), got {method!r}")
+    return method, jacobian
+
+
 def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy: float | None = None,
                      free_action: bool | Sequence[str | int] = False,
                      fixed: Sequence[str | int] = (), policy: Callable[[np.ndarray], Any] | None = None,
                      tol: float = 1e-12,
-                     max_iter: int = 50, *, method: str = "auto",
-                     eliminate: str | int | None = None, ground: float = 0.0,
-                     step: float | Sequence[float] | None = None) -> FixedPoint:
-    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search).
+                     max_iter: int = 50, *, method: str = "single_shooting",
+                     jacobian: str = "auto", eliminate: str | int | None = None,
+                     ground: float = 0.0, step: float | Sequence[float] | None = None,
+                     segments: int | None = None, mesh: int | None = None) -> FixedPoint:
+    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search),
+    multiple shooting or collocation.
 
     Args:
-        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``).
+        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``);
+            multiple shooting and collocation need its hybrid phases
+            (:class:`~slip_envs.models.hybrid.HasHybridPhases`).
         state_guess: starting section state (SI units).
         action: the held action, or the starting guess of the free action coordinates.
         energy: work on the energy level set E(x) = energy [J] (energy-conserving models).
         free_action: True, or names/indices of action coordinates to solve for.
         fixed: names/indices of state coordinates held at their guessed values.
-        policy: callable obs -> action for the closed loop (excludes ``free_action``).
-        tol: convergence threshold on the scaled residual (module docstring).
+        policy: callable obs -> action for the closed loop (excludes ``free_action``;
+            not with collocation).
+        tol: convergence threshold: on the scaled residual (single shooting, module
+            docstring) or on the lifted system's defect in natural units (multiple
+            shooting, collocation's polish; ``slip_envs.analysis.shooting``).
         max_iter: Newton iteration cap.
-        method: Jacobian method, "auto", "exact" or "fd" (see ``linearize``).
+        method: the solver: "single_shooting" (default; "single" for short),
+            "multiple_shooting" (:mod:`slip_envs.analysis.shooting`) or "collocation"
+            (:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). For backward
+            compatibility a Jacobian method ("auto", "exact", "fd"), the keyword's
+            former meaning, selects single shooting with that Jacobian.
+        jacobian: how the stride map's Jacobian is computed, "auto", "exact" or "fd"
+            (see ``linearize``): single shooting's Newton steps, and the multipliers of
+            every solver.
         eliminate: with ``energy``, the coordinate computed from E (name or index).
         ground: relative height of the next stance's ground [m] (0: flat).
-        step: finite-difference step(s) for ``method="fd"``.
+        step: finite-difference step(s) for ``jacobian="fd"`` (and a policy's Jacobian).
+        segments: shooting segments per numerically integrated phase (multiple
+            shooting; default ``shooting.DEFAULT_SEGMENTS``; collocation: the Newton
+            polish).
+        mesh: collocation intervals per segment (collocation only; default
+            ``collocation.DEFAULT_MESH``).
 
-    Returns a :class:`FixedPoint`; it never raises for a failing stride (``failure``
-    says what happened), only for bad arguments (ValueError).
+    Returns a :class:`FixedPoint` (``solver`` names the method); it never raises for a
+    failing stride (``failure`` says what happened), only for bad arguments
+    (ValueError) and, for collocation without casadi, ImportError. Whatever the solver,
+    ``residual`` is max |P(x*) - x*| / max(1, |x*|) with the model's stride map P and the
+    multipliers come from P's Jacobian at x*.
     """
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
         raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
     if not (tol > 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, method,
+    solver, jac = _solver_and_jacobian(method, jacobian)
+    if solver == "single_shooting" and segments is not None:
+        raise ValueError("segments= applies to method='multiple_shooting' or 'collocation'")
+    if solver != "collocation" and mesh is not None:
+        raise ValueError("mesh= applies to method='collocation' only")
+    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, jac,
                   eliminate, ground, step)
+    if solver == "multiple_shooting":
+        from slip_envs.analysis.shooting import multiple_shooting
+
+        return multiple_shooting(pr, tol, int(max_iter), segments)
+    if solver == "collocation":
+        from slip_envs.analysis.collocation import collocation
+
+        return collocation(pr, tol, int(max_iter), segments, mesh)
     z = pr.z0()
     F, x, u, Px, why = pr.residual_vec(z)
     if why is not None:
@@ -439,13 +526,29 @@ def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy:
         reason = None
     elif reason is None:
         reason = f"no convergence in {max_iter} iterations"
+    return fixed_point_at(pr, x, u, Px, res, it, converged, reason)
+
+
+def fixed_point_at(pr: _Problem, x: np.ndarray, u: np.ndarray, Px: np.ndarray,
+                   residual: float, iterations: int, converged: bool, reason: str | None,
+                   solver: str = "single_shooting",
+                   solver_info: dict[str, Any] | None = None) -> FixedPoint:
+    """The :class:`FixedPoint` at (x, u) found by a solver: the stride map's Jacobian
+    there, its multipliers (the energy direction labelled trivial) and the stride's
+    facts. ``Px`` is the stride map's P(x, u) (NaN for a failed stride)."""
+    info = dict(solver_info or {})
+    model = pr.model
     if not np.isfinite(Px).all():
-        return _failed_result(pr, x, u, res, it, reason)
+        fp = _failed_result(pr, x, u, residual, iterations, reason)
+        fp.solver, fp.solver_info = solver, info
+        return fp
     # linearization and multipliers at the final iterate
     try:
         _, J = pr.jacobian(x, u)
     except ValueError as exc:  # pragma: no cover - defensive
-        return _failed_result(pr, x, u, res, it, f"linearization failed: {exc}")
+        fp = _failed_result(pr, x, u, residual, iterations, f"linearization failed: {exc}")
+        fp.solver, fp.solver_info = solver, info
+        return fp
     E = None
     invariants = None
     if model.conserves_energy:
@@ -467,8 +570,8 @@ def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy:
         nontriv = mult.copy()
         max_abs, stable = math.nan, False
     facts = _stride_facts(model, x, u, pr.ground)
-    return FixedPoint(x, u, converged, res, it, mult, triv, nontriv, max_abs,
-                      bool(converged and stable), J, reason, E, facts)
+    return FixedPoint(x, u, converged, residual, iterations, mult, triv, nontriv, max_abs,
+                      bool(converged and stable), J, reason, E, facts, solver, info)
 
 
 def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
@@ -607,7 +710,7 @@ def locate_bifurcation(model: Model, state_guess: Any, action: Any, kind: str = 
         Gw = Gn
     x, u = pr.unpack(w)
     # polish the fixed point itself at the found parameter value
-    fp = find_fixed_point(model, x, u, energy=energy, method=method, eliminate=eliminate,
+    fp = find_fixed_point(model, x, u, energy=energy, jacobian=method, eliminate=eliminate,
                           tol=1e-12)
     test = float(Gw[-1]) if np.isfinite(Gw).all() else math.nan
     ok = bool(np.isfinite(Gw).all() and np.max(np.abs(Gw)) <= tol)

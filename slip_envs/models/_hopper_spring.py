@@ -626,6 +626,14 @@ class SpringHopper(_SpringBase):
             out.append((th_td + om * tt - u * mom / p.I, om - u * imp / p.I))
         return out
 
+    def hybrid_phases(self, ground: float = 0.0) -> Any:
+        """The stride as hybrid phases (flight, compression, extension) for multiple
+        shooting and collocation (``slip_envs.models.hybrid``; ``_hopper_phases``
+        describes them); ``ground`` [m] as in :meth:`stride`."""
+        from slip_envs.models._hopper_phases import spring_cycle
+
+        return spring_cycle(self, self._read_ground(ground))
+
     def linearize(self, state: Any, action: Any, ground: float = 0.0
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(P(x, u), ∂P/∂x, ∂P/∂u), exact: the derivatives of the closed forms (the event

@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -77,6 +77,9 @@ from slip_envs.models.base import (
     real_array,
     real_scalar,
 )
+
+if TYPE_CHECKING:
+    from slip_envs.models.hybrid import HybridCycle
 
 STANCE_CAP_HALF_PERIODS = 40.0  #: default stance time cap, in half periods: then no_liftoff
 RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
@@ -347,6 +350,14 @@ class SLIP(_SLIPBase):
 
         return linearize_apex(self, state, action, ground)
 
+    def hybrid_phases(self, ground: float = 0.0) -> "HybridCycle":
+        """The apex stride as hybrid phases (fall, stance, rise) for multiple shooting and
+        collocation (``slip_envs.models.hybrid``; ``_slip_phases`` describes them);
+        ``ground`` [m] as in :meth:`stride`."""
+        from slip_envs.models._slip_phases import apex_cycle
+
+        return apex_cycle(self, real_scalar(ground, "ground"))
+
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One apex-to-apex stride. Failures are data (``Stride.failure``).
@@ -504,6 +515,15 @@ class SLIPTouchdown(_SLIPBase):
 
         self._flat(ground)
         return linearize_touchdown(self, state, action)
+
+    def hybrid_phases(self, ground: float = 0.0) -> "HybridCycle":
+        """The touchdown stride as hybrid phases (stance, flight) for multiple shooting
+        and collocation (``slip_envs.models.hybrid``, ``_slip_phases``); flat ground only
+        (ValueError otherwise)."""
+        from slip_envs.models._slip_phases import touchdown_cycle
+
+        self._flat(ground)
+        return touchdown_cycle(self)
 
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
