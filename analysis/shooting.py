@@ -439,9 +439,10 @@ def multiple_shooting(pr: "_Problem", tol: float, max_iter: int, segments: int |
 
 
 def finish(lifted: LiftedProblem, sol: LiftedSolution, solver: str,
-           info: dict[str, Any] | None = None) -> Any:
+           info: dict[str, Any] | None = None, iterations: int | None = None) -> Any:
     """The FixedPoint of a lifted solution, checked against the model's stride map
-    (module docstring: ``residual``, ``converged`` and :data:`STRIDE_CHECK_TOL`)."""
+    (module docstring: ``residual``, ``converged`` and :data:`STRIDE_CHECK_TOL`);
+    ``iterations`` (default: the Newton iterations) is its ``iterations``."""
     from slip_envs.analysis._metrics import scaled_residual
     from slip_envs.analysis.fixed_points import fixed_point_at
 
@@ -467,8 +468,8 @@ def finish(lifted: LiftedProblem, sol: LiftedSolution, solver: str,
                "phases": list(sol.phase_names), "durations": sol.durations.copy(),
                "lifted_iterations": sol.iterations}
     details.update(info or {})
-    return fixed_point_at(pr, x, u, Px, residual, sol.iterations, converged, reason, solver,
-                          details)
+    its = sol.iterations if iterations is None else iterations
+    return fixed_point_at(pr, x, u, Px, residual, its, converged, reason, solver, details)
 
 
 def _z_of(pr: "_Problem", x: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -69,7 +69,7 @@ def test_henon_fixed_points_and_multipliers():
     m = Henon()
     a = 0.9
     starts = np.array([[x, 0.0] for x in np.linspace(-2.5, 2.5, 11)])
-    fps = find_fixed_points(m, starts, [a], method="fd")
+    fps = find_fixed_points(m, starts, [a], jacobian="fd")
     expected = m.fixed_points(a)
     assert len(fps) == 2
     for fp, xs in zip(fps, expected):
@@ -86,7 +86,7 @@ def test_henon_fixed_points_and_multipliers():
 def test_free_action_with_held_coordinate():
     # hold x = 0.5: then y = b x and a = (1 - x + b x) / x^2
     m = Henon()
-    fp = find_fixed_point(m, [0.5, 0.0], [1.0], free_action=True, fixed=("x",), method="fd")
+    fp = find_fixed_point(m, [0.5, 0.0], [1.0], free_action=True, fixed=("x",), jacobian="fd")
     assert fp.converged
     assert fp.state[0] == 0.5
     assert fp.action[0] == pytest.approx((1 - 0.5 + 0.3 * 0.5) / 0.25, abs=1e-12)
@@ -99,7 +99,7 @@ def test_closed_loop_fixed_point_and_multipliers():
     xs = m.fixed_points(a0)[1]
     K = np.array([[0.4, 0.2]])
     pol = LinearPolicy(xs, [a0], K)
-    fp = find_fixed_point(m, xs + 0.01, policy=pol, method="fd")
+    fp = find_fixed_point(m, xs + 0.01, policy=pol, jacobian="fd")
     assert fp.converged
     np.testing.assert_allclose(fp.state, xs, atol=1e-12)
     Ju = np.array([[-xs[0] ** 2], [0.0]])
@@ -109,9 +109,9 @@ def test_closed_loop_fixed_point_and_multipliers():
 
 def test_failures_are_reported_not_raised():
     m = Henon()
-    fp = find_fixed_point(m, [20.0, 0.0], [0.9], method="fd")
+    fp = find_fixed_point(m, [20.0, 0.0], [0.9], jacobian="fd")
     assert not fp.converged and "initial guess" in fp.failure and "fell" in fp.failure
-    fp = find_fixed_point(m, [2.0, 0.0], [0.9], method="fd", max_iter=1)
+    fp = find_fixed_point(m, [2.0, 0.0], [0.9], jacobian="fd", max_iter=1)
     assert not fp.converged and fp.residual > 1e-12 and fp.iterations == 1
     assert not fp.stable
     with pytest.raises(ValueError, match="conserves energy"):
@@ -161,8 +161,8 @@ def test_energy_fixed_point_reproduces_under_scipy_reference():
 
 
 def test_exact_and_fd_newton_agree():
-    a = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, method="exact")
-    b = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, method="fd")
+    a = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, jacobian="exact")
+    b = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, jacobian="fd")
     np.testing.assert_allclose(a.state, b.state, atol=1e-11)
     np.testing.assert_allclose(a.nontrivial, b.nontrivial, atol=1e-6)
 
@@ -250,7 +250,7 @@ def test_upper_edge_is_a_period_doubling(edges):
         p1 = find_fixed_point(SLIP_MODEL, xs.state, [beta], energy=E_SLIP)
         starts = np.column_stack([np.linspace(xs.state[0] - 0.03, xs.state[0] + 0.03, 41),
                                   np.full(41, 5.0)])
-        orbit = [fp for fp in find_fixed_points(two, starts, [beta], energy=E_SLIP, method="fd")
+        orbit = [fp for fp in find_fixed_points(two, starts, [beta], energy=E_SLIP, jacobian="fd")
                  if abs(fp.state[0] - p1.state[0]) > 1e-5]
         assert len(orbit) == 2
         a, b = orbit
