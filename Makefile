@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench fuzz install-check clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,14 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_stride.py
+
+# seeded fuzz over every model and mode (tools/fuzz; `make fuzz FUZZ_ARGS="--quick"`)
+fuzz: $(STAMP)
+	$(PY) tools/fuzz $(FUZZ_ARGS)
+
+# fresh venvs outside the repo: the core install (no torch) and [train] with the console script
+install-check:
+	tools/check_install.sh
 
 # clean removes build products only: trained models and reports under runs/ are users'
 # results and stay (delete them by hand)
