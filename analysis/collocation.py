@@ -122,37 +122,32 @@ def collocation(pr: "_Problem", tol: float, max_iter: int, segments: int | None 
         knots0, mids0 = _initial_knots(cycle, guess, N, u0)
     except ValueError as exc:
         return failed(f"no initial trajectory: {exc}")
-    built = _build(ca, cycle, pr, N, x0, u0)
-    opti = built["opti"]
+    nlp = _build(ca, cycle, pr, N, x0, u0)
     xs, us = np.asarray(cycle.section_units), np.asarray(cycle.action_units)
-    opti.set_initial(built["X"], x0 / xs)
-    opti.set_initial(built["U"], u0 / us)
-    for p, ph in enumerate(cycle.phases):
-        un = np.asarray(ph.units)[:, None]
-        opti.set_initial(built["S"][p], knots0[p] / un)
-        opti.set_initial(built["M"][p], mids0[p] / un)
-        opti.set_initial(built["T"][p], guess[p][1] / cycle.time_unit)
-    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes"},
-                {"tol": IPOPT_TOL, "max_iter": IPOPT_MAX_ITER})
-    try:
-        sol = opti.solve()
-        values = sol.value
-        stats = sol.stats()
-    except RuntimeError:  # IPOPT did not succeed: report its status
-        values = opti.debug.value
-        stats = opti.stats()
+    w0 = np.concatenate([x0 / xs, u0 / us] + [
+        np.concatenate([(knots0[p] / np.asarray(ph.units)[:, None]).ravel(order="F"),
+                        (mids0[p] / np.asarray(ph.units)[:, None]).ravel(order="F"),
+                        [guess[p][1] / cycle.time_unit]])
+        for p, ph in enumerate(cycle.phases)])
+    solver = ca.nlpsol("collocation", "ipopt", {"x": nlp["w"], "g": nlp["g"], "f": 0},
+                       {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                        "ipopt.tol": IPOPT_TOL, "ipopt.max_iter": IPOPT_MAX_ITER})
+    out = solver(x0=w0, lbx=nlp["lbw"], ubx=nlp["ubw"], lbg=0.0, ubg=0.0)
+    stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     ipopt_iter = int(stats.get("iter_count", -1))
     info = {"mesh": N, "ipopt_status": status, "ipopt_iterations": ipopt_iter}
     if not stats.get("success", False):
         return failed(f"collocation did not converge (IPOPT: {status})", info)
-    X = np.atleast_1d(np.asarray(values(built["X"]), dtype=np.float64)).reshape(-1) * xs
-    U = np.atleast_1d(np.asarray(values(built["U"]), dtype=np.float64)).reshape(-1) * us
-    durations = [float(values(T)) * cycle.time_unit for T in built["T"]]
-    segs = []
+    w = np.asarray(out["x"], dtype=np.float64).reshape(-1)
+    X = w[:pr.n] * xs
+    U = w[pr.n:pr.n + pr.m] * us
+    durations, segs = [], []
     for p, ph in enumerate(cycle.phases):
-        S = np.asarray(values(built["S"][p]), dtype=np.float64).reshape(ph.dim, N[p] + 1)
+        off = nlp["offsets"][p]
+        S = w[off:off + ph.dim * (N[p] + 1)].reshape((ph.dim, N[p] + 1), order="F")
         S = S * np.asarray(ph.units)[:, None]
+        durations.append(float(w[nlp["t_index"][p]]) * cycle.time_unit)
         step = N[p] // lifted.K[p]
         segs.append([S[:, k * step].copy() for k in range(lifted.K[p])])
     # the multiple-shooting polish from the collocation trajectory
@@ -192,65 +187,77 @@ def _initial_knots(cycle: HybridCycle, guess: list[tuple[np.ndarray, float]], N:
 
 def _build(ca: Any, cycle: HybridCycle, pr: "_Problem", N: list[int], x0: np.ndarray,
            u0: np.ndarray) -> dict[str, Any]:
-    """The CasADi Opti problem (module docstring), in scaled unknowns."""
-    opti = ca.Opti()
-    xs, us = np.asarray(cycle.section_units), np.asarray(cycle.action_units)
-    Xs = opti.variable(pr.n)
-    Us = opti.variable(pr.m)
+    """The CasADi NLP (module docstring) in scaled unknowns w = (x, u, then per phase its
+    knots and midpoints column by column and its duration): ``w``, the equality
+    constraints ``g`` (all = 0), the bounds ``lbw``, ``ubw``, the offset of each phase's
+    knots in w and the index of each duration."""
+    xs = [float(v) for v in cycle.section_units]
+    us = [float(v) for v in cycle.action_units]
+    tu = float(cycle.time_unit)
+    Xs = ca.SX.sym("x", pr.n)
+    Us = ca.SX.sym("u", pr.m)
     X = [xs[i] * Xs[i] for i in range(pr.n)]
     U = [us[j] * Us[j] for j in range(pr.m)]
+    g: list[Any] = []
     for i in pr.fixed:
-        opti.subject_to(Xs[i] == x0[i] / xs[i])
+        g.append(Xs[i] - float(x0[i]) / xs[i])
     if pr.policy is not None:  # its affine model at the start (module docstring)
         K = policy_jacobian(pr.policy, x0, pr.step)
         for j in range(pr.m):
-            model_u = u0[j] + sum(K[j, i] * (X[i] - x0[i]) for i in range(pr.n))
-            opti.subject_to((U[j] - model_u) / us[j] == 0)
+            model_u = float(u0[j]) + sum(float(K[j, i]) * (X[i] - float(x0[i]))
+                                         for i in range(pr.n))
+            g.append((U[j] - model_u) / us[j])
     else:
         for j in range(pr.m):
             if j not in pr.free_act:
-                opti.subject_to(Us[j] == u0[j] / us[j])
+                g.append(Us[j] - float(u0[j]) / us[j])
     if pr.energy is not None:
-        e_unit = max(abs(pr.energy), 1.0)
-        opti.subject_to((cycle.energy(X, U, ca) - pr.energy) / e_unit == 0)
-    S, M, T = [], [], []
-    tu = cycle.time_unit
-    prev_end = None
+        g.append((cycle.energy(X, U, ca) - pr.energy) / max(abs(pr.energy), 1.0))
+    blocks = [Xs, Us]
+    lbw = [-np.inf] * (pr.n + pr.m)
+    offsets, t_index = [], []
+    size = pr.n + pr.m
+    prev_end: list[Any] | None = None
     for p, ph in enumerate(cycle.phases):
-        un = np.asarray(ph.units)
-        Sp = opti.variable(ph.dim, N[p] + 1)
-        Mp = opti.variable(ph.dim, N[p])
-        Tp = opti.variable()
-        S.append(Sp)
-        M.append(Mp)
-        T.append(Tp)
-        opti.subject_to(Tp >= MIN_DURATION)
+        un = [float(v) for v in ph.units]
+        d = ph.dim
+        Sp = ca.SX.sym(f"s{p}", d, N[p] + 1)
+        Mp = ca.SX.sym(f"m{p}", d, N[p])
+        Tp = ca.SX.sym(f"T{p}")
+        blocks += [ca.vec(Sp), ca.vec(Mp), Tp]
+        offsets.append(size)
+        size += d * (2 * N[p] + 1)
+        t_index.append(size)
+        size += 1
+        lbw += [-np.inf] * (d * (2 * N[p] + 1)) + [MIN_DURATION]
 
-        def state(col: Any, un: np.ndarray = un) -> list[Any]:
+        def state(col: Any, un: list[float] = un) -> list[Any]:
             return [un[i] * col[i] for i in range(len(un))]
 
         first = state(Sp[:, 0])
-        if p == 0:
-            target = cycle.start(X, U, ca)
-        else:
-            target = cycle.phases[p - 1].transition(prev_end, U, ca)
-        opti.subject_to(ca.vertcat(*[(first[i] - target[i]) / un[i]
-                                     for i in range(ph.dim)]) == 0)
+        target = cycle.start(X, U, ca) if p == 0 else \
+            cycle.phases[p - 1].transition(prev_end, U, ca)
+        g += [(first[i] - target[i]) / un[i] for i in range(d)]
+        # the Hermite–Simpson conditions of all intervals at once: the field as one
+        # CasADi function mapped over the knots and midpoints (physical units inside)
+        s_sym = ca.SX.sym("s", d)
+        f_sym = ph.field([s_sym[i] for i in range(d)], U, ca)
+        field = ca.Function("field", [s_sym, Us], [ca.vertcat(*f_sym)])
+        scale = ca.DM(un)
+        Sphys = Sp * ca.repmat(scale, 1, N[p] + 1)
+        Mphys = Mp * ca.repmat(scale, 1, N[p])
+        Fk = field.map(N[p] + 1)(Sphys, ca.repmat(Us, 1, N[p] + 1))
+        Fm = field.map(N[p])(Mphys, ca.repmat(Us, 1, N[p]))
         h = Tp * tu / N[p]
-        fk = ph.field(state(Sp[:, 0]), U, ca)
-        for k in range(N[p]):
-            sk, sk1, sm = state(Sp[:, k]), state(Sp[:, k + 1]), state(Mp[:, k])
-            fk1 = ph.field(sk1, U, ca)
-            fm = ph.field(sm, U, ca)
-            simpson = [(sk1[i] - sk[i] - h / 6.0 * (fk[i] + 4.0 * fm[i] + fk1[i])) / un[i]
-                       for i in range(ph.dim)]
-            hermite = [(sm[i] - 0.5 * (sk[i] + sk1[i]) - h / 8.0 * (fk[i] - fk1[i])) / un[i]
-                       for i in range(ph.dim)]
-            opti.subject_to(ca.vertcat(*simpson, *hermite) == 0)
-            fk = fk1
-        end = state(Sp[:, N[p]])
-        opti.subject_to(ph.guard(end, U, ca) / ph.guard_unit == 0)
-        prev_end = end
+        left, right = Sphys[:, :N[p]], Sphys[:, 1:]
+        f_left, f_right = Fk[:, :N[p]], Fk[:, 1:]
+        inv = ca.repmat(1.0 / scale, 1, N[p])
+        simpson = (right - left - h / 6.0 * (f_left + 4.0 * Fm + f_right)) * inv
+        hermite = (Mphys - 0.5 * (left + right) - h / 8.0 * (f_left - f_right)) * inv
+        g += [ca.vec(simpson), ca.vec(hermite)]
+        prev_end = state(Sp[:, N[p]])
+        g.append(ph.guard(prev_end, U, ca) / float(ph.guard_unit))
     last = cycle.phases[-1].transition(prev_end, U, ca)
-    opti.subject_to(ca.vertcat(*[(last[i] - X[i]) / xs[i] for i in pr.rows]) == 0)
-    return {"opti": opti, "X": Xs, "U": Us, "S": S, "M": M, "T": T}
+    g += [(last[i] - X[i]) / xs[i] for i in pr.rows]
+    return {"w": ca.vertcat(*blocks), "g": ca.vertcat(*g), "lbw": np.array(lbw),
+            "ubw": np.full(len(lbw), np.inf), "offsets": offsets, "t_index": t_index}
