@@ -1,4 +1,5 @@
-"""Periodic gaits by single shooting: Newton on P(x, u) - x (notes §1.3.2, §6.1).
+"""Periodic gaits: Newton on P(x, u) - x by single shooting (notes §1.3.2, §6.1), or
+multiple shooting and collocation.
 
 A fixed point x* = P(x*, u*) of the return map is a periodic gait. :func:`find_fixed_point`
 solves for it by Newton's method with a backtracking line search, the Jacobian coming
@@ -18,6 +19,16 @@ otherwise). Options:
 
 Non-square systems (more or fewer unknowns than equations) are solved in the
 least-squares / minimum-norm sense.
+
+Solvers. ``method=`` chooses how the periodic gait is solved for: single shooting as
+above (the default), multiple shooting over the model's hybrid phases
+(:mod:`slip_envs.analysis.shooting`) or Hermite–Simpson collocation through CasADi
+(:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). The options above mean
+the same for every solver, and every solver returns a :class:`FixedPoint` whose
+residual and multipliers come from the model's stride map at the solution.
+``jacobian=`` ("auto", "exact", "fd") chooses how the stride map is linearized; a
+Jacobian method passed as ``method=`` (the keyword's former meaning) still selects single
+shooting with that Jacobian.
 
 Residual and convergence. ``residual = max_i |P_i(x*, u*) - x_i*| / max(1, max_i |x_i*|)``:
 relative to the state's magnitude for states larger than 1 (in SI units), absolute

@@ -289,7 +289,7 @@ class SLIP(_SLIPBase):
 
     Abilities (``slip_envs.models.base``): ``energy_gradient``, ``with_energy``,
     ``nominal_state``, ``linearize`` (exact, by variational equations) and
-    ``stride_batch``.
+    ``stride_batch``; ``hybrid_phases`` (``slip_envs.models.hybrid``).
     """
 
     state_names = ("y", "vx")
@@ -466,7 +466,8 @@ class SLIPTouchdown(_SLIPBase):
     touchdown speed ``speed`` [m/s] is the same every stride on flat ground (energy
     conservation). This is the section of the notes' source code. ``info`` (success):
     ``stride_length`` [m], ``energy`` [J], ``stance_end`` (liftoff state relative to the
-    foot). Abilities: ``nominal_state``, ``linearize``, ``stride_batch``.
+    foot). Abilities: ``nominal_state``, ``linearize``, ``stride_batch``,
+    ``hybrid_phases``.
     """
 
     state_names = ("delta",)
