@@ -28,7 +28,10 @@ shooting's is; it is solved by Newton's method in natural units (``Phase.units``
 ``HybridCycle.time_unit``) with the least-squares step and the backtracking line search
 of single shooting. A trial point whose durations are not positive, or whose segment
 flow fails, is rejected by the line search: no iterate needs a complete stride, only its
-segments.
+segments. Should the line search stall (a local minimum of |R| along the Newton
+direction), ``scipy.optimize.least_squares`` (trust-region reflective, durations bounded
+below) is run from the starting trajectory with the same exact Jacobian
+(``solver_info["lifted_solver"]`` says which solved it).
 
 Convergence: the largest scaled equation (``defect``, in natural units) is at most
 ``tol``. The returned :class:`~slip_envs.analysis.fixed_points.FixedPoint` is then
@@ -65,6 +68,15 @@ MAP_FD_STEP = 1e-6
 ARMIJO = 1e-4
 #: smallest line-search step fraction before giving up [-]
 MIN_STEP_FRACTION = 2.0**-30
+#: the trust-region fallback: a phase lasts at least this many time units [-], ...
+MIN_DURATION = 1e-6
+#: ... a trial point outside the domain gets this residual in every equation [-], ...
+TRUST_REGION_PENALTY = 1e3
+#: ... its tolerances on the step, the cost and the gradient [-] (to round-off: the
+#: result is judged by its defect against ``tol``) ...
+TRUST_REGION_XTOL = 1e-15
+#: ... and at most this many residual evaluations per allowed Newton iteration [-]
+TRUST_REGION_EVALS_PER_ITER = 4
 
 
 @dataclass
@@ -80,6 +92,7 @@ class LiftedSolution:
         durations: the duration of each phase [s].
         segments: per phase, the start state of each of its segments [SI].
         phase_names: the phases' names.
+        method: "newton", or "newton+trust_region" when the fallback solved it.
     """
 
     state: np.ndarray
@@ -91,6 +104,7 @@ class LiftedSolution:
     durations: np.ndarray
     segments: list[list[np.ndarray]] = field(default_factory=list)
     phase_names: tuple[str, ...] = ()
+    method: str = "newton"
 
 
 def cycle_of(model: Any, ground: float) -> HybridCycle:
@@ -166,6 +180,8 @@ class LiftedProblem:
         self.t_index = list(range(offset, offset + len(self.phases)))
         units += [cycle.time_unit] * len(self.phases)
         self.size = offset + len(self.phases)
+        #: equations: the system is square exactly when single shooting's is
+        self.n_equations = self.size - self.nz + len(problem.rows)
         self.units = np.array(units, dtype=np.float64)
         self.section_units = np.asarray(cycle.section_units, dtype=np.float64)
         self.action_units = np.asarray(cycle.action_units, dtype=np.float64)
@@ -401,17 +417,66 @@ def solve_lifted(lifted: LiftedProblem, w0: np.ndarray, tol: float, max_iter: in
         defect = float(np.max(np.abs(R))) if R.size else 0.0
     converged = defect <= tol
     if converged:
-        reason = None
-    elif reason is None:
+        return _solution(lifted, w, True, defect, it, None)
+    if reason is None:
         reason = f"no convergence in {max_iter} iterations"
-    return _solution(lifted, w, converged, defect, it, reason)
+    # Newton's line search stalls where |R| has a local minimum along the Newton
+    # direction; a trust-region least-squares solve from the start often gets around it
+    tr = _trust_region(lifted, np.array(w0, dtype=np.float64), max_iter)
+    if tr is not None:
+        w_tr, d_tr, n_tr = tr
+        if d_tr <= tol or d_tr < defect:
+            ok = d_tr <= tol
+            return _solution(lifted, w_tr, ok, d_tr, it + n_tr,
+                             None if ok else f"{reason}; trust region: no convergence",
+                             "newton+trust_region")
+    return _solution(lifted, w, False, defect, it, reason)
+
+
+def _trust_region(lifted: LiftedProblem, w0: np.ndarray, max_iter: int
+                  ) -> tuple[np.ndarray, float, int] | None:
+    """``scipy.optimize.least_squares`` (trust-region reflective, the durations bounded
+    below by MIN_DURATION time units) on the scaled system from w0: (w, defect, Jacobian
+    evaluations), or None if it cannot start. A trial point outside the domain gets a
+    large constant residual (TRUST_REGION_PENALTY), which shrinks the trust region."""
+    from scipy.optimize import least_squares
+
+    units = lifted.units
+
+    def fun(ws: np.ndarray) -> np.ndarray:
+        try:
+            return lifted.equations(ws * units, jacobian=False)[0]
+        except (_Invalid, ValueError):
+            return np.full(lifted.n_equations, TRUST_REGION_PENALTY)
+
+    def jac(ws: np.ndarray) -> np.ndarray:
+        try:
+            return lifted.equations(ws * units)[1] * units[None, :]
+        except (_Invalid, ValueError):
+            return np.zeros((lifted.n_equations, lifted.size))
+
+    lower = np.full(lifted.size, -np.inf)
+    lower[lifted.t_index] = MIN_DURATION
+    ws0 = w0 / units
+    ws0[lifted.t_index] = np.maximum(ws0[lifted.t_index], 2.0 * MIN_DURATION)
+    if not np.all(np.isfinite(fun(ws0)) & (np.abs(fun(ws0)) < TRUST_REGION_PENALTY)):
+        return None
+    try:
+        r = least_squares(fun, ws0, jac=jac, method="trf", bounds=(lower, np.inf),
+                          xtol=TRUST_REGION_XTOL, ftol=TRUST_REGION_XTOL,
+                          gtol=TRUST_REGION_XTOL,
+                          max_nfev=TRUST_REGION_EVALS_PER_ITER * max(max_iter, 1))
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    w = r.x * units
+    return w, lifted.defect(w), int(r.njev or 0)
 
 
 def _solution(lifted: LiftedProblem, w: np.ndarray, converged: bool, defect: float,
-              iterations: int, reason: str | None) -> LiftedSolution:
+              iterations: int, reason: str | None, method: str = "newton") -> LiftedSolution:
     x, u, segs, durs = lifted.unpack(w)
     return LiftedSolution(x, u, converged, defect, iterations, reason, durs, segs,
-                          tuple(ph.name for ph in lifted.phases))
+                          tuple(ph.name for ph in lifted.phases), method)
 
 
 def multiple_shooting(pr: "_Problem", tol: float, max_iter: int, segments: int | None = None,
@@ -464,7 +529,7 @@ def finish(lifted: LiftedProblem, sol: LiftedSolution, solver: str,
             converged, reason = False, (
                 f"the {solver} orbit is not the model's stride: |P(x*) - x*| = "
                 f"{residual:.3g} > {STRIDE_CHECK_TOL:g} (scaled)")
-    details = {"defect": sol.defect, "segments": list(lifted.K),
+    details = {"defect": sol.defect, "segments": list(lifted.K), "lifted_solver": sol.method,
                "phases": list(sol.phase_names), "durations": sol.durations.copy(),
                "lifted_iterations": sol.iterations}
     details.update(info or {})

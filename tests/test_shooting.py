@@ -273,6 +273,23 @@ def test_single_shooting_fails_where_multiple_shooting_converges():
     assert abs(ref.state[0] - ms.state[0]) <= REF_TOL
 
 
+def test_trust_region_takes_over_where_the_line_search_stalls():
+    """beta = 70.8 deg: the gait delta* = 0.00088 rad has the multiplier -124.6; from
+    delta0 = 0.3 rad Newton's line search stalls on a local minimum of the defect, and the
+    trust-region solve from the start reaches the gait that single shooting finds from
+    delta0 = 0."""
+    model = _touchdown_model(70.8)
+    beta = [math.radians(70.8)]
+    ms = find_fixed_point(model, [0.3], beta, method="multiple_shooting")
+    assert ms.converged and ms.solver_info["lifted_solver"] == "newton+trust_region"
+    ss = find_fixed_point(model, [0.0], beta)
+    _agree(ss, ms)
+    assert ms.nontrivial[0].real == pytest.approx(-124.6, abs=0.01)
+    ms1 = find_fixed_point(model, [0.05], beta, method="multiple_shooting")
+    assert ms1.solver_info["lifted_solver"] == "newton"
+    assert abs(ms1.state[0] - ss.state[0]) <= AGREE
+
+
 def test_failures_are_data():
     """No gait below the Seyfarth band (64 deg): multiple shooting reports a failure."""
     fp = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [math.radians(64.0)], energy=E_SLIP,
