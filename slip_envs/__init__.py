@@ -1,7 +1,8 @@
 """slip-envs: Gymnasium environments for the stability of running.
 
 Importing the package registers every id of :data:`ENV_IDS` (safe to repeat):
-``slip_envs/Hopper-v0``, ``slip_envs/SLIP-v0`` and ``slip_envs/SLIPPER-v0``.
+``slip_envs/Hopper-v0``, ``slip_envs/SLIP-v0``, ``slip_envs/SLIPPER-v0``,
+``slip_envs/FlywheelSLIP-v0`` and ``slip_envs/SpokedRunner-v0``.
 ``gym.make("slip_envs:slip_envs/SLIP-v0")`` imports it for you.
 
 Each id also has a ``vector_entry_point`` (:mod:`slip_envs.envs.vector`): N sub-envs whose
@@ -21,6 +22,8 @@ ENV_IDS: dict[str, tuple[str, int]] = {
     "slip_envs/Hopper-v0": ("slip_envs.envs.hopper:HopperEnv", 200),
     "slip_envs/SLIP-v0": ("slip_envs.envs.slip:SLIPEnv", 200),
     "slip_envs/SLIPPER-v0": ("slip_envs.envs.slipper:SLIPPEREnv", 200),
+    "slip_envs/FlywheelSLIP-v0": ("slip_envs.envs.flywheel:FlywheelSLIPEnv", 200),
+    "slip_envs/SpokedRunner-v0": ("slip_envs.envs.spoked:SpokedRunnerEnv", 200),
 }
 
 #: the prefix of every vector entry point (kept equal to slip_envs.envs.vector's, which

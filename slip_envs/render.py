@@ -3,12 +3,16 @@
 Two things are drawn:
 
 - a :class:`Pose`: the runner at one instant (a section state), as an env describes it
-  (``StrideEnv._pose``): the main mass, the leg, a pendulum bob (SLIPPER) or a pitched
-  body bar (the hopper), and the ground;
+  (``StrideEnv._pose``): the main mass, the leg, a pendulum bob (SLIPPER), a pitched
+  body bar (the hopper) or a spinning body drawn as a wheel with its further spokes
+  (the flywheel SLIP and the spoked runner), and the ground;
 - a recorded stride (``Stride.trajectory``): works for every model whose ``Trajectory``
   has columns "x", "y" (the hip or point mass) and optionally "x_b", "y_b" (a second
-  body mass, SLIPPER) or "theta" (the hopper's pitch). It draws the ground, the path,
-  and the leg and the body's rotation at touchdown and liftoff.
+  body mass, SLIPPER), "theta" (the hopper's pitch) or "phi" and "omega" (a spinning
+  body's angle and rate: the flywheel SLIP, and with ``traj.spacing`` the spoked
+  runner). It draws the ground, the path, and the leg and the body's rotation at
+  touchdown and liftoff (a spinning body also where the stride starts and ends, so
+  that its turn in flight shows; the spoked runner's every spoke).
 
 :func:`render_scene` turns either into an (H, W, 3) uint8 frame (``render_mode=
 "rgb_array"``); :class:`HumanWindow` shows frames in a matplotlib window
@@ -27,6 +31,8 @@ import numpy as np
 FIG_SIZE_IN = (6.4, 3.2)  #: figure size [inch]
 DPI = 100  #: dots per inch -> 640 x 320 pixel frames
 BODY_HALF_LENGTH = 0.25  #: half length of the hopper's drawn body bar [leg lengths]
+#: smallest drawn radius of a spinning body's wheel (r_g may be 0) [leg lengths]
+WHEEL_MIN_RADIUS = 0.06
 LEGEND_HEADROOM = 0.6  #: free space above a drawn stride, for the legend [leg lengths]
 #: axes placement in figure fractions: room for the tick labels, axis labels and title
 AXES_MARGINS = {"left": 0.12, "right": 0.98, "bottom": 0.15, "top": 0.9}
@@ -49,6 +55,14 @@ class Pose:
         pitch: the pitch [rad] of a rigid body centred on ``mass`` (the hopper; positive
             pitched forward, i.e. clockwise), drawn as a bar; None if the model has none.
         ground: ground height [m].
+        body_angle: the rotation [rad] of a body spinning about ``mass`` (the flywheel
+            SLIP, the spoked runner), measured like the leg angle θ: the drawn wheel's
+            mark points from ``mass`` along (cos a, −sin a), where a leg locked to the
+            body at θ = a would point; None if the model has none.
+        body_radius: the radius [m] of that wheel (the radius of gyration r_g; drawn at
+            least WHEEL_MIN_RADIUS l0).
+        spokes: angles [rad] (measured like θ) of further spokes of rest length l0
+            drawn from ``mass`` (the spoked runner's unloaded spokes); () if none.
     """
 
     mass: tuple[float, float]
@@ -57,6 +71,9 @@ class Pose:
     bob: tuple[float, float] | None = None
     pitch: float | None = None
     ground: float = 0.0
+    body_angle: float | None = None
+    body_radius: float = 0.0
+    spokes: tuple[float, ...] = ()
 
 
 def _figure():
@@ -80,11 +97,38 @@ def _pitch_bar(ax, x: float, y: float, theta: float, l0: float, **kwargs: Any) -
             solid_capstyle="round", **kwargs)
 
 
+def spoke_tip(x: float, y: float, angle: float, length: float) -> tuple[float, float]:
+    """The tip of a spoke (or leg) of ``length`` [m] from (x, y) at the leg angle
+    ``angle`` [rad] from the ground (the hub sits at (−l cos θ, l sin θ) from its foot)."""
+    return x + length * math.cos(angle), y - length * math.sin(angle)
+
+
+def draw_wheel(ax, x: float, y: float, angle: float, radius: float, l0: float,
+               spokes: tuple[float, ...] = (), label: str | None = None,
+               spoke_label: str | None = None, alpha: float = 1.0) -> None:
+    """A spinning body about (x, y): a circle of ``radius`` [m] (at least
+    WHEEL_MIN_RADIUS l0) with a radial mark at the body angle ``angle`` [rad] (measured
+    like θ, :func:`spoke_tip`), and a spoke of length l0 at each angle of ``spokes``."""
+    from matplotlib.patches import Circle
+
+    r = max(radius, WHEEL_MIN_RADIUS * l0)
+    for k, a in enumerate(spokes):
+        ax.plot(*zip((x, y), spoke_tip(x, y, a, l0)), color="tab:olive", lw=1, alpha=alpha,
+                label=spoke_label if k == 0 else None)
+    ax.add_patch(Circle((x, y), r, fill=False, color="tab:purple", lw=1.5, alpha=alpha,
+                        label=label))
+    ax.plot(*zip((x, y), spoke_tip(x, y, angle, r)), color="tab:purple", lw=2.5, alpha=alpha)
+
+
 def draw_pose(ax, pose: Pose, l0: float = 1.0, label: str | None = None) -> None:
     """Draw a :class:`Pose` on a matplotlib Axes (metres, equal aspect)."""
     mx, my = pose.mass
     xs = [mx, pose.leg_top[0], pose.foot[0]] + ([pose.bob[0]] if pose.bob else [])
     ys = [my, pose.leg_top[1], pose.foot[1], pose.ground] + ([pose.bob[1]] if pose.bob else [])
+    for a in pose.spokes:
+        tx, ty = spoke_tip(mx, my, a, l0)
+        xs.append(tx)
+        ys.append(ty)
     ax.plot([min(xs) - l0, max(xs) + l0], [pose.ground, pose.ground], color="0.3", lw=2)
     ax.plot([pose.leg_top[0], pose.foot[0]], [pose.leg_top[1], pose.foot[1]],
             color="tab:green", lw=2, label="leg")
@@ -96,6 +140,10 @@ def draw_pose(ax, pose: Pose, l0: float = 1.0, label: str | None = None) -> None
         ax.plot(*pose.bob, "o", color="tab:purple", ms=9, label="body")
     if pose.pitch is not None:
         _pitch_bar(ax, mx, my, pose.pitch, l0, label=f"body (θ = {pose.pitch:+.3f} rad)")
+    if pose.body_angle is not None:
+        draw_wheel(ax, mx, my, pose.body_angle, pose.body_radius, l0, pose.spokes,
+                   label=f"body (φ = {pose.body_angle:+.3f} rad)",
+                   spoke_label="spokes" if pose.spokes else None)
     ax.plot(mx, my, "o", color="k", ms=6)
     # room around the runner (data limits, so that the equal aspect can still adjust them)
     ax.update_datalim([(min(xs) - l0, min(ys) - 0.2 * l0), (max(xs) + l0, max(ys) + 0.5 * l0)])
@@ -112,6 +160,42 @@ def _has_samples(stride) -> bool:
     traj = None if stride is None else stride.trajectory
     return (traj is not None and len(traj.t) > 0
             and bool((np.isfinite(traj["x"]) & np.isfinite(traj["y"])).any()))
+
+
+def _draw_spinning_body(ax, traj, model, finite: np.ndarray, l0: float) -> float:
+    """The wheel of a body spinning about the hub (``traj`` columns "phi", "omega") where
+    the stride starts, at touchdown, at liftoff and where it ends (start and end drawn
+    fainter); with ``traj.spacing`` (the spoked runner) every spoke at touchdown and at
+    liftoff, the spoke k at the angle phi − k·spacing (the stance spoke meets its foot
+    there). Returns the highest point drawn [m]."""
+    radius = float(getattr(model.params, "r_g", 0.0))
+    spacing = getattr(traj, "spacing", None)
+    d = 0 if spacing is None else int(round(2.0 * math.pi / spacing))
+    t = traj.t
+    idx = np.flatnonzero(finite)
+    marks = [(int(idx[0]), False)]  # (sample, at an event)
+    for name in ("touchdown", "liftoff"):
+        t_ev = traj.events.get(name)
+        if t_ev is not None and math.isfinite(t_ev):
+            marks.append((int(idx[np.argmin(np.abs(t[idx] - t_ev))]), True))
+    if int(idx[-1]) not in [j for j, _ in marks]:
+        marks.append((int(idx[-1]), False))
+    tips = []
+    top = -math.inf
+    first_spokes = True
+    for n, (j, event) in enumerate(marks):
+        x, y, phi = float(traj["x"][j]), float(traj["y"][j]), float(traj["phi"][j])
+        spokes = tuple(phi - k * spacing for k in range(d)) if d and event else ()
+        draw_wheel(ax, x, y, phi, radius, l0, spokes, alpha=1.0 if event else 0.5,
+                   label="body (wheel, mark at φ)" if n == 0 else None,
+                   spoke_label="spokes" if spokes and first_spokes else None)
+        first_spokes = first_spokes and not spokes
+        tips += [spoke_tip(x, y, a, l0) for a in spokes]
+        top = max(top, y + max(radius, WHEEL_MIN_RADIUS * l0))
+    if tips:
+        ax.update_datalim(tips)
+        top = max(top, max(ty for _, ty in tips))
+    return top
 
 
 def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
@@ -138,6 +222,11 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
     ax.plot(x, y, color="tab:blue", lw=1.5, label="hip / COM path")
     # the hopper's "theta" is its body pitch; SLIPPER's "theta" (beside "l") is the leg angle
     pitched_body = "theta" in traj.names and "l" not in traj.names
+    # a body spinning about the hub (flywheel SLIP, spoked runner): angle "phi", rate "omega"
+    spinning_body = "phi" in traj.names and "omega" in traj.names
+    top = y.max()  # the highest point drawn [m]
+    if spinning_body:
+        top = max(top, _draw_spinning_body(ax, traj, model, finite, l0))
     for name, colour in (("touchdown", "tab:green"), ("liftoff", "tab:red")):
         t_ev = traj.events.get(name)
         if t_ev is None or not math.isfinite(t_ev):
@@ -174,7 +263,7 @@ def draw_stride(ax, stride, model, ground: float = 0.0) -> None:
     ax.set_title(title, fontsize=9)
     # headroom above the path for the legend, so that it covers no data
     ax.update_datalim([(x.min() - 0.5 * l0, min(gy, y.min()) - 0.2 * l0),
-                       (x.max() + 0.5 * l0, y.max() + LEGEND_HEADROOM * l0)])
+                       (x.max() + 0.5 * l0, top + LEGEND_HEADROOM * l0)])
     ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=7, loc="upper right", ncols=2)

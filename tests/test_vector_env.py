@@ -28,13 +28,19 @@ N_STEPS = 60
 #: options that exercise every RNG draw of each env (terrain, kicks)
 OPTIONS = {"slip_envs/SLIP-v0": {"roughness": 0.02},
            "slip_envs/SLIPPER-v0": {"roughness": 0.01},
-           "slip_envs/Hopper-v0": {"vertical": "spring", "roughness": 0.02, "kick_std": 0.2}}
+           "slip_envs/Hopper-v0": {"vertical": "spring", "roughness": 0.02, "kick_std": 0.2},
+           "slip_envs/FlywheelSLIP-v0": {"roughness": 0.02},
+           "slip_envs/SpokedRunner-v0": {"roughness": 0.01}}
 SLIP_GAIT_BETA = 1.1596314  # rad: the fixed point of the 1 m / 5 m/s SLIP apex (66.44°)
 
 
 def _actions(env_id: str, rng: np.random.Generator, n: int) -> np.ndarray:
     """Actions that keep some episodes going and make others fail (or leave the box)."""
-    if env_id.endswith("SLIP-v0"):
+    if env_id.endswith("FlywheelSLIP-v0"):  # around the gait's 68 deg
+        a = rng.uniform(1.12, 1.26, (n, 1))
+    elif env_id.endswith("SpokedRunner-v0"):  # around the passive kappa = 1
+        a = rng.uniform(0.6, 1.4, (n, 1))
+    elif env_id.endswith("/SLIP-v0"):
         a = rng.uniform(1.1, 1.25, (n, 1))
     elif env_id.endswith("SLIPPER-v0"):
         a = np.asarray(DEFAULT_GAIT_ACTION) + rng.normal(0.0, [0.03, 0.3], (n, 2))
@@ -166,7 +172,7 @@ class LoopBatchModel:
     def stride_batch(self, states, actions, grounds=None) -> StrideBatch:
         self.batch_calls += 1
         grounds = np.zeros(len(states)) if grounds is None else grounds
-        keys = ("stride_length", "energy", "hip_work")
+        keys = ("stride_length", "energy", "hip_work", "impact_loss", "spoke")
         b = loop_stride_batch(self.inner, states, actions, grounds, keys)
         for k in self.drop_keys:
             del b.info[k]
