@@ -54,11 +54,15 @@ LQR_ACTION_FRACTION = 0.1
 SLIP_ID = "slip_envs/SLIP-v0"
 HOPPER_ID = "slip_envs/Hopper-v0"
 SLIPPER_ID = "slip_envs/SLIPPER-v0"
+FLYWHEEL_ID = "slip_envs/FlywheelSLIP-v0"
+SPOKED_ID = "slip_envs/SpokedRunner-v0"
 
 #: env id -> module that adds its baselines (``baselines(env) -> dict[str, Policy]``)
 BASELINE_MODULES: dict[str, str] = {
     HOPPER_ID: "slip_envs.agents.hopper_baselines",
     SLIPPER_ID: "slip_envs.agents.slipper_baselines",
+    FLYWHEEL_ID: "slip_envs.agents.flywheel_baselines",
+    SPOKED_ID: "slip_envs.agents.spoked_baselines",
 }
 
 

@@ -87,9 +87,9 @@ class SpokedRunnerEnv(StrideEnv):
 
     | Num | Observation | Min | Max | Unit |
     |-----|-------------|-----|-----|------|
-    | 0 | theta: its angle from the ground (also the body's angle) | 0 | π | rad |
+    | 0 | theta: its angle from the ground (the body's angle) | 0 | π | rad |
     | 1 | l_dot: its length rate | 0 | V = max(20, 4 v*) | m/s |
-    | 2 | theta_dot: the body's spin (positive rolling forward) | 0 | V/l0 | rad/s |
+    | 2 | theta_dot: the body's spin, rolling forward | 0 | V/l0 | rad/s |
 
     (Every liftoff has 0 < θ < π, l̇ > 0 and θ̇ > 0: a stance whose spin drops to 0 has
     ``reversed``.)
@@ -100,12 +100,15 @@ class SpokedRunnerEnv(StrideEnv):
     σ_θ = 0.05 rad, σ_l = 0.25 m/s, σ_w = 0.25 rad/s.
 
     ## Starting State
-    Each coordinate of the target liftoff times 1 + U(−n, n), n = ``reset_noise``
-    (default 0.05), around ``nominal_state()`` = (θ*, l̇*, θ̇*); ``nominal_action()`` is
-    (1,), the passive gait's κ. ``reset(options={"state": [theta, l_dot, theta_dot]})``
-    starts from a given liftoff: inside the observation box and physical (0 < θ < π and
-    l̇ > 0: a spoke that extends as it lifts off); any other key, or options that are
-    not a dict, raise ``ValueError``.
+    On the target gait's energy level E*: θ = θ*(1 + U(−n, n)), θ̇ = θ̇*(1 + U(−n, n))
+    with n = ``reset_noise`` (default 0.05), and l̇ > 0 such that
+    ½ m l̇² + ½ (m l0² + I) θ̇² + m g l0 sin θ = E*. κ cannot add energy and the impacts
+    only take it, so a start below E* could never return to the target, and gaits of
+    other energies are other gaits (the family multiplier 1). ``nominal_state()`` is the
+    target liftoff (θ*, l̇*, θ̇*); ``nominal_action()`` is (1,), the passive gait's κ.
+    ``reset(options={"state": [theta, l_dot, theta_dot]})`` starts from any liftoff inside
+    the observation box that is physical (0 < θ < π and l̇ > 0: a spoke that extends as
+    it lifts off); any other key, or options that are not a dict, raise ``ValueError``.
 
     ## Episode End
     Terminated when a stride fails (``info["failure"]``: ``double_support`` (two spokes
@@ -126,6 +129,8 @@ class SpokedRunnerEnv(StrideEnv):
       ``rolling_energy(v*)`` = m g l0 + ½ (m + I/l0²) v*²; the target is the symmetric
       passive gait (κ = 1) of the fast-spin branch at that energy
       (``SpokedRunner.periodic_symmetric``), a ``ValueError`` if there is none.
+    - ``reset_noise``: n above, in [0, 1), small enough that every start has 0 < θ < π
+      and a real l̇ inside the box (else ``ValueError``).
     - ``roughness``: each stance's ground height is drawn independently from
       U(−roughness, roughness) [m] around the nominal level 0 (not a random walk).
     - ``render_mode="rgb_array"``: ``render()`` returns a frame of the last stride: the
@@ -177,8 +182,10 @@ class SpokedRunnerEnv(StrideEnv):
                          roughness=roughness)
         self.target_speed = speed  #: the rolling speed v* that labels the target [m/s]
         self.target = x  #: the target gait's liftoff (θ*, l̇*, θ̇*) [rad, m/s, rad/s]
+        self.target_energy = model.energy(x)  #: E* [J], the energy of every random start
         self._t = [float(v) for v in x]
         self._s = [float(v) for v in self.sigma]
+        self._check_reset_noise(speed_bound)
 
     def nominal_state(self) -> np.ndarray:
         """The target gait's liftoff (θ*, l̇*, θ̇*) [rad, m/s, rad/s], a fixed point of the
@@ -189,9 +196,43 @@ class SpokedRunnerEnv(StrideEnv):
         """(1.0,): the passive runner's κ, the target gait's action."""
         return np.array([PASSIVE_KAPPA])
 
+    def _l_dot_on_level(self, theta: float, theta_dot: float) -> float:
+        """l̇ [m/s] of the liftoff at θ [rad] with spin θ̇ [rad/s] on the energy level E*
+        (NaN if that level is below its potential and spin energy)."""
+        p = self.model.params
+        J = p.l0 * p.l0 + p.r_g * p.r_g  # (m l0² + I)/m [m²]
+        ke = (self.target_energy / p.m - p.g * p.l0 * math.sin(theta)
+              - 0.5 * J * theta_dot * theta_dot)
+        return math.sqrt(2.0 * ke) if ke > 0.0 else math.nan
+
+    def _check_reset_noise(self, speed_bound: float) -> None:
+        """ValueError unless every start of the reset distribution is a liftoff inside the
+        box: 0 < θ < π and a real l̇ > 0 below the bound (the slowest l̇ is at the highest
+        hub, sin θ largest, with the fastest spin; the fastest at the lowest, slowest)."""
+        n = self.reset_noise
+        th, _, w = self._t
+        lo, hi = th * (1.0 - n), th * (1.0 + n)
+        ok = 0.0 < lo and hi < math.pi
+        if ok:
+            sin_max = 1.0 if lo <= 0.5 * math.pi <= hi else max(math.sin(lo), math.sin(hi))
+            sin_min = min(math.sin(lo), math.sin(hi))
+            p = self.model.params
+            J = p.l0 * p.l0 + p.r_g * p.r_g
+            e = self.target_energy / p.m
+            slow = e - p.g * p.l0 * sin_max - 0.5 * J * (w * (1.0 + n)) ** 2
+            fast = e - p.g * p.l0 * sin_min - 0.5 * J * (w * (1.0 - n)) ** 2
+            ok = slow > 0.0 and math.sqrt(2.0 * fast) < speed_bound
+        if not ok:
+            raise ValueError(f"reset_noise = {n!r} is too large: the starts on the target's "
+                             f"energy level ({self.target_energy:.6g} J) need 0 < theta < pi "
+                             f"and a real l_dot in (0, {speed_bound:g}) m/s")
+
     def _initial_state(self, rng: np.random.Generator) -> np.ndarray:
         n = self.reset_noise
-        return self.target * (1.0 + rng.uniform(-n, n, size=3))
+        u = rng.uniform(-n, n, size=2)
+        th = self._t[0] * (1.0 + u[0])
+        w = self._t[2] * (1.0 + u[1])
+        return np.array([th, self._l_dot_on_level(th, w), w])
 
     def _state_rule(self, state: np.ndarray) -> str | None:
         th, ld, _ = state.tolist()
