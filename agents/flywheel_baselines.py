@@ -1,8 +1,8 @@
 """Analytic baselines for FlywheelSLIP-v0 (the :class:`slip_envs.agents.policy.Policy` interface).
 
 The flywheel SLIP's apex section has state x = (y, vx, ω) and action u = (β,), the
-touchdown angle from the ground (docs/models.md, "Flywheel SLIP (placed leg): apex
-section"). At a periodic gait (x*, β*) the open-loop stride map A = ∂P/∂x has three
+touchdown angle from the ground (docs/models.md,
+"Flywheel SLIP (placed leg): apex section"). At a periodic gait (x*, β*) the open-loop stride map A = ∂P/∂x has three
 multipliers:
 
 - 1, the *family multiplier*: every gait has matched spin, so its touchdown loses

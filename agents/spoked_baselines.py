@@ -1,8 +1,8 @@
 """Analytic baselines for SpokedRunner-v0 (the :class:`slip_envs.agents.policy.Policy` interface).
 
 The spoked runner's liftoff section has state x = (θ, l̇, θ̇) and action u = (κ,), the
-stiffness scale of the spoke that lands next (docs/models.md, "d-spoke runner: liftoff
-section"). At a periodic gait (x*, κ*) the open-loop map A = ∂P/∂x has the family
+stiffness scale of the spoke that lands next (docs/models.md,
+"d-spoke runner: liftoff section"). At a periodic gait (x*, κ*) the open-loop map A = ∂P/∂x has the family
 multiplier 1 (∇Eᵀ A = ∇Eᵀ: a gait keeps its energy and the touchdown loss is second
 order around it; and ∇Eᵀ B = 0 since κ costs no energy, so no feedback moves it) and
 **two** nontrivial multipliers: besides the stance, the spin sets when the next spoke

@@ -68,12 +68,15 @@ class SpokedRunnerEnv(StrideEnv):
     fast-spin branch of the symmetric gaits, at rolling speeds around 3 m/s and from
     5.5 m/s on. The default target is the symmetric fast-branch gait at the energy
     ``rolling_energy(3 m/s)`` = 1159.2 J, liftoff (θ*, l̇*, θ̇*) = (1.8752 rad,
-    1.6830 m/s, 2.6728 rad/s), about 2.99 m/s on average, duty factor 0.55: the most
-    stable passive gait of this runner (nontrivial multipliers a complex pair of modulus
-    0.88; besides, the family multiplier 1 of the gaits over the energy). Faster gaits
-    below 5.5 m/s (e.g. the model's reference gait at 5 m/s) are unstable passively and
-    the stable ones above are marginal (|λ| ≈ 0.97–0.98), so the target is the gait that
-    the passive runner holds and that control can improve.
+    1.6830 m/s, 2.6728 rad/s), about 2.99 m/s on average, duty factor 0.55, every
+    stride landing on the next spoke. It lies in the middle of the slow window of stable
+    passive gaits, about 2.65–3.3 m/s (−7 % to +7 % of its energy; |λ| from 0.78 to
+    0.91; the branch's symmetric gait ends below, a flip bounds it above, near
+    3.35 m/s): its nontrivial multipliers are a complex pair of
+    modulus 0.88 (besides the family multiplier 1 of the gaits over the energy). The
+    gaits between the windows (e.g. the model's reference gait at 5 m/s) are unstable
+    passively and the fast ones are marginal (|λ| ≈ 0.97–0.98), so the target is a gait
+    that the passive runner holds with margin and that control can improve.
 
     ## Action Space
     ``Box(kappa_min, kappa_max, (1,), float32)``: κ [-], the next spoke's stiffness
