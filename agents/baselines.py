@@ -29,9 +29,11 @@ target apex raised by the rough level's ground spread r, on the target's energy 
 (:func:`slip_baselines`); SLIPPER's ``lqr_raised`` and the hopper's reward-matched
 ``lqr_reward_pd`` live beside their envs' other baselines.
 
-:func:`baselines_for` builds the named baselines of any registered env id; Hopper and
-SLIPPER baselines come from ``slip_envs.agents.hopper_baselines`` / ``slip_envs.agents.slipper_baselines``
-(each offering ``baselines(env) -> dict[str, Policy]``) when those modules exist.
+:func:`baselines_for` builds the named baselines of any registered env id; the other
+envs' baselines come from the modules of :data:`BASELINE_MODULES` (Hopper, SLIPPER,
+FlywheelSLIP, SpokedRunner: ``slip_envs.agents.hopper_baselines``, ``slipper_baselines``,
+``flywheel_baselines``, ``spoked_baselines``), each offering ``baselines(env) ->
+dict[str, Policy]``, when those modules exist.
 """
 from __future__ import annotations
 

@@ -11,6 +11,14 @@ attribute that the env reads at every stride:
 * ``slip_envs/Hopper-v0``: ``kick_std`` σ [rad/s], a random pitch-rate kick N(0, σ²) added
   at the start of every stride after the action is chosen (the impulse hopper has no
   terrain: its vertical motion is open loop). Rough level 0.3 rad/s.
+* ``slip_envs/FlywheelSLIP-v0``: ``roughness`` r [m], SLIP's rule; rough level 0.05 m (about
+  60 % of the default gait's 8.3 cm flight clearance). Baselines, survival of 20 episodes:
+  fixed_angle, lqr, deadbeat 100 % up to 0.03 m; at 0.05 m 80 %, 100 %, 60 %; none at 0.08 m.
+* ``slip_envs/SpokedRunner-v0``: ``roughness`` r [m]; rough level 0.03 m, about the hub's rise
+  in the default gait's flight (g t_flight²/8 = 3.3 cm: a ground that much higher or lower
+  meets the landing spoke a whole flight-rise earlier or later). Baselines, survival of
+  20 episodes: fixed_kappa, lqr, deadbeat 100 % up to 0.02 m; at 0.03 m 35 %, 100 %, 40 %;
+  lqr 65 % at 0.05 m; none at 0.07 m.
 
 The rough levels were fixed from the analytic baselines alone, before any learned policy
 was trained. A *level* is the keyword's value; robustness curves run over
@@ -33,6 +41,8 @@ from slip_envs.models.base import real_scalar
 SLIP_ID = "slip_envs/SLIP-v0"
 HOPPER_ID = "slip_envs/Hopper-v0"
 SLIPPER_ID = "slip_envs/SLIPPER-v0"
+FLYWHEEL_ID = "slip_envs/FlywheelSLIP-v0"
+SPOKED_ID = "slip_envs/SpokedRunner-v0"
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,10 @@ DISTURBANCES: dict[str, Disturbance] = {
     SLIP_ID: Disturbance("roughness", 0.05, "m", "ground roughness r (stance ground ~ U(−r, r))"),
     HOPPER_ID: Disturbance("kick_std", 0.3, "rad/s", "pitch-rate kick std σ (every stride)"),
     SLIPPER_ID: Disturbance("roughness", 0.03, "m", "ground roughness r (stance ground ~ U(−r, r))"),
+    FLYWHEEL_ID: Disturbance("roughness", 0.05, "m",
+                             "ground roughness r (stance ground ~ U(−r, r))"),
+    SPOKED_ID: Disturbance("roughness", 0.03, "m",
+                           "ground roughness r (stance ground ~ U(−r, r))"),
 }
 
 #: robustness-curve levels as multiples of the rough level [dimensionless]: 9 levels, 0 to 2×

@@ -34,6 +34,8 @@ PHASE_PLANE: dict[str, tuple[str, str]] = {
     "slip_envs/SLIP-v0": ("y", "vy"),
     "slip_envs/Hopper-v0": ("theta", "theta_dot"),
     "slip_envs/SLIPPER-v0": ("phi", "phi_dot"),
+    "slip_envs/FlywheelSLIP-v0": ("y", "vy"),
+    "slip_envs/SpokedRunner-v0": ("y", "vy"),
 }
 #: symbol and unit of every state / trajectory coordinate the envs use
 COORDINATES: dict[str, tuple[str, str]] = {
@@ -43,6 +45,7 @@ COORDINATES: dict[str, tuple[str, str]] = {
     "phi_dot": ("φ̇", "rad/s"), "x_b": ("x_b", "m"), "y_b": ("y_b", "m"),
     "x_c": ("x_c", "m"), "l": ("l", "m"), "F": ("F", "N"), "dx": ("Δx", "m"),
     "delta": ("δ", "rad"), "beta": ("β", "rad"),
+    "omega": ("ω", "rad/s"), "l_dot": ("l̇", "m/s"), "kappa": ("κ", "-"),
 }
 #: line styles cycled over policies, so that coinciding lines stay distinguishable
 STYLES: tuple[tuple[str, str], ...] = (("-", "o"), ("--", "s"), ("-.", "^"), (":", "D"),

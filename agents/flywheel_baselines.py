@@ -37,9 +37,7 @@ calls it for "slip_envs/FlywheelSLIP-v0").
 """
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
+import gymnasium as gym
 
 from slip_envs.agents.baselines import Deadbeat, FixedAngle, LinearFeedback
 from slip_envs.agents.policy import Policy
@@ -47,7 +45,7 @@ from slip_envs.agents.policy import Policy
 ENV_ID = "slip_envs/FlywheelSLIP-v0"
 
 
-def baselines(env: Any) -> dict[str, Policy]:
+def baselines(env: gym.Env) -> dict[str, Policy]:
     """{"fixed_angle", "lqr", "deadbeat"} at the target gait of a FlywheelSLIP-v0 env
     (``env.unwrapped.nominal_state()``, ``nominal_action()``; see the module docstring)."""
     e = env.unwrapped

@@ -59,6 +59,13 @@ hyperparams: dict[str, dict[str, Any]] = {
     "slip_envs/SLIP-v0": {**_COMMON, "n_timesteps": 150_000},
     "slip_envs/Hopper-v0": {**_COMMON, "n_timesteps": 60_000},
     "slip_envs/SLIPPER-v0": {**_COMMON, "n_timesteps": 60_000},
+    # the flywheel runner's gait sits near its fold (as SLIP's): an exploration std of
+    # 0.37 (8° of touchdown angle) ends the first rollouts after 3-4 strides, 0.14 (3°)
+    # lets them run while the box is still explored
+    "slip_envs/FlywheelSLIP-v0": {**_COMMON, "n_timesteps": 40_000,
+                                  "policy_kwargs": {"net_arch": [64, 64],
+                                                    "log_std_init": -2.0}},
+    "slip_envs/SpokedRunner-v0": {**_COMMON, "n_timesteps": 30_000},
 }
 
 
@@ -86,6 +93,8 @@ sac_hyperparams: dict[str, dict[str, Any]] = {
     "slip_envs/SLIP-v0": {**_SAC_COMMON, "n_timesteps": 30_000},
     "slip_envs/Hopper-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
     "slip_envs/SLIPPER-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
+    "slip_envs/FlywheelSLIP-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
+    "slip_envs/SpokedRunner-v0": {**_SAC_COMMON, "n_timesteps": 20_000},
 }
 
 #: algorithm -> env id -> entry

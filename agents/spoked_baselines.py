@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from slip_envs.agents.baselines import LinearFeedback
@@ -60,7 +61,7 @@ class FixedAction(Policy):
         return np.zeros((self.u.size, np.asarray(state).size))
 
 
-def baselines(env: Any) -> dict[str, Policy]:
+def baselines(env: gym.Env) -> dict[str, Policy]:
     """{"fixed_kappa", "lqr", "deadbeat"} at the target gait of a SpokedRunner-v0 env
     (``env.unwrapped.nominal_state()``, ``nominal_action()``; see the module docstring)."""
     e = env.unwrapped

@@ -70,6 +70,8 @@ FULL_TIMESTEPS: dict[tuple[str, str], int] = {
     ("ppo", "slip_envs/SLIP-v0"): 300_000,
     ("ppo", "slip_envs/Hopper-v0"): 120_000,
     ("ppo", "slip_envs/SLIPPER-v0"): 120_000,
+    ("ppo", "slip_envs/FlywheelSLIP-v0"): 80_000,
+    ("ppo", "slip_envs/SpokedRunner-v0"): 60_000,
 }
 #: presets: option values that replace the defaults (explicit options win)
 PRESETS: dict[str, dict[str, Any]] = {
@@ -85,7 +87,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 @dataclass
 class Args:
     env: str = "all"
-    """env id to train and evaluate (slip_envs/SLIP-v0, slip_envs/Hopper-v0, slip_envs/SLIPPER-v0, short names accepted) or `all`"""
+    """env id to train and evaluate (slip_envs/SLIP-v0, slip_envs/Hopper-v0, slip_envs/SLIPPER-v0, slip_envs/FlywheelSLIP-v0, slip_envs/SpokedRunner-v0, short names accepted) or `all`"""
     algo: list[str] = field(default_factory=lambda: ["ppo"])
     """learners to train: ppo, sac (one or more)"""
     seeds: list[int] = field(default_factory=lambda: [0])
