@@ -29,9 +29,11 @@ target apex raised by the rough level's ground spread r, on the target's energy 
 (:func:`slip_baselines`); SLIPPER's ``lqr_raised`` and the hopper's reward-matched
 ``lqr_reward_pd`` live beside their envs' other baselines.
 
-:func:`baselines_for` builds the named baselines of any registered env id; Hopper and
-SLIPPER baselines come from ``slip_envs.agents.hopper_baselines`` / ``slip_envs.agents.slipper_baselines``
-(each offering ``baselines(env) -> dict[str, Policy]``) when those modules exist.
+:func:`baselines_for` builds the named baselines of any registered env id; the other
+envs' baselines come from the modules of :data:`BASELINE_MODULES` (Hopper, SLIPPER,
+FlywheelSLIP, SpokedRunner: ``slip_envs.agents.hopper_baselines``, ``slipper_baselines``,
+``flywheel_baselines``, ``spoked_baselines``), each offering ``baselines(env) ->
+dict[str, Policy]``, when those modules exist.
 """
 from __future__ import annotations
 
@@ -64,11 +66,15 @@ LQR_ACTION_FRACTION = 0.1
 SLIP_ID = "slip_envs/SLIP-v0"
 HOPPER_ID = "slip_envs/Hopper-v0"
 SLIPPER_ID = "slip_envs/SLIPPER-v0"
+FLYWHEEL_ID = "slip_envs/FlywheelSLIP-v0"
+SPOKED_ID = "slip_envs/SpokedRunner-v0"
 
 #: env id -> module that adds its baselines (``baselines(env) -> dict[str, Policy]``)
 BASELINE_MODULES: dict[str, str] = {
     HOPPER_ID: "slip_envs.agents.hopper_baselines",
     SLIPPER_ID: "slip_envs.agents.slipper_baselines",
+    FLYWHEEL_ID: "slip_envs.agents.flywheel_baselines",
+    SPOKED_ID: "slip_envs.agents.spoked_baselines",
 }
 
 
