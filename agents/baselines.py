@@ -1,7 +1,7 @@
 """Analytic baseline policies, all through the :class:`slip_envs.agents.policy.Policy` interface.
 
 SLIP (apex section, state x = (y, vx), action u = (β,), β the touchdown angle from
-the ground, MODELS.md "SLIP"):
+the ground, docs/models.md, "SLIP"):
 
 * :class:`FixedAngle` — the self-stable open-loop runner of Seyfarth et al. (2002):
   the same β at every stride.

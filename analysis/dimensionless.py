@@ -1,4 +1,4 @@
-"""Dimensionless forms of the running models (MODELS.md, "Dimensionless forms").
+"""Dimensionless forms of the running models (docs/models.md, "Dimensionless forms").
 
 Two conventions are in use:
 

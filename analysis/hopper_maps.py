@@ -437,9 +437,10 @@ def pitch_map_ab(params: Any, y_dot: float | None = None) -> tuple[np.ndarray, n
 def deadbeat_pd_gains(s: PitchSetup) -> tuple[float, float]:
     """Deadbeat discrete PD gains (kp, kd) [m/rad, m s/rad] of the impulse hopper.
 
-    tr M = det M = 0 in eq. 19 gives K = 1/(2αT), C = (2 − α²K)/(2α) (notes §2.2.3,
-    MODELS.md); then kp = 2IK/f, kd = 2IC/f. Both multipliers are 0 and the pitch
-    returns exactly to zero in two strides (M² = 0).
+    tr M = det M = 0 in eq. 19 gives K = 1/(2αT), C = (2 − α²K)/(2α) (notes §2.2.3;
+    docs/models.md, "Discrete pitch maps (notes §2.2.1–§2.2.3, eqs. 9–11, 19)"); then
+    kp = 2IK/f, kd = 2IC/f. Both multipliers are 0 and the pitch returns exactly to zero
+    in two strides (M² = 0).
     """
     K = 1.0 / (2.0 * s.alpha * s.T)
     C = (2.0 - s.alpha ** 2 * K) / (2.0 * s.alpha)

@@ -3,7 +3,7 @@
 A fixed point x* of the return map P is a periodic gait; the eigenvalues of the
 Jacobian J = dP/dx at x* are its Floquet multipliers, and the gait is
 (asymptotically, orbitally) stable when every *nontrivial* multiplier lies strictly
-inside the unit circle (MODELS.md, "Poincaré sections and strides").
+inside the unit circle (docs/models.md, "Strides, sections and the return map").
 
 *Trivial* multipliers belong to directions the map cannot contract. The energy of a
 conservative model is one: if E(P(x)) = E(x) then grad E^T J = grad E^T, so grad E

@@ -14,7 +14,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register as _register
 from gymnasium.envs.registration import registry as _registry
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: env id -> (entry point, max_episode_steps); the vector entry point is derived from the
 #: entry point (:func:`slip_envs.envs.vector.vector_entry_point`)

@@ -119,3 +119,16 @@ def test_train_py_is_a_thin_entry_point():
     r = subprocess.run([sys.executable, "train.py", "--help"], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0 and "usage" in r.stdout
+
+
+def test_version_matches_the_project_metadata():
+    """slip_envs.__version__, pyproject's version and the CHANGELOG's newest entry agree."""
+    import tomllib
+
+    import slip_envs
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert slip_envs.__version__ == project
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    first = next(line for line in changelog.splitlines() if line.startswith("## "))
+    assert project in first, f"CHANGELOG's newest entry is {first!r}, not {project}"

@@ -1,5 +1,5 @@
 """SLIP model: accuracy against an independent scipy reference, conservation, scaling,
-failures and input validation (MODELS.md "SLIP")."""
+failures and input validation (docs/models.md, "SLIP")."""
 from __future__ import annotations
 
 import math

@@ -22,7 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-# --- failure reasons (MODELS.md, "Poincaré sections and strides") -----------------
+# --- failure reasons (docs/models.md, "Failures") --------------------------------------
 NO_TOUCHDOWN = "no_touchdown"  #: the foot would start below the ground
 FELL = "fell"  #: the body reaches the ground, or the leg angle leaves (0, pi)
 REVERSED = "reversed"  #: horizontal velocity <= 0 in stance

@@ -478,7 +478,7 @@ def _slipper_td_bad_ctor(b: Built) -> list[tuple[str, str]]:
 
 
 # ======================================================================================
-# Spoked runners (MODELS.md "Spoked runner"): picked up when slip_envs.models has them.
+# Spoked runners (docs/models.md, "Spoked runner"): picked up when slip_envs.models has them.
 # Their parameters are set by field name on the class's defaults (m, k, l0, g, r_g, d),
 # their states drawn by coordinate name.
 # ======================================================================================
