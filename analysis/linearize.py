@@ -29,7 +29,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from slip_envs.models.base import HasExactLinearization
+from slip_envs.models.base import HasExactLinearization, Model
 
 #: relative central-difference step [dimensionless] (see module docstring)
 FD_REL_STEP = 1e-5
@@ -40,7 +40,7 @@ FD_MIN_SCALE = 1.0
 _EXACT_CACHE: dict[type, bool] = {}
 
 
-def has_exact_linearization(model: Any) -> bool:
+def has_exact_linearization(model: Model) -> bool:
     """True if ``method="exact"`` is available: the model has the
     :class:`~slip_envs.models.base.HasExactLinearization` ability (remembered per model
     class: a runtime protocol check costs about as much as a stride)."""
@@ -50,7 +50,7 @@ def has_exact_linearization(model: Any) -> bool:
     return hit
 
 
-def _exact(model: Any, x: np.ndarray, u: np.ndarray, ground: float
+def _exact(model: Model, x: np.ndarray, u: np.ndarray, ground: float
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``model.linearize``, with NaN Jacobians where it cannot differentiate (a failed
     stride, or e.g. a grazing touchdown): the FD Jacobians are NaN there too. Bad input
@@ -64,7 +64,7 @@ def _exact(model: Any, x: np.ndarray, u: np.ndarray, ground: float
 
 
 # --- the map and its finite differences ---------------------------------------------
-def stride_map(model: Any, state: np.ndarray, action: np.ndarray, ground: float = 0.0
+def stride_map(model: Model, state: np.ndarray, action: np.ndarray, ground: float = 0.0
                ) -> np.ndarray:
     """P(x, u): the next section state, NaN-filled if the stride fails."""
     s = model.stride(np.asarray(state, dtype=np.float64), np.asarray(action, dtype=np.float64),
@@ -134,7 +134,7 @@ def _fd_columns(fps: Sequence[np.ndarray], fms: Sequence[np.ndarray], f0: np.nda
     return np.column_stack(cols) if cols else np.zeros((0, 0))
 
 
-def _fd_by_batch(model: Any, x: np.ndarray, u: np.ndarray, ground: float,
+def _fd_by_batch(model: Model, x: np.ndarray, u: np.ndarray, ground: float,
                  step: float | Sequence[float] | None, need_state: bool, need_action: bool,
                  action_step: float | Sequence[float] | None = None
                  ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None:
@@ -200,7 +200,7 @@ def _check_method(method: str) -> None:
         raise ValueError(f"method must be 'auto', 'fd' or 'exact', got {method!r}")
 
 
-def _use_exact(model: Any, method: str) -> bool:
+def _use_exact(model: Model, method: str) -> bool:
     """Whether ``method`` ("auto", "exact", "fd") means the model's exact linearization."""
     _check_method(method)
     exact = method in ("auto", "exact") and has_exact_linearization(model)
@@ -210,7 +210,7 @@ def _use_exact(model: Any, method: str) -> bool:
     return exact
 
 
-def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
+def linearize(model: Model, state: Any, action: Any, *, ground: float = 0.0,
               step: float | Sequence[float] | None = None, method: str = "auto",
               need_action: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """(P(x, u), dP/dx, dP/du) at (x, u). dP/du is None if not ``need_action`` (FD only).
@@ -232,7 +232,7 @@ def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
     return P, Jx, Ju
 
 
-def return_map_jacobian(model: Any, state: Any, action: Any = None, policy: Any = None,
+def return_map_jacobian(model: Model, state: Any, action: Any = None, policy: Any = None,
                         step: float | Sequence[float] | None = None, method: str = "auto",
                         *, ground: float = 0.0) -> np.ndarray:
     """Jacobian of the return map at a section state (n_state x n_state).
@@ -265,7 +265,7 @@ def return_map_jacobian(model: Any, state: Any, action: Any = None, policy: Any 
     return Jx + Ju @ policy_jacobian(policy, x, step)
 
 
-def action_jacobian(model: Any, state: Any, action: Any, step: float | Sequence[float] | None = None,
+def action_jacobian(model: Model, state: Any, action: Any, step: float | Sequence[float] | None = None,
                     method: str = "auto", *, ground: float = 0.0) -> np.ndarray:
     """dP/du at (x, u) (n_state x n_action), by central differences or exactly."""
     x = np.asarray(state, dtype=np.float64).reshape(-1)

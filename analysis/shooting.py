@@ -51,6 +51,7 @@ from typing import TYPE_CHECKING, Any, Sequence
 import numpy as np
 
 from slip_envs.analysis.linearize import policy_jacobian
+from slip_envs.models.base import Model
 from slip_envs.models.hybrid import HasHybridPhases, HybridCycle, evaluate
 
 if TYPE_CHECKING:
@@ -107,7 +108,7 @@ class LiftedSolution:
     method: str = "newton"
 
 
-def cycle_of(model: Any, ground: float) -> HybridCycle:
+def cycle_of(model: Model, ground: float) -> HybridCycle:
     """The model's :class:`~slip_envs.models.hybrid.HybridCycle` (ability
     :class:`~slip_envs.models.hybrid.HasHybridPhases`), or ValueError naming the model."""
     if not isinstance(model, HasHybridPhases):

@@ -47,6 +47,7 @@ import numpy as np
 from slip_envs._extras import progress_bar
 from slip_envs.analysis._cli import positive_float, positive_int, real_arg, write_json
 from slip_envs.analysis.sweeps import HEIGHT_MARGIN, SweepSpec, stability_map
+from slip_envs.models.base import Model
 
 DEG = math.pi / 180.0  #: one degree [rad]
 SEYFARTH = {"m": 80.0, "k": 20_000.0, "l0": 1.0, "g": 9.81}  #: SI, Seyfarth et al. (2002)
@@ -269,7 +270,7 @@ def spoked_map(d_values: Sequence[int], speeds: Sequence[float], *, workers: int
 
 
 # --- the family multiplier, checked numerically -------------------------------------------
-def family_check(model: Any, state: np.ndarray, action: np.ndarray, energy: float
+def family_check(model: Model, state: np.ndarray, action: np.ndarray, energy: float
                  ) -> dict[str, Any]:
     """At the gait ``state``: (a) ∇Eᵀ J − ∇Eᵀ (relative): ∇E is a left eigenvector with
     multiplier 1; (b) J t − t for the family tangent t = dx*/dE (neighbouring gaits at

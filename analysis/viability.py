@@ -394,7 +394,7 @@ def viability_kernel(model: Model, grid: StateGrid, actions: Sequence[float], *,
 
 
 # --- SLIP and the hopper -------------------------------------------------------------------------
-def slip_grid(model: Any, energy: float, y_edges: np.ndarray) -> StateGrid:
+def slip_grid(model: Model, energy: float, y_edges: np.ndarray) -> StateGrid:
     """The apex section of SLIP on the energy level ``energy`` [J]: grid coordinate y [m],
     vx = sqrt(2 (E/m - g y)) [m/s] (0 at the top of the level)."""
     p = model.params
@@ -408,7 +408,7 @@ def slip_grid(model: Any, energy: float, y_edges: np.ndarray) -> StateGrid:
                      lambda s: np.asarray(s)[:, :1])
 
 
-def slip_viability(model: Any = None, energy: float | None = None, *, n_states: int = 200,
+def slip_viability(model: Model | None = None, energy: float | None = None, *, n_states: int = 200,
                    n_actions: int = 200, y_range: tuple[float, float] | None = None,
                    beta_range_deg: tuple[float, float] = DEFAULT_BETA_RANGE_DEG
                    ) -> ViabilityResult:
@@ -447,7 +447,7 @@ def slip_viability(model: Any = None, energy: float | None = None, *, n_states: 
     return res
 
 
-def hopper_viability(model: Any = None, *, n_theta: int = 100, n_theta_dot: int = 100,
+def hopper_viability(model: Model | None = None, *, n_theta: int = 100, n_theta_dot: int = 100,
                      n_actions: int = 41, theta_max: float = DEFAULT_THETA_MAX,
                      theta_dot_max: float = DEFAULT_THETA_DOT_MAX,
                      dx_max: float = DEFAULT_DX_MAX) -> ViabilityResult:

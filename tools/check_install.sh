@@ -40,10 +40,28 @@ else:
     raise SystemExit("slip_envs.agents.ppo imported without the [train] extra")
 PY
 )
+# every id from a fresh interpreter that has not imported slip_envs: Gymnasium's checker
+(cd "$work" && "$work/core/bin/python" - <<'PY'
+import gymnasium as gym
+from gymnasium.utils.env_checker import check_env
+for name in ("SLIP", "Hopper", "SLIPPER", "FlywheelSLIP", "SpokedRunner"):
+    env = gym.make(f"slip_envs:slip_envs/{name}-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    print("gymnasium check_env ok:", name)
+PY
+)
 "$work/core/bin/slip-envs-analysis" fixed-points --beta 68 --out "$work/fp" | tail -3
 echo "== [train] install into $work/train"
 "$py" -m venv "$work/train"
 "$work/train/bin/pip" install --quiet -c "$repo/constraints.txt" "$repo[train]"
+(cd "$work" && "$work/train/bin/python" - <<'PY'
+import gymnasium as gym
+from stable_baselines3.common.env_checker import check_env
+for name in ("SLIP", "Hopper", "SLIPPER", "FlywheelSLIP", "SpokedRunner"):
+    check_env(gym.make(f"slip_envs:slip_envs/{name}-v0").unwrapped)
+    print("SB3 check_env ok:", name)
+PY
+)
 (cd "$work" && "$work/train/bin/slip-envs-train" --env slip_envs/SLIP-v0 --timesteps 2048 \
     --eval-episodes 2 --out "$work/run" | tail -5)
 test -f "$work/run/report.json" && echo "OK: report at $work/run/report.json"
