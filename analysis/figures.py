@@ -24,6 +24,11 @@ This module's builders:
   own ``render()``, under a fixed seed, from the periodic gait nearest the env's start and
   a small local controller (LQR on the stride map's linearization where it stabilises,
   else the held action).
+
+Builders of other modules: ``hopper_regions`` and ``cham_hopper`` (hopper_maps.py),
+``slipper_bands`` (slipper_study.py), ``spoked_study`` (spoked_study.py: the flywheel
+SLIP's stable beta band against r_g/l0, and the spoke counts and speeds of stable passive
+spoked running).
 """
 from __future__ import annotations
 
@@ -49,6 +54,7 @@ REGISTRY: dict[str, str] = {
     "hopper_regions": "slip_envs.analysis.hopper_maps:figure_hopper_regions",
     "cham_hopper": "slip_envs.analysis.hopper_maps:figure_cham_hopper",
     "slipper_bands": "slip_envs.analysis.slipper_study:figure_slipper_bands",
+    "spoked_study": "slip_envs.analysis.spoked_study:figure_spoked_study",
 }
 
 #: where the source's git repository (walkerModels) is checked out; override with the

@@ -27,6 +27,7 @@ def test_registry_names_every_builder():
     assert REGISTRY["hopper_regions"] == "slip_envs.analysis.hopper_maps:figure_hopper_regions"
     assert REGISTRY["cham_hopper"] == "slip_envs.analysis.hopper_maps:figure_cham_hopper"
     assert REGISTRY["slipper_bands"] == "slip_envs.analysis.slipper_study:figure_slipper_bands"
+    assert REGISTRY["spoked_study"] == "slip_envs.analysis.spoked_study:figure_spoked_study"
     for name in OWN:
         assert callable(load_builder(name))
     with pytest.raises(ValueError, match="unknown figure"):
