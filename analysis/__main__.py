@@ -289,9 +289,13 @@ def _cmd_robustness(args) -> int:
     ax[0].set_title("basin of attraction along y")
     ax[0].set_ylabel("outcome after the stride budget")
     ax[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18), borderaxespad=0.0)
-    ax[1].hist(terrain.strides, bins=min(20, max(terrain.strides.size, 1)), color="tab:blue")
+    ax[1].hist(terrain.strides, bins=min(20, max(terrain.strides.size, 1)), color="tab:blue",
+               edgecolor="white")  # adjacent bins stay apart
     ax[1].set_xlabel(f"strides survived [strides] (cap {terrain.max_strides})")
     ax[1].set_ylabel("seeds [count]")
+    from matplotlib.ticker import MaxNLocator
+
+    ax[1].yaxis.set_major_locator(MaxNLocator(integer=True))  # counts are whole numbers
     ax[1].set_title(f"rough terrain ±{args.roughness:g} m, {terrain.seeds.size} seeds")
     fig.tight_layout()
     fig.savefig(out / "robustness.png", dpi=plots.DPI)
