@@ -1,4 +1,4 @@
-"""Compatibility names for the PPO-only API of slip-envs 0.2 (use :mod:`slip_envs.agents.rl`).
+"""Compatibility names for the PPO-only API of slip-envs 0.1 (use :mod:`slip_envs.agents.rl`).
 
 ``train_ppo(env_id, out_dir, ...)`` is ``rl.train(env_id, "ppo", out_dir, ...)``;
 ``load_ppo`` is :func:`slip_envs.agents.rl.load_policy`; ``PPOPolicy`` is
