@@ -45,7 +45,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, minimize_scalar
 
 from slip_envs.agents.disturbance import disturbance
-from slip_envs.agents.policy import LinearPolicy, Policy
+from slip_envs.agents.policy import LinearPolicy, Policy, as_batch
 from slip_envs.models.base import HasStrideBatch, Model
 from slip_envs.models.slip import SLIP
 
@@ -89,6 +89,9 @@ class FixedAngle(Policy):
 
     def action(self, state: np.ndarray) -> np.ndarray:
         return np.array([self.beta])
+
+    def action_batch(self, states: Any) -> np.ndarray:
+        return np.full((as_batch(states).shape[0], 1), self.beta)
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
         return np.zeros((1, np.asarray(state).size))

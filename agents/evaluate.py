@@ -11,6 +11,15 @@ For a policy π (callable obs → action, :mod:`slip_envs.agents.policy`) and an
   Per episode: the return (sum of per-stride rewards), whether it survived (reached the
   time limit without a failure), the strides survived and the failure. Level 0 is the
   *nominal* condition and level 1× the *rough* one.
+  **Batched** (the default, :func:`run_episodes_batch`): every episode of every level
+  runs at once in the env's native vector env (:mod:`slip_envs.envs.vector`), one
+  sub-env per (level, episode) holding that level (``set_levels``) and reset with that
+  episode's seed, the policy called on the (N, n_obs) batch of the sub-envs still running
+  (``Policy.action_batch``; the finished sub-envs are dropped as they accumulate). A sub-env reproduces the single env's random draws exactly
+  and the policies' batch actions equal their single actions bit for bit, so the results
+  are those of the sequential loop (:func:`run_episodes`, the reference), number for
+  number. A policy with its own ``reset`` (internal state between strides) runs
+  sequentially.
 * **Closed-loop gait**: the fixed point x* = P(x*, π(x*)) by ``slip_envs.analysis.find_fixed_point``
   with the policy, on the energy level of the env's nominal state when the model
   conserves energy (SLIP: the nominal state is the target apex (y*, vx*)).
@@ -40,6 +49,7 @@ import numpy as np
 
 import slip_envs  # noqa: F401  (registers the ids)
 from slip_envs.agents.disturbance import DISTURBANCES, ROUGH_MULTIPLES, disturbance
+from slip_envs.agents.policy import Policy
 from slip_envs.analysis.fixed_points import FixedPoint
 from slip_envs.models.base import Model
 
@@ -121,13 +131,105 @@ def run_episodes(policy: PolicyFn, env_id: str, seeds: list[int],
                         fails, level)
 
 
+def batchable(policy: PolicyFn) -> bool:
+    """Whether ``policy`` can run batched: it keeps no state between strides (no ``reset``
+    of its own beyond :class:`Policy`'s, which does nothing)."""
+    reset = getattr(type(policy), "reset", None)
+    return reset is None or reset is Policy.reset
+
+
+def batch_actions(policy: PolicyFn, obs: np.ndarray) -> np.ndarray:
+    """The actions (N, n_action) of ``policy`` for the float32 observations (N, n_obs):
+    ``action_batch`` of a :class:`Policy`, else the callable on each row (given the
+    float32 row, as the sequential loop gives it)."""
+    if isinstance(policy, Policy):
+        return policy.action_batch(obs)
+    return np.stack([np.atleast_1d(np.asarray(policy(o), dtype=np.float64)) for o in obs])
+
+
+def run_episodes_batch(policy: PolicyFn, env_id: str, seeds: list[int], levels: list[float],
+                       env_kwargs: dict[str, Any] | None = None) -> list[EpisodeStats]:
+    """One episode per seed at every disturbance level (the env's keyword set to each of
+    ``levels`` [its unit]), all in one native vector env; the same numbers as
+    ``[run_episodes(policy, env_id, seeds, {**env_kwargs, keyword: level}) for level in
+    levels]`` (module docstring).
+
+    Sub-env ``l·E + e`` runs episode ``e`` (seed ``seeds[e]``) at ``levels[l]``. Every
+    step calls the policy on the observations of the sub-envs still running; a finished
+    sub-env is stepped on with its last action (the vector env autoresets it; those
+    episodes are ignored) until at most half of the sub-envs run, when the vector env is
+    replaced by the subset still running (``StrideVectorEnv.subset``, which continues
+    each of them exactly)."""
+    d = disturbance(env_id)
+    n_levels, n_seeds = len(levels), len(seeds)
+    n = n_levels * n_seeds
+    if n == 0:
+        return [EpisodeStats([], np.zeros(0), np.zeros(0, np.int64), np.zeros(0, bool),
+                             Counter(), float(v)) for v in levels]
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                        **(env_kwargs or {}))
+    totals = np.zeros(n)
+    steps = np.zeros(n, dtype=np.int64)
+    terminated_at = np.zeros(n, dtype=bool)
+    failure: list[str | None] = [None] * n
+    running = np.ones(n, dtype=bool)
+    try:
+        venv.set_levels(d.keyword, np.repeat(np.asarray(levels, dtype=np.float64), n_seeds))
+        obs, _ = venv.reset(seed=[int(s) for s in seeds] * n_levels)
+        ids = np.arange(n)  # the episode (row of the results) of each sub-env
+        actions: np.ndarray | None = None
+        while True:
+            live = running[ids]
+            n_live = int(live.sum())
+            if n_live == 0:
+                break
+            if n_live <= ids.size // 2:  # drop the finished sub-envs
+                keep = np.flatnonzero(live)
+                smaller = venv.subset(keep)
+                venv.close()
+                venv = smaller
+                obs, ids, live = obs[keep], ids[keep], live[keep]
+                actions = None if actions is None else actions[keep]
+            rows = np.flatnonzero(live)
+            a = batch_actions(policy, obs[rows])
+            if actions is None:
+                actions = np.empty((ids.size,) + a.shape[1:])
+            actions[rows] = a
+            obs, rewards, terminated, truncated, info = venv.step(actions)
+            episodes = ids[rows]
+            totals[episodes] += rewards[rows]
+            steps[episodes] += 1
+            ended = live & (terminated | truncated)
+            for j in np.flatnonzero(ended & terminated).tolist():
+                terminated_at[ids[j]] = True
+                failure[ids[j]] = info["failure"][j]
+            running[ids[ended]] = False
+    finally:
+        venv.close()
+    out = []
+    for k, level in enumerate(levels):
+        sl = slice(k * n_seeds, (k + 1) * n_seeds)
+        term = terminated_at[sl]
+        fails = Counter(str(f) for f, t in zip(failure[sl], term.tolist()) if t)
+        out.append(EpisodeStats(list(map(int, seeds)), totals[sl].copy(),
+                                np.where(term, steps[sl] - 1, steps[sl]).astype(np.int64),
+                                ~term, fails, float(level)))
+    return out
+
+
 def robustness_curve(policy: PolicyFn, env_id: str, seeds: list[int],
                      multiples: tuple[float, ...] = ROUGH_MULTIPLES,
-                     env_kwargs: dict[str, Any] | None = None) -> list[EpisodeStats]:
-    """The same episodes (``seeds``) at every level ``multiples`` × the rough level."""
+                     env_kwargs: dict[str, Any] | None = None,
+                     batched: bool = True) -> list[EpisodeStats]:
+    """The same episodes (``seeds``) at every level ``multiples`` × the rough level:
+    batched in one vector env (:func:`run_episodes_batch`) if ``batched`` and the policy
+    is :func:`batchable`, else sequentially (:func:`run_episodes`); the same numbers."""
     d = disturbance(env_id)
-    return [run_episodes(policy, env_id, seeds, {**(env_kwargs or {}), d.keyword: m * d.rough})
-            for m in multiples]
+    levels = [m * d.rough for m in multiples]
+    if batched and batchable(policy):
+        return run_episodes_batch(policy, env_id, seeds, levels, env_kwargs)
+    return [run_episodes(policy, env_id, seeds, {**(env_kwargs or {}), d.keyword: v})
+            for v in levels]
 
 
 # --- the closed-loop gait -------------------------------------------------------------------
@@ -362,7 +464,8 @@ def _json_float(v: float) -> float | None:
 def evaluate_policy(policy: PolicyFn, env_id: str, *, n_episodes: int = 20, seed: int = 0,
                     multiples: tuple[float, ...] = ROUGH_MULTIPLES,
                     env_kwargs: dict[str, Any] | None = None, name: str | None = None,
-                    kind: str = "baseline", timesteps: int | None = None) -> PolicyEvaluation:
+                    kind: str = "baseline", timesteps: int | None = None,
+                    batched: bool = True) -> PolicyEvaluation:
     """Evaluate ``policy`` on ``env_id`` (module docstring). Deterministic under ``seed``.
 
     Args:
@@ -372,6 +475,8 @@ def evaluate_policy(policy: PolicyFn, env_id: str, *, n_episodes: int = 20, seed
             0 (nominal) and 1 (rough) and increase.
         env_kwargs: keyword overrides for every level.
         kind: "baseline" or the algorithm ("ppo", "sac"); timesteps: training steps or None.
+        batched: run the episodes in the native vector env (:func:`robustness_curve`;
+            the same numbers as sequentially, faster).
     """
     if not (isinstance(n_episodes, int) and n_episodes >= 1):
         raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
@@ -379,7 +484,7 @@ def evaluate_policy(policy: PolicyFn, env_id: str, *, n_episodes: int = 20, seed
     if 0.0 not in mult or 1.0 not in mult or any(b <= a for a, b in zip(mult, mult[1:])):
         raise ValueError(f"multiples must increase and contain 0 and 1, got {list(mult)}")
     seeds = [seed + i for i in range(n_episodes)]
-    curve = robustness_curve(policy, env_id, seeds, mult, env_kwargs)
+    curve = robustness_curve(policy, env_id, seeds, mult, env_kwargs, batched=batched)
     gait = analyse_gait(policy, env_id, seed, env_kwargs)
     label = name or getattr(policy, "name", "policy")  # a Policy's label; callables have none
     return PolicyEvaluation(label, kind, timesteps, mult, curve, gait)

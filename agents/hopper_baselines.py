@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from slip_envs.agents.policy import LinearPolicy
+from slip_envs.agents.policy import LinearPolicy, as_batch
 from slip_envs.models.hopper import HopperParams
 
 
@@ -47,6 +47,17 @@ class PitchPD(LinearPolicy):
 
     def action(self, state: np.ndarray) -> np.ndarray:
         u = np.array([self._raw(state)])
+        if self.low is not None or self.high is not None:
+            u = np.clip(u, self.low, self.high)
+        return u
+
+    def action_batch(self, states: Any) -> np.ndarray:
+        """Δx of every row (N, 1) at once, by the same arithmetic as :meth:`action`."""
+        x = as_batch(states)
+        if x.shape[1] < 2:
+            raise ValueError(f"PitchPD needs states (theta, theta_dot[, y_dot]), got shape "
+                             f"{x.shape}")
+        u = (self.kp * x[:, 0] + self.kd * x[:, 1]).reshape(-1, 1)
         if self.low is not None or self.high is not None:
             u = np.clip(u, self.low, self.high)
         return u

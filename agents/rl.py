@@ -38,7 +38,9 @@ observations to *raw* actions (SI units), for evaluation and analysis like a bas
     a = tanh(mean_net(z))          (SAC)              the squashed Gaussian's mode
     u = clip(low + (high − low)(a + 1)/2, low, high)  RescaleAction, then the env's clip
 
-computed in float64 on a float64 copy of the actor network; ``jacobian(x)`` = ∂u/∂x by
+computed in float64 on a float64 copy of the actor network whose linear layers multiply
+row by row (:class:`RowLinear`), so that an observation's action is the same bits whether
+it is computed alone or in a batch (the batched evaluation relies on it); ``jacobian(x)`` = ∂u/∂x by
 torch autograd through those stages (zero where a clip is active).
 
 :func:`load_policy` loads any model saved here or by rl-zoo3 (``logs/<algo>/<env>_<n>/``
@@ -74,11 +76,18 @@ from stable_baselines3.common.base_class import BaseAlgorithm  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env as _sb3_make_vec_env  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize  # noqa: E402
+from stable_baselines3.common.vec_env import (  # noqa: E402
+    DummyVecEnv,
+    SubprocVecEnv,
+    VecEnv,
+    VecEnvWrapper,
+    VecMonitor,
+    VecNormalize,
+)
 
 from slip_envs.agents.disturbance import DisturbanceControl, disturbance  # noqa: E402
 from slip_envs.agents.hyperparams import HYPERPARAMS  # noqa: E402
-from slip_envs.agents.policy import Policy  # noqa: E402
+from slip_envs.agents.policy import Policy, as_batch  # noqa: E402
 
 #: the learners: name -> SB3 class
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -107,6 +116,11 @@ MODEL_FILE = "model.zip"
 BEST_MODEL_FILE = "best_model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
 META_FILE = "meta.json"
+#: VecMonitor's file of a native vector env (one file for all copies; SB3 appends
+#: ".monitor.csv")
+NATIVE_MONITOR = "native"
+#: the vectorizations of the training envs (make_vec_env)
+VEC_ENVS = ("dummy", "subproc", "native")
 
 
 # --- hyperparameters in rl-zoo3's format ---------------------------------------------------
@@ -167,6 +181,11 @@ def _make_env(env_id: str, **kwargs: Any) -> gym.Env:
     return gym.make(env_id, **kwargs)
 
 
+def _rescale_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """RescaleAction's bounds as float32 (no precision warning from Box)."""
+    return {k: np.float32(v) if isinstance(v, (int, float)) else v for k, v in kwargs.items()}
+
+
 def _wrap(env: gym.Env, specs: list[tuple[str, dict[str, Any]]], keyword: str | None) -> gym.Env:
     """DisturbanceControl (if ``keyword``), then rl-zoo3-style wrapper specs in order."""
     if keyword is not None:
@@ -174,11 +193,38 @@ def _wrap(env: gym.Env, specs: list[tuple[str, dict[str, Any]]], keyword: str | 
     for name, kwargs in specs:
         mod, cls = name.rsplit(".", 1)
         wrapper = getattr(importlib.import_module(mod), cls)
-        kw = dict(kwargs)
-        if cls == "RescaleAction":  # float32 bounds: no precision warning from Box
-            kw = {k: np.float32(v) if isinstance(v, (int, float)) else v for k, v in kw.items()}
+        kw = _rescale_kwargs(kwargs) if cls == "RescaleAction" else dict(kwargs)
         env = wrapper(env, **kw)
     return env
+
+
+def _native_rescale(specs: list[tuple[str, dict[str, Any]]]) -> tuple[Any, Any] | None:
+    """The (min_action, max_action) of the wrapper specs for :class:`NativeVecEnv`, which
+    applies RescaleAction to the whole batch; any other wrapper has no batched form."""
+    bounds = None
+    for name, kwargs in specs:
+        if name.rsplit(".", 1)[-1] != "RescaleAction" or bounds is not None:
+            raise ValueError(f"vec_env='native' applies one RescaleAction to the batch; the "
+                             f"env_wrapper {name!r} has no batched form: use vec_env='dummy'")
+        kw = _rescale_kwargs(kwargs)
+        bounds = (kw["min_action"], kw["max_action"])
+    return bounds
+
+
+def _native_vec_env(env_id: str, n_envs: int, seed: int, specs: list[tuple[str, dict[str, Any]]],
+                    kwargs: dict[str, Any], monitor_dir: str | None) -> VecEnv:
+    """The native recipe: NativeVecEnv (RescaleAction and DisturbanceControl applied to the
+    batch) under VecMonitor (``<monitor_dir>/native.monitor.csv``)."""
+    from slip_envs.agents.sb3_vector import NativeVecEnv
+
+    venv = NativeVecEnv(env_id, n_envs, rescale_action=_native_rescale(specs),
+                        disturbance=disturbance(env_id).keyword, **kwargs)
+    venv.seed(seed)
+    filename = None
+    if monitor_dir is not None:
+        os.makedirs(monitor_dir, exist_ok=True)
+        filename = os.path.join(monitor_dir, NATIVE_MONITOR)
+    return VecMonitor(venv, filename=filename)
 
 
 def condition_kwargs(env_id: str, condition: str) -> dict[str, float]:
@@ -203,23 +249,31 @@ def make_vec_env(env_id: str, n_envs: int = 1, seed: int = 0, *, algo: str = "pp
         condition: "nominal", "disturbed" (the rough level) or "curriculum" (nominal until
             a :class:`CurriculumCallback` widens the level range).
         env_kwargs: further ``gym.make`` keywords (they win over the condition's).
-        monitor_dir: where Monitor writes ``<i>.monitor.csv`` (None: no files).
-        vec_env: "dummy" (one process) or "subproc" (one process per copy).
+        monitor_dir: where Monitor writes ``<i>.monitor.csv`` (native: VecMonitor writes
+            ``native.monitor.csv``; None: no files).
+        vec_env: "dummy" (copies stepped in turn in one process), "subproc" (one process
+            per copy) or "native" (:class:`~slip_envs.agents.sb3_vector.NativeVecEnv`: all
+            copies' strides in one batched call; RescaleAction and DisturbanceControl
+            applied to the batch with the same numbers, VecMonitor for the episodes).
         normalize: wrap in VecNormalize as the hyperparameters say (False: never).
         training: VecNormalize updates its statistics (False for evaluation envs).
     """
-    if vec_env not in ("dummy", "subproc"):
-        raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {vec_env!r}")
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     if not (isinstance(n_envs, int) and n_envs >= 1):
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     hp = get_hyperparams(env_id, algo)
     kwargs = {**condition_kwargs(env_id, condition), **(env_kwargs or {})}
-    cls = SubprocVecEnv if vec_env == "subproc" and n_envs > 1 else DummyVecEnv
-    venv = _sb3_make_vec_env(partial(_make_env, env_id), n_envs=n_envs, seed=seed,
-                             env_kwargs=kwargs, monitor_dir=monitor_dir,
-                             wrapper_class=partial(_wrap, specs=wrapper_specs(hp.get("env_wrapper")),
-                                                   keyword=disturbance(env_id).keyword),
-                             vec_env_cls=cls)
+    specs = wrapper_specs(hp.get("env_wrapper"))
+    if vec_env == "native":
+        venv = _native_vec_env(env_id, n_envs, seed, specs, kwargs, monitor_dir)
+    else:
+        cls = SubprocVecEnv if vec_env == "subproc" and n_envs > 1 else DummyVecEnv
+        venv = _sb3_make_vec_env(partial(_make_env, env_id), n_envs=n_envs, seed=seed,
+                                 env_kwargs=kwargs, monitor_dir=monitor_dir,
+                                 wrapper_class=partial(_wrap, specs=specs,
+                                                       keyword=disturbance(env_id).keyword),
+                                 vec_env_cls=cls)
     norm_kw = normalize_kwargs(hp.get("normalize")) if normalize else None
     if norm_kw is not None:
         norm_kw.setdefault("gamma", hp.get("gamma", 0.99))
@@ -260,10 +314,18 @@ class PairedEvalCallback(EvalCallback):
 
 
 def make_eval_vec(env_id: str, seeds: list[int], *, algo: str = "ppo",
-                  condition: str = "nominal", env_kwargs: dict[str, Any] | None = None
-                  ) -> VecEnv:
+                  condition: str = "nominal", env_kwargs: dict[str, Any] | None = None,
+                  vec_env: str = "dummy") -> VecEnv:
     """One env of the recipe (no VecNormalize) that resets through ``seeds`` in turn; for
-    the curriculum its level is drawn from the curriculum's final range."""
+    the curriculum its level is drawn from the curriculum's final range.
+
+    ``vec_env``: the training envs' vectorization; for "native" (whose VecMonitor is a
+    wrapper layer the DummyVecEnv's Monitors are not) the env gets a
+    :class:`MirrorLayer` so that SB3's ``sync_envs_normalization``, which walks the
+    training and evaluation wrapper chains in step, finds VecNormalize at the same depth.
+    The episodes and their returns are the same for every vectorization."""
+    if vec_env not in VEC_ENVS:
+        raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {vec_env!r}")
     hp = get_hyperparams(env_id, algo)
     d = disturbance(env_id)
     kwargs = {**condition_kwargs(env_id, condition), **(env_kwargs or {})}
@@ -276,7 +338,19 @@ def make_eval_vec(env_id: str, seeds: list[int], *, algo: str = "ppo",
                                                           CURRICULUM_NOMINAL_SHARE)
         return SeedCycle(env, seeds)
 
-    return DummyVecEnv([fn])
+    venv = DummyVecEnv([fn])
+    return MirrorLayer(venv) if vec_env == "native" else venv
+
+
+class MirrorLayer(VecEnvWrapper):
+    """A VecEnv wrapper that changes nothing: it stands in the evaluation env's chain
+    where the native training env has its VecMonitor (:func:`make_eval_vec`)."""
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        return self.venv.step_wait()
 
 
 class SaveVecNormalizeCallback(BaseCallback):
@@ -347,6 +421,34 @@ def _actor_net(model: BaseAlgorithm, algo: str) -> th.nn.Module:
     raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGOS)}")
 
 
+class RowLinear(th.nn.Module):
+    """``nn.Linear`` computed as a batch of 1-row matrix products (``torch.bmm``): each
+    row's result is the same bits whatever the batch size (a plain ``Linear`` goes
+    through one matrix product whose blocking, hence rounding, depends on the batch:
+    measured differences of 1-2 ulp between a row alone and in a batch)."""
+
+    def __init__(self, linear: th.nn.Linear) -> None:
+        super().__init__()
+        self.register_buffer("weight_t", linear.weight.detach().t().contiguous())
+        bias = linear.bias
+        self.register_buffer("bias", None if bias is None else bias.detach().clone())
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        w = self.weight_t.unsqueeze(0).expand(x.shape[0], -1, -1)
+        y = th.bmm(x.unsqueeze(1), w).squeeze(1)
+        return y if self.bias is None else y + self.bias
+
+
+def _row_wise(module: th.nn.Module) -> th.nn.Module:
+    """``module`` with every ``nn.Linear`` replaced by its :class:`RowLinear` (in place)."""
+    for name, child in module.named_children():
+        if isinstance(child, th.nn.Linear):
+            setattr(module, name, RowLinear(child))
+        else:
+            _row_wise(child)
+    return module
+
+
 class SB3Policy(Policy):
     """A trained SB3 actor (PPO or SAC) as a deterministic raw-observation → raw-action map.
 
@@ -371,7 +473,7 @@ class SB3Policy(Policy):
         if algo not in ALGOS:
             raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGOS)}")
         self.algo = algo
-        self.actor = copy.deepcopy(actor).to("cpu").double().eval()
+        self.actor = _row_wise(copy.deepcopy(actor).to("cpu").double().eval())
         for p in self.actor.parameters():
             p.requires_grad_(False)
         self.normalize = obs_mean is not None
@@ -406,6 +508,12 @@ class SB3Policy(Policy):
     def action(self, state: np.ndarray) -> np.ndarray:
         with th.no_grad():
             return self.forward(th.as_tensor(np.asarray(state, dtype=np.float64))).numpy()
+
+    def action_batch(self, states: np.ndarray) -> np.ndarray:
+        """Actions (N, n_action) for states (N, n_obs) in one forward pass; row i is
+        ``self(states[i])`` bit for bit (:class:`RowLinear`)."""
+        with th.no_grad():
+            return self.forward(th.as_tensor(as_batch(states))).numpy()
 
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
@@ -724,7 +832,7 @@ def train(env_id: str, algo: str, out_dir: str | os.PathLike, *, condition: str 
                         monitor_dir=str(dirs["monitor"]), vec_env=vec_env)
     eval_seeds = [seed + EVAL_SEED_OFFSET + i for i in range(max(eval_episodes, 1))]
     eval_venv = make_eval_vec(env_id, eval_seeds, algo=algo, condition=condition,
-                              env_kwargs=env_kwargs)
+                              env_kwargs=env_kwargs, vec_env=vec_env)
     norm_kw = normalize_kwargs(saved_hp.get("normalize"))
     if norm_kw is not None:
         eval_venv = VecNormalize(eval_venv, **{**norm_kw, "training": False, "norm_reward": False})

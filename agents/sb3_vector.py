@@ -18,6 +18,22 @@ trains on N sub-envs stepped in one batched stride call:
   (``StrideVectorEnv.env``); ``set_attr`` therefore applies to all sub-envs or none.
 - ``get_images`` / ``render`` give sub-env 0's frame only.
 
+Two options give what per-env gym wrappers give a ``DummyVecEnv`` (the trainer's recipe,
+:func:`slip_envs.agents.rl.make_vec_env` with ``vec_env="native"``), applied to the whole
+(N, m) batch:
+
+- ``rescale_action=(min_action, max_action)``: the agent's action box becomes
+  [min_action, max_action] per component, mapped affinely onto the env's box by the very
+  map of gymnasium's ``RescaleAction`` (``gymnasium.wrappers.utils.rescale_box``), so
+  the env receives the same numbers as through that wrapper;
+- ``disturbance="roughness"`` or ``"kick_std"``: each sub-env's level of that
+  disturbance under the rules of :class:`~slip_envs.agents.disturbance.DisturbanceControl`
+  (``env_method("set_disturbance", level)``, ``env_method("set_disturbance_range", low,
+  high, share)`` drawing a level at every reset of each sub-env from that sub-env's own
+  generator, seeded by its first seeded reset; ``get_attr("disturbance_level")`` and
+  ``get_attr(keyword)`` per sub-env), through the vector env's per-sub-env levels
+  (:meth:`StrideVectorEnv.set_levels`).
+
 Wrap it in SB3's ``VecMonitor`` for episode statistics. Importable only with the
 ``[train]`` extra (stable-baselines3).
 """
@@ -34,13 +50,15 @@ require("train", "stable_baselines3", what="slip_envs.agents.sb3_vector")
 
 import gymnasium as gym  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
+from gymnasium.wrappers.utils import rescale_box  # noqa: E402
 from stable_baselines3.common.vec_env.base_vec_env import (  # noqa: E402
     VecEnv,
     VecEnvIndices,
     VecEnvStepReturn,
 )
 
-from slip_envs.envs.vector import StrideVectorEnv  # noqa: E402
+from slip_envs.envs.vector import LEVEL_KEYWORDS, StrideVectorEnv  # noqa: E402
+from slip_envs.models.base import real_scalar  # noqa: E402
 
 #: the info keys of the vector layout that describe the autoreset, not a sub-env's step
 _AUTORESET_KEYS = ("final_obs", "final_info")
@@ -72,11 +90,13 @@ class NativeVecEnv(VecEnv):
     ``NativeVecEnv(env_id, num_envs, **options)`` builds the vector env with
     ``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
     autoreset_mode=SAME_STEP, **options)``; ``NativeVecEnv(vector_env)`` wraps an existing
-    one, which must use ``AutoresetMode.SAME_STEP``.
+    one, which must use ``AutoresetMode.SAME_STEP``. ``rescale_action`` and
+    ``disturbance``: see the module docstring.
     """
 
-    def __init__(self, env: str | StrideVectorEnv, num_envs: int | None = None,
-                 **options: Any) -> None:
+    def __init__(self, env: str | StrideVectorEnv, num_envs: int | None = None, *,
+                 rescale_action: tuple[Any, Any] | None = None,
+                 disturbance: str | None = None, **options: Any) -> None:
         if isinstance(env, str):
             if num_envs is None:
                 raise ValueError("num_envs is needed with an env id")
@@ -91,10 +111,29 @@ class NativeVecEnv(VecEnv):
                              f"the same step), got {env.autoreset_mode}")
         self.venv = env
         self._actions: np.ndarray | None = None
-        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        action_space = env.single_action_space
+        self._to_env = None  # agent action -> env action (rescale_action)
+        if rescale_action is not None:
+            # gymnasium's RescaleAction, applied to the batch: the same map and checks
+            lo, hi = rescale_action
+            action_space = gym.wrappers.RescaleAction(env.env, lo, hi).action_space
+            _, _, self._to_env = rescale_box(env.single_action_space, lo, hi)
+        if disturbance is not None and disturbance not in LEVEL_KEYWORDS:
+            raise ValueError(f"disturbance must be None or one of {LEVEL_KEYWORDS}, "
+                             f"got {disturbance!r}")
+        self.disturbance = disturbance
+        n = env.num_envs
+        if disturbance is not None:  # every sub-env starts at the env's own level
+            self._level = env.levels(disturbance)
+            self._level_rng: list[np.random.Generator | None] = [None] * n
+            self._level_range: list[tuple[float, float, float] | None] = [None] * n
+            env.set_levels(disturbance, self._level)
+        super().__init__(n, env.single_observation_space, action_space)
 
     # ---- SB3 VecEnv API --------------------------------------------------------------
     def reset(self) -> np.ndarray:
+        if self.disturbance is not None:
+            self._draw_levels(list(range(self.num_envs)), self._seeds)
         options = self._options
         if all(not o for o in options):
             obs, infos = self.venv.reset(seed=self._seeds)
@@ -123,11 +162,13 @@ class NativeVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
+        self._actions = actions if self._to_env is None else self._to_env(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, terminated, truncated, infos = self.venv.step(self._actions)
         dones = terminated | truncated
+        if self.disturbance is not None and dones.any():  # the autoreset's new levels
+            self._draw_levels(np.flatnonzero(dones).tolist(), None)
         rows = _rows(infos, self.num_envs)
         if dones.any():
             final = _rows(infos["final_info"], self.num_envs)
@@ -154,11 +195,65 @@ class NativeVecEnv(VecEnv):
             return [indices]
         return list(indices)
 
+    # ---- per sub-env disturbance levels (the ``disturbance`` option) -------------------
+    def _draw_levels(self, rows: list[int], seeds: Sequence[int | None] | None) -> None:
+        """What DisturbanceControl.reset does, for the sub-envs ``rows`` being reset (with
+        ``seeds[i]``, None: unseeded)."""
+        for i in rows:
+            s = None if seeds is None else seeds[i]
+            if s is not None or self._level_rng[i] is None:
+                self._level_rng[i] = np.random.default_rng(s)
+            r = self._level_range[i]
+            if r is not None:
+                lo, hi, share = r
+                rng = self._level_rng[i]
+                u, level = rng.random(), rng.uniform(lo, hi)
+                self._level[i] = 0.0 if u < share else float(level)
+        self.venv.set_levels(self.disturbance, self._level)
+
+    def _check_level(self, value: Any, what: str) -> float:
+        v = real_scalar(value, f"{what} ({self.disturbance})")
+        if v < 0.0:
+            raise ValueError(f"{what} ({self.disturbance}) must be >= 0, got {v!r}")
+        return v
+
+    def set_disturbance(self, level: Any, indices: VecEnvIndices = None) -> None:
+        """Hold the sub-envs' level at ``level`` from the next stride on (no more draws)."""
+        v = self._check_level(level, "disturbance level")
+        for i in self._indices(indices):
+            self._level_range[i] = None
+            self._level[i] = v
+        self.venv.set_levels(self.disturbance, self._level)
+
+    def set_disturbance_range(self, low: Any, high: Any, nominal_share: Any = 0.0,
+                              indices: VecEnvIndices = None) -> None:
+        """Draw the level of every following episode of the sub-envs: 0 with probability
+        ``nominal_share``, else from U(low, high) [the disturbance's unit]."""
+        lo = self._check_level(low, "disturbance range low")
+        hi = self._check_level(high, "disturbance range high")
+        if hi < lo:
+            raise ValueError(f"disturbance range needs low <= high, got ({lo!r}, {hi!r})")
+        share = real_scalar(nominal_share, "nominal_share")
+        if not 0.0 <= share <= 1.0:
+            raise ValueError(f"nominal_share must be in [0, 1], got {share!r}")
+        for i in self._indices(indices):
+            self._level_range[i] = (lo, hi, share)
+
+    _LEVEL_METHODS = ("set_disturbance", "set_disturbance_range")
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        if self.disturbance is not None and attr_name in ("disturbance_level", self.disturbance):
+            return [float(self._level[i]) for i in self._indices(indices)]
         value = getattr(self.venv.env, attr_name)
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        if self.disturbance is not None and attr_name == self.disturbance:
+            v = self._check_level(value, "disturbance level")
+            for i in self._indices(indices):
+                self._level[i] = v
+            self.venv.set_levels(self.disturbance, self._level)
+            return
         if sorted(self._indices(indices)) != list(range(self.num_envs)):
             raise ValueError("the sub-envs of a native vector env share one configuration: "
                              "set_attr applies to all of them (indices=None)")
@@ -166,6 +261,9 @@ class NativeVecEnv(VecEnv):
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
+        if self.disturbance is not None and method_name in self._LEVEL_METHODS:
+            getattr(self, method_name)(*method_args, indices=indices, **method_kwargs)
+            return [None for _ in self._indices(indices)]
         method = getattr(self.venv.env, method_name)
         return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from slip_envs.agents.baselines import LinearFeedback
 from slip_envs.agents.disturbance import SLIPPER_ID, disturbance
-from slip_envs.agents.policy import Policy
+from slip_envs.agents.policy import Policy, as_batch
 from slip_envs.models.base import Model
 
 #: Newton tolerance of the gait (scaled residual, slip_envs.analysis.fixed_points) [-]
@@ -51,6 +51,9 @@ class FixedAction(Policy):
 
     def action(self, state: np.ndarray) -> np.ndarray:
         return self.u.copy()
+
+    def action_batch(self, states: Any) -> np.ndarray:
+        return np.tile(self.u, (as_batch(states).shape[0], 1))
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
         return np.zeros((self.u.size, np.asarray(state).size))

@@ -99,7 +99,7 @@ class Args:
     n_envs: int | None = None
     """parallel env copies per training run; default: n_envs of agents/hyperparams.py"""
     vec_env: str = "dummy"
-    """vectorization: dummy (one process) or subproc (one process per env copy)"""
+    """vectorization of the training envs: dummy (copies stepped in turn), subproc (one process per copy) or native (all copies' strides in one batched call; the same training, number for number)"""
     eval_episodes: int = 20
     """evaluation episodes per policy and disturbance level (the same for every policy)"""
     eval_seed: int = 0
@@ -175,7 +175,7 @@ _TYPES: dict[str, Any] = {"timesteps": _positive_int, "n_envs": _positive_int,
                           "eval_episodes": _positive_int, "jobs": _positive_int,
                           "selection_episodes": _positive_int,
                           "n_seeds": _positive_int, "seeds": _seed, "eval_seed": _seed}
-_CHOICES: dict[str, list[str]] = {"vec_env": ["dummy", "subproc"], "algo": list(ALGOS),
+_CHOICES: dict[str, list[str]] = {"vec_env": ["dummy", "subproc", "native"], "algo": list(ALGOS),
                                   "train_condition": list(CONDITIONS), "preset": list(PRESETS)}
 
 

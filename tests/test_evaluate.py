@@ -149,13 +149,16 @@ class _Recorder(gym.Wrapper):
 
 def test_paired_episodes_are_shared_across_policies_and_levels(monkeypatch, slip_baselines):
     """Two different policies see the same reset states and the same ground heights at
-    every level, and a level only scales the ground draws (common random numbers)."""
+    every level, and a level only scales the ground draws (common random numbers). On the
+    sequential path (the reference; the batched path gives the same numbers:
+    test_agents_batch_eval.py)."""
     real = gym.make
     monkeypatch.setattr(E.gym, "make", lambda *a, **k: _Recorder(real(*a, **k)))
     logs = {}
     for name in ("lqr", "fixed_angle"):
         _Recorder.log = []
-        E.robustness_curve(slip_baselines[name], SLIP_ID, [3, 4, 5], (0.0, 0.5, 1.0))
+        E.robustness_curve(slip_baselines[name], SLIP_ID, [3, 4, 5], (0.0, 0.5, 1.0),
+                           batched=False)
         logs[name] = _Recorder.log
     a, b = logs["lqr"], logs["fixed_angle"]
     assert len(a) == len(b) == 9

@@ -19,8 +19,9 @@ noise, kick and terrain draws call the single env's own rules (``_initial_state`
 reward and termination rules are the single env's, evaluated on (N,) columns.
 
 The strides: ``model.stride_batch(states, actions, grounds)`` when
-``isinstance(model, HasStrideBatch)``, else a plain loop over ``model.stride`` (the
-fallback, also used with a warning if a batch lacks an info key the env reports).
+``isinstance(model, HasStrideBatch)`` (on one numba thread below ``THREADED_MIN_ROWS``
+rows), else a plain loop over ``model.stride`` (the fallback, also used with a warning
+if a batch lacks an info key the env reports).
 
 ``step(actions)``: actions of shape (N, m), real numbers (validated like the single
 env's, the offending row named; a NaN even in a row that is about to autoreset is an
@@ -37,15 +38,22 @@ and ``final_info`` as SyncVectorEnv does.
 ``options["state"]`` may also be an (N, n) array (one state per sub-env), plus
 Gymnasium's ``options["reset_mask"]`` (a bool (N,) array: reset only those sub-envs).
 
+``set_levels(keyword, levels)``: a disturbance level per sub-env (``roughness`` or
+``kick_std``): sub-env i then behaves as the single env made with ``keyword=levels[i]``
+(e.g. one robustness curve, every level × every episode, in one vector env).
+``subset(rows)``: a vector env of some of the sub-envs that continues them exactly.
+
 ``render()``: the frame of sub-env 0 (``rgb_array``), or its window (``human``).
 """
 from __future__ import annotations
 
+import copy
 import functools
 import importlib
 import warnings
 from typing import Any
 
+import numba
 import numpy as np
 from gymnasium import error as gym_error
 from gymnasium.utils import seeding
@@ -73,6 +81,14 @@ _FAILURE_NAMES = np.array([FAILURE_CODES[c] for c in range(len(FAILURES) + 1)], 
 _CODE_OF = {name: code for code, name in FAILURE_CODES.items()}
 #: float step-info keys of every env, in the single env's order
 _FLOAT_KEYS = ("t_stance", "t_flight", "duty_factor", "period", "stride_length", "energy")
+#: batches of fewer rows run ``stride_batch`` on one numba thread [rows]: a few hundred
+#: rows of a few µs each is far below the work at which starting threads pays, and on a
+#: machine shared with other jobs a parallel region waits for its slowest thread
+#: (measured: a 90-row SLIP batch 16 ms on 2 threads of a loaded 2-core machine, 0.6 ms
+#: on one); every row is computed alone, so the results are the same bits either way
+THREADED_MIN_ROWS = 1024
+#: the disturbance keywords whose level a sub-env may hold of its own (``set_levels``)
+LEVEL_KEYWORDS = ("roughness", "kick_std")
 
 
 def vector_entry_point(entry_point: str) -> str:
@@ -169,6 +185,7 @@ class StrideVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be one of "
                              f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
         self.env = env_class(render_mode=render_mode, **kwargs)
+        self._kwargs = dict(kwargs)  # the single env's options, for subset()
         self.model = self.env.model
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
@@ -194,6 +211,8 @@ class StrideVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator | None] = [None] * N
         self._needs_reset = True
         self._batch_warned = False
+        #: per sub-env disturbance levels (set_levels); None: the shared env attribute
+        self._levels: dict[str, np.ndarray | None] = {k: None for k in LEVEL_KEYWORDS}
 
     # ---- per-env RNGs ------------------------------------------------------------
     def _rng(self, i: int) -> np.random.Generator:
@@ -263,7 +282,15 @@ class StrideVectorEnv(VectorEnv):
         if len(states) == 0:
             return loop_stride_batch(model, states, actions, grounds, self._info_keys)
         if isinstance(model, HasStrideBatch) and not self._batch_warned:
-            batch = model.stride_batch(states, actions, grounds)
+            if len(states) >= THREADED_MIN_ROWS:
+                batch = model.stride_batch(states, actions, grounds)
+            else:
+                threads = numba.get_num_threads()
+                numba.set_num_threads(1)
+                try:
+                    batch = model.stride_batch(states, actions, grounds)
+                finally:
+                    numba.set_num_threads(threads)
             missing = [k for k in self._info_keys if k not in batch.info]
             if not missing:
                 return batch
@@ -272,6 +299,105 @@ class StrideVectorEnv(VectorEnv):
                           f"a loop over stride()", RuntimeWarning, stacklevel=3)
             self._batch_warned = True
         return loop_stride_batch(model, states, actions, grounds, self._info_keys)
+
+    def subset(self, rows: Any) -> "StrideVectorEnv":
+        """A new vector env of the sub-envs ``rows`` (indices, in that order) that goes on
+        exactly where they are: their states, grounds, elapsed steps, pending
+        autoresets, levels and copies of their RNGs, under the same options (this env is
+        left as it was). E.g. to stop stepping the sub-envs whose episodes are over.
+        Its renderer (if any) shows its sub-env 0 from its first step on."""
+        idx = np.asarray(rows)
+        if idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu" \
+                or idx.min() < 0 or idx.max() >= self.num_envs \
+                or np.unique(idx).size != idx.size:
+            raise ValueError(f"rows must be distinct sub-env indices in [0, {self.num_envs}), "
+                             f"at least one, got {rows!r}")
+        if self._needs_reset:
+            raise gym_error.ResetNeeded("call reset() before subset()")
+        out = StrideVectorEnv(type(self.env), int(idx.size),
+                              max_episode_steps=self.max_episode_steps,
+                              autoreset_mode=self.autoreset_mode,
+                              render_mode=self.render_mode, **self._kwargs)
+        out.states[:] = self.states[idx]
+        out.grounds[:] = self.grounds[idx]
+        out.elapsed_steps[:] = self.elapsed_steps[idx]
+        out._autoreset[:] = self._autoreset[idx]
+        out._rngs = [None if self._rngs[i] is None else copy.deepcopy(self._rngs[i])
+                     for i in idx.tolist()]
+        for key, own in self._levels.items():
+            out._levels[key] = None if own is None else own[idx].copy()
+        out._batch_warned = self._batch_warned
+        out._needs_reset = False
+        return out
+
+    # ---- disturbance levels ------------------------------------------------------
+    def set_levels(self, keyword: str, levels: Any = None) -> None:
+        """Give every sub-env a disturbance level of its own.
+
+        ``keyword``: one of ``LEVEL_KEYWORDS`` ("roughness" [m], "kick_std" [the kicked
+        coordinate's unit]). ``levels``: N real numbers >= 0; from the next stride on,
+        sub-env i draws its kicks or ground heights as ``gym.make(id, keyword=levels[i])``
+        does (the single env's own rule, with sub-env i's RNG; a level of 0 draws
+        nothing). None: every sub-env follows the shared value ``self.env.<keyword>``
+        again. Levels survive resets and autoresets.
+        """
+        if keyword not in LEVEL_KEYWORDS:
+            raise ValueError(f"keyword must be one of {LEVEL_KEYWORDS}, got {keyword!r}")
+        if levels is None:
+            self._levels[keyword] = None
+            return
+        values = real_array(levels, f"levels of {keyword}", (self.num_envs,))
+        bad = np.flatnonzero(~np.isfinite(values) | (values < 0.0))
+        if bad.size:
+            raise ValueError(f"levels of {keyword} must be finite and >= 0; sub-env "
+                             f"{int(bad[0])} has {values[bad[0]]!r}")
+        if keyword == "kick_std" and self.env.KICK_INDEX is None and values.any():
+            raise ValueError(f"{type(self.env).__name__} has no kick; kick_std must be 0")
+        self._levels[keyword] = values.copy()
+
+    def levels(self, keyword: str) -> np.ndarray:
+        """The (N,) levels of ``keyword`` the sub-envs draw with now (a copy)."""
+        if keyword not in LEVEL_KEYWORDS:
+            raise ValueError(f"keyword must be one of {LEVEL_KEYWORDS}, got {keyword!r}")
+        own = self._levels[keyword]
+        return own.copy() if own is not None else np.full(self.num_envs,
+                                                          float(getattr(self.env, keyword)))
+
+    def _disturb(self, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The random draws of the stepped sub-envs ``act``, each with its own RNG in the
+        single env's order (the kick, then the next ground): adds the kicks to
+        ``self.states``; returns (kicks (N,), next grounds (N,))."""
+        env = self.env
+        N = self.num_envs
+        kicks = np.zeros(N)
+        own = self._levels["kick_std"]
+        if own is None:
+            kick_rows = act.tolist() if env.kick_std > 0.0 else []
+            sigma = [env.kick_std] * N if kick_rows else []
+        else:
+            kick_rows = [i for i in act.tolist() if own[i] > 0.0]
+            sigma = own.tolist()
+        for i in kick_rows:
+            kicks[i] = float(self._rng(i).normal(0.0, sigma[i]))
+        if kick_rows:
+            self.states[kick_rows, env.KICK_INDEX] += kicks[kick_rows]
+        next_ground = self.grounds.copy()
+        next_ground[act] = 0.0
+        own = self._levels["roughness"]
+        if own is None:
+            if env.roughness > 0.0:
+                for i in act.tolist():
+                    next_ground[i] = env._next_ground(self._rng(i))
+            return kicks, next_ground
+        shared = env.roughness
+        try:  # the single env's rule reads its roughness: lend it each sub-env's level
+            for i in act.tolist():
+                if own[i] > 0.0:
+                    env.roughness = float(own[i])
+                    next_ground[i] = env._next_ground(self._rng(i))
+        finally:
+            env.roughness = shared
+        return kicks, next_ground
 
     def step(self, actions: Any):
         if self._needs_reset:
@@ -288,20 +414,7 @@ class StrideVectorEnv(VectorEnv):
         stepped = ~reset_rows
         act = np.flatnonzero(stepped)
         env = self.env
-        # per sub-env random draws, each with its own RNG in the single env's order:
-        # the kick, then the next ground
-        kicks = np.zeros(N)
-        if env.kick_std > 0.0:
-            k_idx = env.KICK_INDEX
-            for i in act.tolist():
-                kicks[i] = float(self._rng(i).normal(0.0, env.kick_std))
-            self.states[act, k_idx] += kicks[act]
-        next_ground = self.grounds.copy()
-        if env.roughness > 0.0:
-            for i in act.tolist():
-                next_ground[i] = env._next_ground(self._rng(i))
-        else:
-            next_ground[act] = 0.0
+        kicks, next_ground = self._disturb(act)
         starts = self.states[act]
         acts = a[act]
         batch = self._strides(starts, acts, next_ground[act] - self.grounds[act])
