@@ -39,8 +39,9 @@ observations to *raw* actions (SI units), for evaluation and analysis like a bas
     u = clip(low + (high − low)(a + 1)/2, low, high)  RescaleAction, then the env's clip
 
 computed in float64 on a float64 copy of the actor network whose linear layers multiply
-row by row (:class:`RowLinear`), so that an observation's action is the same bits whether
-it is computed alone or in a batch (the batched evaluation relies on it); ``jacobian(x)`` = ∂u/∂x by
+row by row (:class:`RowLinear`) on one torch thread, so that an observation's action is
+the same bits whether it is computed alone or in a batch (the batched evaluation relies on
+it); ``jacobian(x)`` = ∂u/∂x by
 torch autograd through those stages (zero where a clip is active).
 
 :func:`load_policy` loads any model saved here or by rl-zoo3 (``logs/<algo>/<env>_<n>/``
@@ -49,6 +50,7 @@ with ``<env>.zip``/``best_model.zip`` and ``<env>/vecnormalize.pkl``, ``args.yml
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import importlib
 import json
@@ -62,7 +64,7 @@ import zipfile
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -88,6 +90,27 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
 from slip_envs.agents.disturbance import DisturbanceControl, disturbance  # noqa: E402
 from slip_envs.agents.hyperparams import HYPERPARAMS  # noqa: E402
 from slip_envs.agents.policy import Policy, as_batch  # noqa: E402
+
+#: numba's threading layer in a process that trains or runs torch models (unless
+#: NUMBA_THREADING_LAYER chooses one): numba's default picks OpenMP here, whose idle
+#: threads spin after every parallel kernel (the SLIP baselines' scans, the native vector
+#: env's batches) and then slow torch's own OpenMP-backed ops; measured on the 2-core
+#: machine: 2 PPO updates of SLIP 22-26 s with the omp layer launched, 2-3.5 s with
+#: "workqueue" (numba's own pool, whose idle threads sleep)
+NUMBA_THREADING_LAYER = "workqueue"
+
+
+def _numba_threading_layer() -> None:
+    """Choose ``NUMBA_THREADING_LAYER`` if the user chose none and numba has launched no
+    threads yet (the choice is made at the first parallel kernel of the process)."""
+    import numba
+    from numba.np.ufunc import parallel
+
+    if numba.config.THREADING_LAYER == "default" and not parallel._is_initialized:
+        numba.config.THREADING_LAYER = NUMBA_THREADING_LAYER
+
+
+_numba_threading_layer()
 
 #: the learners: name -> SB3 class
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
@@ -439,6 +462,22 @@ class RowLinear(th.nn.Module):
         return y if self.bias is None else y + self.bias
 
 
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """Torch's intra-op threads at 1 for the block (then restored): with more, a matrix
+    product may split its sums across threads, and a row's rounding then depends on the
+    batch it is in (measured on 256-unit layers with 2 threads)."""
+    n = th.get_num_threads()
+    if n == 1:
+        yield
+        return
+    th.set_num_threads(1)
+    try:
+        yield
+    finally:
+        th.set_num_threads(n)
+
+
 def _row_wise(module: th.nn.Module) -> th.nn.Module:
     """``module`` with every ``nn.Linear`` replaced by its :class:`RowLinear` (in place)."""
     for name, child in module.named_children():
@@ -506,13 +545,13 @@ class SB3Policy(Policy):
         return u[0] if single else u
 
     def action(self, state: np.ndarray) -> np.ndarray:
-        with th.no_grad():
+        with th.no_grad(), _one_thread():
             return self.forward(th.as_tensor(np.asarray(state, dtype=np.float64))).numpy()
 
     def action_batch(self, states: np.ndarray) -> np.ndarray:
         """Actions (N, n_action) for states (N, n_obs) in one forward pass; row i is
         ``self(states[i])`` bit for bit (:class:`RowLinear`)."""
-        with th.no_grad():
+        with th.no_grad(), _one_thread():
             return self.forward(th.as_tensor(as_batch(states))).numpy()
 
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
@@ -522,7 +561,7 @@ class SB3Policy(Policy):
         if not deterministic:
             raise ValueError("SB3Policy is the deterministic policy; use the SB3 model "
                              "(.sb3_model) to sample stochastic actions")
-        with th.no_grad():
+        with th.no_grad(), _one_thread():
             u = self.forward(th.as_tensor(np.asarray(obs, dtype=np.float64))).numpy()
         return u.astype(np.float32), None
 
@@ -530,7 +569,8 @@ class SB3Policy(Policy):
         """∂u/∂x (n_action × n_obs) by autograd through normalization, network, squash,
         rescale, in float64."""
         x = th.as_tensor(np.asarray(state, dtype=np.float64).reshape(-1))
-        J = th.autograd.functional.jacobian(self.forward, x)
+        with _one_thread():
+            J = th.autograd.functional.jacobian(self.forward, x)
         return J.detach().numpy().reshape(self.low.size, x.numel())
 
     @classmethod
