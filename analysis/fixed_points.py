@@ -1,4 +1,5 @@
-"""Periodic gaits by single shooting: Newton on P(x, u) - x (notes §1.3.2, §6.1).
+"""Periodic gaits: Newton on P(x, u) - x by single shooting (notes §1.3.2, §6.1), or
+multiple shooting and collocation.
 
 A fixed point x* = P(x*, u*) of the return map is a periodic gait. :func:`find_fixed_point`
 solves for it by Newton's method with a backtracking line search, the Jacobian coming
@@ -19,6 +20,16 @@ otherwise). Options:
 Non-square systems (more or fewer unknowns than equations) are solved in the
 least-squares / minimum-norm sense.
 
+Solvers. ``method=`` chooses how the periodic gait is solved for: single shooting as
+above (the default), multiple shooting over the model's hybrid phases
+(:mod:`slip_envs.analysis.shooting`) or Hermite–Simpson collocation through CasADi
+(:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). The options above mean
+the same for every solver, and every solver returns a :class:`FixedPoint` whose
+residual and multipliers come from the model's stride map at the solution.
+``jacobian=`` ("auto", "exact", "fd") chooses how the stride map is linearized; a
+Jacobian method passed as ``method=`` (the keyword's former meaning) still selects single
+shooting with that Jacobian.
+
 Residual and convergence. ``residual = max_i |P_i(x*, u*) - x_i*| / max(1, max_i |x_i*|)``:
 relative to the state's magnitude for states larger than 1 (in SI units), absolute
 below. ``converged`` is True only if ``residual <= tol``.
@@ -38,7 +49,7 @@ import numpy as np
 from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
-from slip_envs.models.base import HasEnergyGradient, HasWithEnergy, Model
+from slip_envs.models.base import HasEnergyGradient, HasStrideBatch, HasWithEnergy, Model
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4
@@ -77,6 +88,10 @@ class FixedPoint:
             the iteration cap).
         energy: E(x*) for energy-conserving models, else None.
         stride: facts of the stride at x*: t_stance, t_flight, duty_factor, info.
+        solver: "single_shooting", "multiple_shooting" or "collocation".
+        solver_info: what the solver reports beside the common fields (multiple
+            shooting: its defect, segments, phase durations; collocation: its mesh,
+            IPOPT's status and the collocation result before the Newton polish).
     """
 
     state: np.ndarray
@@ -93,6 +108,8 @@ class FixedPoint:
     failure: str | None = None
     energy: float | None = None
     stride: dict[str, Any] = field(default_factory=dict)
+    solver: str = "single_shooting"
+    solver_info: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (complex multipliers as [re, im] pairs)."""
@@ -108,7 +125,26 @@ class FixedPoint:
             "energy": None if self.energy is None else float(self.energy),
             "stride": {k: (float(v) if isinstance(v, (float, int, np.floating)) else v)
                        for k, v in self.stride.items() if k != "info"},
+            "solver": self.solver,
+            "solver_info": _json_ready(self.solver_info),
         }
+
+
+def _json_ready(value: Any) -> Any:
+    """``value`` with arrays as lists and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    return value
 
 
 # --- helpers -----------------------------------------------------------------------------
@@ -360,39 +396,101 @@ def _failed_result(problem: _Problem, x, u, residual, iterations, reason) -> Fix
                       False, np.full((n, n), np.nan), reason, None, {})
 
 
+#: the solvers of :func:`find_fixed_point` (its ``method=``)
+SOLVERS = ("single_shooting", "multiple_shooting", "collocation")
+#: the Jacobian methods of ``linearize`` (``jacobian=``; formerly ``method=``, still accepted)
+JACOBIAN_METHODS = ("auto", "exact", "fd")
+
+
+def _solver_and_jacobian(method: Any, jacobian: Any) -> tuple[str, str]:
+    """(solver, Jacobian method) from ``method=`` and ``jacobian=``. ``method`` names a
+    solver ("single" is short for "single_shooting"); a Jacobian method given as
+    ``method`` (the keyword's former meaning) selects single shooting with that
+    Jacobian."""
+    if jacobian not in JACOBIAN_METHODS:
+        raise ValueError(f"jacobian must be one of {JACOBIAN_METHODS}, got {jacobian!r}")
+    if method == "single":
+        method = "single_shooting"
+    if method in JACOBIAN_METHODS:
+        if jacobian not in ("auto", method):
+            raise ValueError(f"method={method!r} (a Jacobian method: the keyword's former "
+                             f"meaning) conflicts with jacobian={jacobian!r}; use "
+                             f"method='single_shooting', jacobian=...")
+        return "single_shooting", method
+    if method not in SOLVERS:
+        raise ValueError(f"method must be one of {SOLVERS} (or, as formerly, a Jacobian "
+                         f"method {JACOBIAN_METHODS}), got {method!r}")
+    return method, jacobian
+
+
 def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy: float | None = None,
                      free_action: bool | Sequence[str | int] = False,
                      fixed: Sequence[str | int] = (), policy: Callable[[np.ndarray], Any] | None = None,
                      tol: float = 1e-12,
-                     max_iter: int = 50, *, method: str = "auto",
-                     eliminate: str | int | None = None, ground: float = 0.0,
-                     step: float | Sequence[float] | None = None) -> FixedPoint:
-    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search).
+                     max_iter: int = 50, *, method: str = "single_shooting",
+                     jacobian: str = "auto", eliminate: str | int | None = None,
+                     ground: float = 0.0, step: float | Sequence[float] | None = None,
+                     segments: int | None = None, mesh: int | None = None) -> FixedPoint:
+    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search),
+    multiple shooting or collocation.
 
     Args:
-        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``).
+        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``);
+            multiple shooting and collocation need its hybrid phases
+            (:class:`~slip_envs.models.hybrid.HasHybridPhases`).
         state_guess: starting section state (SI units).
         action: the held action, or the starting guess of the free action coordinates.
         energy: work on the energy level set E(x) = energy [J] (energy-conserving models).
         free_action: True, or names/indices of action coordinates to solve for.
         fixed: names/indices of state coordinates held at their guessed values.
-        policy: callable obs -> action for the closed loop (excludes ``free_action``).
-        tol: convergence threshold on the scaled residual (module docstring).
+        policy: callable obs -> action for the closed loop (excludes ``free_action``;
+            not with collocation).
+        tol: convergence threshold: on the scaled residual (single shooting, module
+            docstring) or on the lifted system's defect in natural units (multiple
+            shooting, collocation's polish; ``slip_envs.analysis.shooting``).
         max_iter: Newton iteration cap.
-        method: Jacobian method, "auto", "exact" or "fd" (see ``linearize``).
+        method: the solver: "single_shooting" (default; "single" for short),
+            "multiple_shooting" (:mod:`slip_envs.analysis.shooting`) or "collocation"
+            (:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). For backward
+            compatibility a Jacobian method ("auto", "exact", "fd"), the keyword's
+            former meaning, selects single shooting with that Jacobian.
+        jacobian: how the stride map's Jacobian is computed, "auto", "exact" or "fd"
+            (see ``linearize``): single shooting's Newton steps, and the multipliers of
+            every solver.
         eliminate: with ``energy``, the coordinate computed from E (name or index).
         ground: relative height of the next stance's ground [m] (0: flat).
-        step: finite-difference step(s) for ``method="fd"``.
+        step: finite-difference step(s) for ``jacobian="fd"`` (and a policy's Jacobian).
+        segments: shooting segments per numerically integrated phase (multiple
+            shooting; default ``shooting.DEFAULT_SEGMENTS``; collocation: the Newton
+            polish).
+        mesh: collocation intervals per segment (collocation only; default
+            ``collocation.DEFAULT_MESH``).
 
-    Returns a :class:`FixedPoint`; it never raises for a failing stride (``failure``
-    says what happened), only for bad arguments (ValueError).
+    Returns a :class:`FixedPoint` (``solver`` names the method); it never raises for a
+    failing stride (``failure`` says what happened), only for bad arguments
+    (ValueError) and, for collocation without casadi, ImportError. Whatever the solver,
+    ``residual`` is max |P(x*) - x*| / max(1, |x*|) with the model's stride map P and the
+    multipliers come from P's Jacobian at x*.
     """
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
         raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
     if not (tol > 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, method,
+    solver, jac = _solver_and_jacobian(method, jacobian)
+    if solver == "single_shooting" and segments is not None:
+        raise ValueError("segments= applies to method='multiple_shooting' or 'collocation'")
+    if solver != "collocation" and mesh is not None:
+        raise ValueError("mesh= applies to method='collocation' only")
+    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, jac,
                   eliminate, ground, step)
+    if solver == "multiple_shooting":
+        from slip_envs.analysis.shooting import multiple_shooting
+
+        return multiple_shooting(pr, tol, int(max_iter), segments)
+    if solver == "collocation":
+        from slip_envs.analysis.collocation import collocation
+
+        return collocation(pr, tol, int(max_iter), segments, mesh)
     z = pr.z0()
     F, x, u, Px, why = pr.residual_vec(z)
     if why is not None:
@@ -439,13 +537,29 @@ def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy:
         reason = None
     elif reason is None:
         reason = f"no convergence in {max_iter} iterations"
+    return fixed_point_at(pr, x, u, Px, res, it, converged, reason)
+
+
+def fixed_point_at(pr: _Problem, x: np.ndarray, u: np.ndarray, Px: np.ndarray,
+                   residual: float, iterations: int, converged: bool, reason: str | None,
+                   solver: str = "single_shooting",
+                   solver_info: dict[str, Any] | None = None) -> FixedPoint:
+    """The :class:`FixedPoint` at (x, u) found by a solver: the stride map's Jacobian
+    there, its multipliers (the energy direction labelled trivial) and the stride's
+    facts. ``Px`` is the stride map's P(x, u) (NaN for a failed stride)."""
+    info = dict(solver_info or {})
+    model = pr.model
     if not np.isfinite(Px).all():
-        return _failed_result(pr, x, u, res, it, reason)
+        fp = _failed_result(pr, x, u, residual, iterations, reason)
+        fp.solver, fp.solver_info = solver, info
+        return fp
     # linearization and multipliers at the final iterate
     try:
         _, J = pr.jacobian(x, u)
     except ValueError as exc:  # pragma: no cover - defensive
-        return _failed_result(pr, x, u, res, it, f"linearization failed: {exc}")
+        fp = _failed_result(pr, x, u, residual, iterations, f"linearization failed: {exc}")
+        fp.solver, fp.solver_info = solver, info
+        return fp
     E = None
     invariants = None
     if model.conserves_energy:
@@ -467,8 +581,8 @@ def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy:
         nontriv = mult.copy()
         max_abs, stable = math.nan, False
     facts = _stride_facts(model, x, u, pr.ground)
-    return FixedPoint(x, u, converged, res, it, mult, triv, nontriv, max_abs,
-                      bool(converged and stable), J, reason, E, facts)
+    return FixedPoint(x, u, converged, residual, iterations, mult, triv, nontriv, max_abs,
+                      bool(converged and stable), J, reason, E, facts, solver, info)
 
 
 def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
@@ -494,6 +608,10 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
 
     Returns the converged fixed points (stable and unstable branches alike), sorted by
     their first state coordinate, then the failures if ``keep_failed``.
+
+    A model with ``stride_batch`` has its starts screened first in one batch: starts
+    whose first stride fails are skipped (they cannot converge). Results are the same as
+    without the screening (and with ``keep_failed`` every start is solved).
     """
     S = np.atleast_2d(np.asarray(starts, dtype=np.float64))
     n = len(model.state_names)
@@ -505,7 +623,11 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
             raise ValueError(f"actions must have one row per start, got {A.shape} for {S.shape}")
     found: list[FixedPoint] = []
     failed: list[FixedPoint] = []
+    hopeless = _first_strides_fail(model, S, A if actions is not None else None, action,
+                                   energy, kwargs) if not keep_failed else np.zeros(len(S), bool)
     for i, x0 in enumerate(S):
+        if hopeless[i]:
+            continue  # Newton would stop at its first stride: not a fixed point
         u0 = A[i] if actions is not None else action
         fp = find_fixed_point(model, x0, u0, energy, **kwargs)
         if not fp.converged:
@@ -515,6 +637,44 @@ def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: flo
             found.append(fp)
     found.sort(key=lambda p: tuple(p.state))
     return found + (failed if keep_failed else [])
+
+
+def _first_strides_fail(model: Model, S: np.ndarray, A: np.ndarray | None, action: Any,
+                        energy: float | None, kwargs: dict[str, Any]) -> np.ndarray:
+    """(N,) bool: the starts whose first Newton iterate (the start on the energy level,
+    with its action, as :func:`find_fixed_point` forms it) has a failing stride, found by
+    one ``stride_batch`` call. Such a start cannot give a fixed point, so
+    :func:`find_fixed_points` skips it. All False (no screening) for a model without the
+    batch ability, where a loop of strides would save nothing over Newton's own."""
+    out = np.zeros(len(S), dtype=bool)
+    if len(S) < 2 or not has_ability(model, HasStrideBatch):
+        return out
+    from slip_envs.analysis.engines import batch_strides
+
+    rows, xs, us = [], [], []
+    for i, x0 in enumerate(S):
+        try:
+            pr = _Problem(model, x0, A[i] if A is not None else action, energy,
+                          kwargs.get("free_action", False), kwargs.get("fixed", ()),
+                          kwargs.get("policy"), kwargs.get("method", "auto"),
+                          kwargs.get("eliminate"), kwargs.get("ground", 0.0),
+                          kwargs.get("step"))
+            x, u = pr.unpack(pr.z0())
+        except ValueError:
+            continue  # find_fixed_point reports it
+        if np.isfinite(x).all() and np.isfinite(u).all():
+            rows.append(i)
+            xs.append(x)
+            us.append(u)
+    if rows:
+        ground = float(kwargs.get("ground", 0.0))
+        try:
+            b = batch_strides(model, np.array(xs), np.array(us),
+                              np.full(len(rows), ground) if ground != 0.0 else None)
+        except ValueError:
+            return out  # e.g. an action out of range: each start reports it itself
+        out[np.array(rows)[~b.ok]] = True
+    return out
 
 
 # --- bifurcations -----------------------------------------------------------------------
@@ -607,7 +767,7 @@ def locate_bifurcation(model: Model, state_guess: Any, action: Any, kind: str = 
         Gw = Gn
     x, u = pr.unpack(w)
     # polish the fixed point itself at the found parameter value
-    fp = find_fixed_point(model, x, u, energy=energy, method=method, eliminate=eliminate,
+    fp = find_fixed_point(model, x, u, energy=energy, jacobian=method, eliminate=eliminate,
                           tol=1e-12)
     test = float(Gw[-1]) if np.isfinite(Gw).all() else math.nan
     ok = bool(np.isfinite(Gw).all() and np.max(np.abs(Gw)) <= tol)
