@@ -4,11 +4,12 @@ The reference is the trainer's DummyVecEnv recipe (``make_vec_env(vec_env="dummy
 Monitor → DisturbanceControl → RescaleAction per copy, VecNormalize on top): the native
 recipe (NativeVecEnv with RescaleAction and DisturbanceControl applied to the batch,
 VecMonitor, the same VecNormalize) must give the same normalized observations, rewards,
-dones and terminal observations step by step under the same actions, for fixed and for
-evolving normalization statistics and through the curriculum's per-episode level draws;
-and PPO and SAC trained on it must end with the same network parameters, bit for bit,
-leaving the same kind of artefacts (models, meta.json, monitor logs the learning curve
-reads).
+dones and terminal observations step by step under the same actions, on every env id,
+for fixed and for evolving normalization statistics and through the curriculum's
+per-episode level draws; PPO and SAC learning on it must end with the same network
+parameters and statistics, bit for bit, on every env id; and a full training run
+(rl.train, and train.py --vec-env native) leaves the same kind of artefacts (models,
+meta.json, monitor logs the learning curve reads) and the same best-model selection.
 """
 from __future__ import annotations
 
@@ -18,17 +19,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import slip_envs
+
 pytest.importorskip("stable_baselines3")
 
 import torch as th  # noqa: E402
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize  # noqa: E402
 
 from slip_envs.agents import rl  # noqa: E402
+from slip_envs.agents.disturbance import disturbance  # noqa: E402
 from slip_envs.agents.figures import read_monitor  # noqa: E402
 from slip_envs.agents.sb3_vector import NativeVecEnv  # noqa: E402
 
 SLIP_ID = "slip_envs/SLIP-v0"
-HOPPER_ID = "slip_envs/Hopper-v0"
+ENV_IDS = sorted(slip_envs.ENV_IDS)
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread for the block (the trainer's setting; with two on a shared 2-core
+    machine SAC's small updates run ~10x slower), restored after."""
+    n = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n)
 
 
 def _pair(env_id: str, condition: str, n: int, training: bool):
@@ -45,8 +59,7 @@ def _pair(env_id: str, condition: str, n: int, training: bool):
 @pytest.mark.parametrize("env_id, condition, training", [
     (SLIP_ID, "disturbed", False),   # frozen statistics (as the evaluation env)
     (SLIP_ID, "nominal", True),      # statistics updated from the batches
-    (HOPPER_ID, "curriculum", True),  # a level drawn per episode and copy
-])
+] + [(e, "curriculum", True) for e in ENV_IDS])  # a level drawn per episode and copy
 def test_native_recipe_equals_the_dummy_recipe_step_by_step(env_id, condition, training):
     n = 4
     ref, nat = _pair(env_id, condition, n, training)
@@ -54,11 +67,12 @@ def test_native_recipe_equals_the_dummy_recipe_step_by_step(env_id, condition, t
         for v in (ref, nat):
             v.obs_rms.mean = np.array([0.95, 4.8])
             v.obs_rms.var = np.array([0.01, 0.2])
-    keyword = "kick_std" if env_id == HOPPER_ID else "roughness"
+    keyword = disturbance(env_id).keyword
     if condition == "curriculum":
+        top = 2.0 * disturbance(env_id).rough  # the curriculum's widest range
         for v in (ref, nat):  # as the CurriculumCallback does after the first reset
             v.reset()
-            v.env_method("set_disturbance_range", 0.0, 0.6, 0.3)
+            v.env_method("set_disturbance_range", 0.0, top, 0.3)
     o1, o2 = ref.reset(), nat.reset()
     assert np.array_equal(o1, o2)
     assert nat.get_attr(keyword) == ref.get_attr(keyword)
@@ -91,6 +105,40 @@ def test_native_recipe_equals_the_dummy_recipe_step_by_step(env_id, condition, t
         assert len(levels) >= 4 and 0.0 in levels  # per-episode draws, some nominal
     ref.close()
     nat.close()
+
+
+#: tiny learn() budgets: PPO one rollout (n_steps per copy) and its update; SAC gradient
+#: steps after a short warm-up
+_TINY = {"ppo": ({"n_steps": 16, "batch_size": 32, "n_epochs": 2}, 64),
+         "sac": ({"learning_starts": 20, "batch_size": 32}, 50)}
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_ppo_and_sac_learn_the_same_on_both_recipes_on_every_env(env_id, algo,
+                                                                   one_torch_thread):
+    """learn() on the curriculum's widest range (levels drawn per episode): the same
+    network and normalization statistics, bit for bit, at the trainer's n_envs."""
+    over, steps = _TINY[algo]
+    out = []
+    for vec in ("dummy", "native"):
+        hp = rl.get_hyperparams(env_id, algo)
+        n = int(hp["n_envs"])
+        for k in rl.ZOO_KEYS:
+            hp.pop(k, None)
+        venv = rl.make_vec_env(env_id, n, 3, algo=algo, condition="curriculum", vec_env=vec)
+        venv.env_method("set_disturbance_range", 0.0, 2.0 * disturbance(env_id).rough, 0.5)
+        model = rl.ALGOS[algo]("MlpPolicy", venv, seed=3, device="cpu", **{**hp, **over})
+        model.learn(steps)
+        out.append((model.policy.state_dict(), venv.obs_rms.mean.copy(),
+                    venv.obs_rms.var.copy(), venv.get_attr(disturbance(env_id).keyword)))
+        venv.close()
+    (pa, ma, va, la), (pb, mb, vb, lb) = out
+    assert pa.keys() == pb.keys()
+    for k in pa:
+        assert th.equal(pa[k], pb[k]), k
+    assert np.array_equal(ma, mb) and np.array_equal(va, vb)
+    assert la == lb  # the levels the copies drew last
 
 
 def test_native_options_and_their_errors():
@@ -184,3 +232,23 @@ def test_the_learning_curve_figure_reads_a_native_run(trained, tmp_path):
     plot_learning_curves(SLIP_ID, {"ppo_curriculum": [Path(trained["ppo", "native"].out_dir)]},
                          {"lqr": 150.0}, path)
     assert path.is_file() and path.stat().st_size > 1000
+
+
+def test_train_cli_with_native_vec_env(tmp_path, capsys):
+    """``train.py --vec-env native`` end to end, PPO and SAC (one env; every env's
+    learn() is compared above): the run finishes, the models are trained on the native
+    recipe (its one VecMonitor file) and evaluated beside the baselines."""
+    from slip_envs.agents import train
+
+    rc = train.main(["--env", "SLIP-v0", "--algo", "ppo", "sac", "--vec-env", "native",
+                     "--timesteps", "128", "--eval-episodes", "2", "--selection-episodes", "1",
+                     "--out", str(tmp_path), "--no-progress-bar", "--no-figures"])
+    assert rc == 0, capsys.readouterr().err
+    report = json.loads((tmp_path / "report.json").read_text())
+    policies = report["envs"][SLIP_ID]["policies"]
+    for algo in ("ppo", "sac"):
+        run = tmp_path / "SLIP-v0" / algo / "curriculum" / "seed0"
+        assert (run / "monitor" / "native.monitor.csv").is_file(), algo
+        assert not list((run / "monitor").glob("0.monitor.csv"))
+        assert f"{algo}_curriculum" in policies
+    assert any(p.get("kind") == "baseline" for p in policies.values())
