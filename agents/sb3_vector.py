@@ -39,7 +39,6 @@ Wrap it in SB3's ``VecMonitor`` for episode statistics. Importable only with the
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Sequence
 
 import numpy as np
@@ -64,23 +63,46 @@ from slip_envs.models.base import real_scalar  # noqa: E402
 _AUTORESET_KEYS = ("final_obs", "final_info")
 
 
+def _column(values: Any) -> list[Any]:
+    """One info key's values, one per sub-env, as the single env reports them: Python
+    scalars (NaN -> None: the vector layout's NaN marks a value the single env reports as
+    None), arrays copied."""
+    if isinstance(values, np.ndarray) and values.dtype != object:
+        if values.ndim == 1:
+            col = values.tolist()
+            if values.dtype.kind == "f":
+                return [None if v != v else v for v in col]  # v != v: NaN
+            return col
+        return [row.copy() for row in values]
+    return [v.copy() if isinstance(v, np.ndarray) else v for v in values]
+
+
 def _rows(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
-    """Gymnasium's vector info layout -> n single-env info dicts (NaN -> None)."""
-    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    """Gymnasium's vector info layout -> n single-env info dicts (NaN -> None).
+
+    Column-wise: a key every sub-env reports goes into all n dicts in one ``zip`` (the
+    per-step cost is then a few µs per key, not per key and sub-env); a key only some
+    report (its ``_key`` mask) is added to those."""
+    keys: list[str] = []
+    columns: list[list[Any]] = []
+    partial: list[tuple[str, list[Any], list[int]]] = []
     for key, values in infos.items():
         if key.startswith("_") or key in _AUTORESET_KEYS:
             continue
         present = infos.get("_" + key)
-        idx = range(n) if present is None else np.flatnonzero(present).tolist()
-        if isinstance(values, np.ndarray) and values.ndim == 1 and values.dtype != object:
-            as_list = values.tolist()
-            for i in idx:
-                v = as_list[i]
-                out[i][key] = None if isinstance(v, float) and math.isnan(v) else v
+        col = _column(values)
+        if len(col) != n:
+            raise ValueError(f"info key {key!r} has {len(col)} values for {n} sub-envs")
+        if present is None or present.all():
+            keys.append(key)
+            columns.append(col)
         else:
-            for i in idx:
-                v = values[i]
-                out[i][key] = v.copy() if isinstance(v, np.ndarray) else v
+            partial.append((key, col, np.flatnonzero(present).tolist()))
+    out = ([dict(zip(keys, row)) for row in zip(*columns)] if keys
+           else [{} for _ in range(n)])
+    for key, col, idx in partial:
+        for i in idx:
+            out[i][key] = col[i]
     return out
 
 
