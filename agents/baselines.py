@@ -163,9 +163,11 @@ class Deadbeat(Policy):
             return np.where(b.ok, b.state[:, self.index] - self.target, np.nan)
         return np.array([self.miss(state, beta) for beta in grid])
 
-    def _solve(self, state: np.ndarray) -> tuple[float, str]:
+    def _solve(self, state: np.ndarray, f: np.ndarray | None = None) -> tuple[float, str]:
+        """(β, status) for ``state``; ``f``: its scan if already computed (action_batch)."""
         grid = np.linspace(self.low, self.high, DEADBEAT_SCAN)
-        f = self._scan(state, grid)
+        if f is None:
+            f = self._scan(state, grid)
         ok = np.isfinite(f)
         if not ok.any():
             return self.beta_ref, "no_stride"
@@ -197,6 +199,26 @@ class Deadbeat(Policy):
     def action(self, state: np.ndarray) -> np.ndarray:
         beta, self.last_status = self._solve(np.asarray(state, dtype=np.float64))
         return np.array([beta])
+
+    def action_batch(self, states: Any) -> np.ndarray:
+        """β for every row (N, 1): the scans of all rows in one ``stride_batch`` call of
+        N·``DEADBEAT_SCAN`` strides (each row bit-identical to ``stride``, hence to the
+        scan :meth:`action` makes), then each row's root as in :meth:`action`: row i is
+        ``self(states[i])`` exactly. ``last_status`` is the last row's."""
+        X = as_batch(states)
+        if X.shape[0] == 0:
+            return np.zeros((0, 1))
+        if (type(self).action is not Deadbeat.action or type(self)._scan is not Deadbeat._scan
+                or not isinstance(self.model, HasStrideBatch)):
+            return super().action_batch(X)  # a rule of its own: the loop over it
+        grid = np.linspace(self.low, self.high, DEADBEAT_SCAN)
+        b = self.model.stride_batch(np.repeat(X, grid.size, axis=0),
+                                    np.tile(grid, X.shape[0])[:, None])
+        F = np.where(b.ok, b.state[:, self.index] - self.target, np.nan).reshape(-1, grid.size)
+        out = np.empty((X.shape[0], 1))
+        for i in range(X.shape[0]):
+            out[i, 0], self.last_status = self._solve(X[i], F[i])
+        return out
 
     def jacobian(self, state: np.ndarray) -> np.ndarray:
         """∂β/∂x. At a root, by the implicit function theorem on P_i(x, β(x)) = target:

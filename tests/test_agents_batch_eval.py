@@ -16,6 +16,7 @@ import pytest
 
 import slip_envs
 from slip_envs.agents import evaluate as E
+from slip_envs.agents.baselines import Deadbeat
 from slip_envs.agents.disturbance import DISTURBANCES, disturbance
 from slip_envs.agents.policy import FunctionPolicy, LinearPolicy, Policy
 
@@ -110,6 +111,26 @@ def test_every_slip_baseline_kind_and_plain_callables(baselines):
     assert seen_dtypes == {np.dtype(np.float32)}
 
 
+def test_deadbeat_batched_curve_and_its_statuses(baselines):
+    """SLIP's deadbeat (batched scans) over both its branches: roots, and the fallback
+    minimisation when the target apex is out of reach (a state of too little energy)."""
+    env_id = "slip_envs/SLIP-v0"
+    db = baselines[env_id]["deadbeat"]
+    assert isinstance(db, Deadbeat)
+    short = {"max_episode_steps": 25}  # each stride's action costs a scan and a root
+    _same_curves(E.robustness_curve(db, env_id, [21, 22], MULTIPLES, short, batched=False),
+                 E.robustness_curve(db, env_id, [21, 22], MULTIPLES, short, batched=True))
+    x0 = gym.make(env_id).unwrapped.nominal_state()
+    X = np.array([x0, [0.55 * x0[0], x0[1]], [x0[0], 0.5 * x0[1]]])
+    statuses = []
+    for x in X:
+        db(x)
+        statuses.append(db.last_status)
+    assert "root" in statuses and len(set(statuses)) > 1, statuses
+    _rows_equal(db, X)
+    assert db.action_batch(np.zeros((0, 2))).shape == (0, 1)
+
+
 def test_a_policy_with_state_runs_sequentially(baselines):
     class Counting(Policy):
         def __init__(self):
@@ -153,9 +174,10 @@ def test_action_batch_rows_equal_single_calls(baselines):
         x0 = env.unwrapped.nominal_state()
         env.close()
         for pol in pols.values():
-            if type(pol).__name__ == "Deadbeat":
-                continue  # the default loop (tested with FunctionPolicy below)
-            for n in (1, 3, 64):
+            # Deadbeat: its scans in one batch, then a root per row (a few rows: each
+            # costs DEADBEAT_SCAN strides and a root search)
+            sizes = (1, 5) if isinstance(pol, Deadbeat) else (1, 3, 64)
+            for n in sizes:
                 _rows_equal(pol, x0 * (1.0 + 0.2 * rng.standard_normal((n, x0.size))))
     # clipping and a subclass with a rule of its own (which must not use the vectorized
     # linear map)
