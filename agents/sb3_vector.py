@@ -89,20 +89,21 @@ def _rows(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
     for key, values in infos.items():
         if key.startswith("_") or key in _AUTORESET_KEYS:
             continue
+        if len(values) != n:
+            raise ValueError(f"info key {key!r} has {len(values)} values for {n} sub-envs")
         present = infos.get("_" + key)
-        col = _column(values)
-        if len(col) != n:
-            raise ValueError(f"info key {key!r} has {len(col)} values for {n} sub-envs")
         if present is None or present.all():
             keys.append(key)
-            columns.append(col)
-        else:
-            partial.append((key, col, np.flatnonzero(present).tolist()))
+            columns.append(_column(values))
+        else:  # only the rows that report it (an autoreset's final infos: the ended ones)
+            idx = np.flatnonzero(present)
+            rows = values[idx] if isinstance(values, np.ndarray) else [values[i] for i in idx]
+            partial.append((key, _column(rows), idx.tolist()))
     out = ([dict(zip(keys, row)) for row in zip(*columns)] if keys
            else [{} for _ in range(n)])
     for key, col, idx in partial:
-        for i in idx:
-            out[i][key] = col[i]
+        for i, v in zip(idx, col):
+            out[i][key] = v
     return out
 
 
