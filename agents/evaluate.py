@@ -15,11 +15,11 @@ For a policy π (callable obs → action, :mod:`slip_envs.agents.policy`) and an
   runs at once in the env's native vector env (:mod:`slip_envs.envs.vector`), one
   sub-env per (level, episode) holding that level (``set_levels``) and reset with that
   episode's seed, the policy called on the (N, n_obs) batch of the sub-envs still running
-  (``Policy.action_batch``; the finished sub-envs are dropped as they accumulate). A sub-env reproduces the single env's random draws exactly
-  and the policies' batch actions equal their single actions bit for bit, so the results
-  are those of the sequential loop (:func:`run_episodes`, the reference), number for
-  number. A policy with its own ``reset`` (internal state between strides) runs
-  sequentially.
+  (``Policy.action_batch``; the finished sub-envs are dropped as they accumulate). A
+  sub-env reproduces the single env's random draws exactly and the policies' batch
+  actions equal their single actions bit for bit, so the results are those of the
+  sequential loop (:func:`run_episodes`, the reference), number for number. A policy
+  with its own ``reset`` (internal state between strides) runs sequentially.
 * **Closed-loop gait**: the fixed point x* = P(x*, π(x*)) by ``slip_envs.analysis.find_fixed_point``
   with the policy, on the energy level of the env's nominal state when the model
   conserves energy (SLIP: the nominal state is the target apex (y*, vx*)).

@@ -41,8 +41,8 @@ observations to *raw* actions (SI units), for evaluation and analysis like a bas
 computed in float64 on a float64 copy of the actor network whose linear layers multiply
 row by row (:class:`RowLinear`) on one torch thread, so that an observation's action is
 the same bits whether it is computed alone or in a batch (the batched evaluation relies on
-it); ``jacobian(x)`` = ∂u/∂x by
-torch autograd through those stages (zero where a clip is active).
+it); ``jacobian(x)`` = ∂u/∂x by torch autograd through those stages (zero where a clip is
+active).
 
 :func:`load_policy` loads any model saved here or by rl-zoo3 (``logs/<algo>/<env>_<n>/``
 with ``<env>.zip``/``best_model.zip`` and ``<env>/vecnormalize.pkl``, ``args.yml``,
