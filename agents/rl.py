@@ -59,6 +59,7 @@ import os
 import pickle
 import platform
 import re
+import sys
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -71,6 +72,27 @@ import numpy as np
 
 from slip_envs._extras import require
 
+#: OpenMP's wait policy in a process that trains or runs torch models, unless
+#: OMP_WAIT_POLICY is set: by default an OpenMP thread that finishes a parallel region
+#: spins a while before it sleeps, and numba's parallel kernels (the SLIP baselines'
+#: scans, the native vector env's batches) run on torch's OpenMP runtime once torch is
+#: loaded; on a small machine the spinning takes the cores torch's updates need.
+#: Measured on the 2-core machine, PPO on SLIP (4 native copies, torch on one thread):
+#: 316 env steps/s of CPU time with the default policy, 1998 with "PASSIVE" (idle
+#: threads sleep at once), 1895 with numba's "workqueue" layer instead of OpenMP, which
+#: is no alternative: it aborts the process when two threads launch parallel kernels at
+#: once (a Dask cluster of thread workers, a thread pool running sweeps).
+OMP_WAIT_POLICY = "PASSIVE"
+
+
+def _omp_wait_policy() -> None:
+    """Set ``OMP_WAIT_POLICY`` if the user set none and torch is not loaded yet (an
+    OpenMP runtime reads it when it loads; later it has no effect)."""
+    if "OMP_WAIT_POLICY" not in os.environ and "torch" not in sys.modules:
+        os.environ["OMP_WAIT_POLICY"] = OMP_WAIT_POLICY
+
+
+_omp_wait_policy()
 require("train", "torch", "stable_baselines3", what="slip_envs.agents.rl")
 import torch as th  # noqa: E402
 from stable_baselines3 import PPO, SAC  # noqa: E402
@@ -90,27 +112,6 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
 from slip_envs.agents.disturbance import DisturbanceControl, disturbance  # noqa: E402
 from slip_envs.agents.hyperparams import HYPERPARAMS  # noqa: E402
 from slip_envs.agents.policy import Policy, as_batch  # noqa: E402
-
-#: numba's threading layer in a process that trains or runs torch models (unless
-#: NUMBA_THREADING_LAYER chooses one): numba's default picks OpenMP here, whose idle
-#: threads spin after every parallel kernel (the SLIP baselines' scans, the native vector
-#: env's batches) and then slow torch's own OpenMP-backed ops; measured on the 2-core
-#: machine: 2 PPO updates of SLIP 22-26 s with the omp layer launched, 2-3.5 s with
-#: "workqueue" (numba's own pool, whose idle threads sleep)
-NUMBA_THREADING_LAYER = "workqueue"
-
-
-def _numba_threading_layer() -> None:
-    """Choose ``NUMBA_THREADING_LAYER`` if the user chose none and numba has launched no
-    threads yet (the choice is made at the first parallel kernel of the process)."""
-    import numba
-    from numba.np.ufunc import parallel
-
-    if numba.config.THREADING_LAYER == "default" and not parallel._is_initialized:
-        numba.config.THREADING_LAYER = NUMBA_THREADING_LAYER
-
-
-_numba_threading_layer()
 
 #: the learners: name -> SB3 class
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
