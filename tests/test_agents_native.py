@@ -14,6 +14,7 @@ meta.json, monitor logs the learning curve reads) and the same best-model select
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -252,3 +253,40 @@ def test_train_cli_with_native_vec_env(tmp_path, capsys):
         assert not list((run / "monitor").glob("0.monitor.csv"))
         assert f"{algo}_curriculum" in policies
     assert any(p.get("kind") == "baseline" for p in policies.values())
+
+
+def test_importing_rl_keeps_numba_threadsafe_and_openmp_passive(tmp_path):
+    """In a fresh interpreter that imports slip_envs.agents.rl first: OMP_WAIT_POLICY is
+    PASSIVE, and two threads launching numba parallel kernels at once (as the thread
+    workers of a Dask cluster do) run to the end with the results of one thread (numba's
+    workqueue layer would abort the process here)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = tmp_path / "threads.py"
+    script.write_text(textwrap.dedent("""
+        import os, threading, numpy as np
+        import slip_envs.agents.rl
+        import numba
+        from slip_envs.models import SLIP
+        m = SLIP()
+        X = np.tile([1.0, 5.0], (4096, 1)) * np.linspace(0.9, 1.1, 4096)[:, None]
+        A = np.full((4096, 1), 1.18)
+        ref = m.stride_batch(X, A).state
+        out = []
+        def work():
+            for _ in range(20):
+                out.append(np.array_equal(m.stride_batch(X, A).state, ref, equal_nan=True))
+        ts = [threading.Thread(target=work) for _ in range(2)]
+        [t.start() for t in ts]
+        [t.join() for t in ts]
+        print(os.environ.get("OMP_WAIT_POLICY"), numba.threading_layer(), all(out), len(out))
+    """))
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY",
+                                                            "NUMBA_THREADING_LAYER")}
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=300, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    policy, layer, same, n = out.stdout.split()
+    assert policy == "PASSIVE" and layer != "workqueue" and same == "True" and n == "40"
