@@ -11,6 +11,7 @@ over seeds and episodes with 95 % intervals and the learned-vs-analytic comparis
     python train.py                                   # all envs, PPO, one seed (< 5 min)
     python train.py --seeds 0 1 2 --algo ppo sac --train-condition disturbed curriculum
     python train.py --env SLIP-v0 --n-seeds 3 --timesteps 50000
+    python train.py --env SLIP-v0 --algo ppo sac --vec-env native --n-envs 64  # batched envs
     python train.py --demo                            # `make demo`: small, one seed
     python train.py --preset full                     # the documented full comparison
     python train.py evaluate --model runs/<stamp>/SLIP-v0/ppo/disturbed   # all its seeds
@@ -101,7 +102,7 @@ class Args:
     n_envs: int | None = None
     """parallel env copies per training run; default: n_envs of agents/hyperparams.py"""
     vec_env: str = "dummy"
-    """vectorization of the training envs: dummy (copies stepped in turn), subproc (one process per copy) or native (all copies' strides in one batched call; the same training, number for number)"""
+    """vectorization of the training envs: dummy (copies stepped in turn), subproc (one process per copy) or native (the env's own vector env: all copies' strides in one batched call, the same training number for number; faster env steps only with many copies, e.g. --n-envs 64)"""
     eval_episodes: int = 20
     """evaluation episodes per policy and disturbance level (the same for every policy)"""
     eval_seed: int = 0
