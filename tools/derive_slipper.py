@@ -146,10 +146,10 @@ Parameters: m_f, m_b [kg], r_c [m], I [kg m^2], k [N/m], l0 [m], g [m/s^2].
 mass matrix (``stance_accel_sc`` does the same from sin/cos of the angles);
 ``stance_energy`` is the total mechanical energy T + V [J] with the foot at height 0.
 ``stance_field`` is the first-order vector field on (l, theta, phi, cos theta, sin theta,
-cos phi, sin phi, l_dot, theta_dot, phi_dot) and ``stance_step`` one fixed step of the
+cos phi, sin phi, l_dot, theta_dot, phi_dot) and ``stance_step`` one step of the
 Gragg-Bulirsch-Stoer extrapolation scheme of ``_integrators`` (modified midpoint rule,
 Aitken-Neville in h^2; Hairer, Norsett & Wanner, Solving ODEs I, II.9) on that field,
-unrolled over the components.
+unrolled over the components, returning the tableau's error estimate.
 """
 from __future__ import annotations
 
@@ -235,17 +235,22 @@ def _emit_field() -> str:
 
 
 def _emit_step() -> str:
-    """One fixed Gragg-Bulirsch-Stoer step on the stance field.
+    """One Gragg-Bulirsch-Stoer step on the stance field, with its error estimate.
 
     The scheme of ``slip_envs/models/_integrators.py`` (Hairer, Norsett & Wanner, Solving
     ODEs I, II.9): for each member n_j = STEP_SEQUENCE[j] of the step sequence, the
     modified midpoint rule with n_j substeps of h / n_j (the first substep, an Euler step,
     uses the given f(y), shared by all members; no smoothing step), then Aitken-Neville
-    extrapolation in h^2 with the coefficients NEVILLE[j, k]. The stages and the
-    extrapolation table are unrolled over the state's components into scalars (no array
-    allocation); the substeps are a loop. The template uses nothing of the field but its
-    name and size. The generated code names STEP_SEQUENCE and NEVILLE, imported from
-    ``_integrators``: it contains no coefficients of its own.
+    extrapolation in h^2 with the coefficients NEVILLE[j, k]. The step returns the last
+    diagonal entry T[N-1, N-1] (order 2 N) and the scaled error estimate
+    max_i |T[N-1, N-1]_i - T[N-1, N-2]_i| * inv_scale[i], the difference of the two
+    highest-order entries of the tableau's last row (the estimate of ODEX, Hairer et al.
+    II.9; it bounds the error of the order-(2 N - 2) entry, so it overestimates that of
+    the returned one). The stages and the extrapolation table are unrolled over the
+    state's components into scalars (no array allocation); the substeps are a loop. The
+    template uses nothing of the field but its name and size. The generated code names
+    STEP_SEQUENCE and NEVILLE, imported from ``_integrators``: it contains no coefficients
+    of its own.
     """
     from slip_envs.models._integrators import N_STAGES, STEP_SEQUENCE
 
@@ -254,14 +259,16 @@ def _emit_step() -> str:
     args = "c0, kp, m_f, m_b, r_c, I, k, l0, g"
     evals = sum(int(n) - 1 for n in STEP_SEQUENCE) + 1  # f(y) is given; + f(out)
     lines = ["", "", "@njit(cache=True)",
-             f"def stance_step(y, f, h, out, f_out, {args}):  # pragma: no cover",
-             '    """One fixed Gragg-Bulirsch-Stoer step of length h (order 2 N_STAGES).',
+             f"def stance_step(y, f, h, out, f_out, inv_scale, {args}):  # pragma: no cover",
+             '    """One Gragg-Bulirsch-Stoer step of length h (order 2 N_STAGES).',
              "",
              "    Modified midpoint rule with n_j = STEP_SEQUENCE[j] substeps for each member",
              "    of the step sequence, Aitken-Neville extrapolation in h^2 (NEVILLE, see",
              "    _integrators; Hairer, Norsett & Wanner, Solving ODEs I, II.9).",
              "    y, out: integrator states (see stance_field); f = f(y) on entry, shared by",
              "    all members; on exit f_out = f(out), which is the next step's f.",
+             "    Returns the error estimate max_i |T[N-1, N-1]_i - T[N-1, N-2]_i| *",
+             "    inv_scale[i] (the two highest-order entries of the tableau's last row).",
              f"    {evals} field evaluations (N_STAGES = {N_STAGES}).",
              '    """']
     lines += [f"    y{i} = y[{i}]" for i in comps]
@@ -284,9 +291,15 @@ def _emit_step() -> str:
                       f"t{j - 1}_{kk - 1}_{i}) * c" for i in comps]
     last = N_STAGES - 1
     lines += [f"    out[{i}] = t{last}_{last}_{i}" for i in comps]
+    lines.append("    err = 0.0")
+    for i in comps:
+        lines.append(f"    e = abs(t{last}_{last}_{i} - t{last}_{last - 1}_{i}) * inv_scale[{i}]")
+        lines.append("    if e > err or e != e:")
+        lines.append("        err = e")
     outs = ", ".join(f"t{last}_{last}_{i}" for i in comps)
     lines.append(f"    fo = stance_field({outs}, {args})")
     lines += [f"    f_out[{i}] = fo[{i}]" for i in comps]
+    lines.append("    return err")
     return "\n".join(lines) + "\n"
 
 
@@ -353,9 +366,10 @@ def main(argv: list[str] | None = None) -> int:
     OUTPUT.write_text(text)
     print(f"wrote {OUTPUT}")
     # numba keys a cached kernel on its own file only: the SLIPPER stride kernels in
-    # slipper.py would keep the old compiled equations. Drop the stale cache entries.
+    # _slipper_kernel.py would keep the old compiled equations. Drop the stale entries.
     cache = OUTPUT.parent / "__pycache__"
-    stale = (list(cache.glob("slipper.*.nb[ic]")) + list(cache.glob("_slipper_eom.*.nb[ic]"))
+    stale = ([q for pat in ("slipper.*.nb[ic]", "_slipper_kernel.*.nb[ic]",
+                            "_slipper_eom.*.nb[ic]") for q in cache.glob(pat)]
              if cache.is_dir() else [])
     for path in stale:
         path.unlink()

@@ -12,10 +12,10 @@ Parameters: m_f, m_b [kg], r_c [m], I [kg m^2], k [N/m], l0 [m], g [m/s^2].
 mass matrix (``stance_accel_sc`` does the same from sin/cos of the angles);
 ``stance_energy`` is the total mechanical energy T + V [J] with the foot at height 0.
 ``stance_field`` is the first-order vector field on (l, theta, phi, cos theta, sin theta,
-cos phi, sin phi, l_dot, theta_dot, phi_dot) and ``stance_step`` one fixed step of the
+cos phi, sin phi, l_dot, theta_dot, phi_dot) and ``stance_step`` one step of the
 Gragg-Bulirsch-Stoer extrapolation scheme of ``_integrators`` (modified midpoint rule,
 Aitken-Neville in h^2; Hairer, Norsett & Wanner, Solving ODEs I, II.9) on that field,
-unrolled over the components.
+unrolled over the components, returning the tableau's error estimate.
 """
 from __future__ import annotations
 
@@ -85,14 +85,16 @@ def stance_field(z0, z1, z2, z3, z4, z5, z6, z7, z8, z9, c0, kp, m_f, m_b, r_c, 
 
 
 @njit(cache=True)
-def stance_step(y, f, h, out, f_out, c0, kp, m_f, m_b, r_c, I, k, l0, g):  # pragma: no cover
-    """One fixed Gragg-Bulirsch-Stoer step of length h (order 2 N_STAGES).
+def stance_step(y, f, h, out, f_out, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g):  # pragma: no cover
+    """One Gragg-Bulirsch-Stoer step of length h (order 2 N_STAGES).
 
     Modified midpoint rule with n_j = STEP_SEQUENCE[j] substeps for each member
     of the step sequence, Aitken-Neville extrapolation in h^2 (NEVILLE, see
     _integrators; Hairer, Norsett & Wanner, Solving ODEs I, II.9).
     y, out: integrator states (see stance_field); f = f(y) on entry, shared by
     all members; on exit f_out = f(out), which is the next step's f.
+    Returns the error estimate max_i |T[N-1, N-1]_i - T[N-1, N-2]_i| *
+    inv_scale[i] (the two highest-order entries of the tableau's last row).
     37 field evaluations (N_STAGES = 6).
     """
     y0 = y[0]
@@ -506,6 +508,37 @@ def stance_step(y, f, h, out, f_out, c0, kp, m_f, m_b, r_c, I, k, l0, g):  # pra
     out[7] = t5_5_7
     out[8] = t5_5_8
     out[9] = t5_5_9
+    err = 0.0
+    e = abs(t5_5_0 - t5_4_0) * inv_scale[0]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_1 - t5_4_1) * inv_scale[1]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_2 - t5_4_2) * inv_scale[2]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_3 - t5_4_3) * inv_scale[3]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_4 - t5_4_4) * inv_scale[4]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_5 - t5_4_5) * inv_scale[5]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_6 - t5_4_6) * inv_scale[6]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_7 - t5_4_7) * inv_scale[7]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_8 - t5_4_8) * inv_scale[8]
+    if e > err or e != e:
+        err = e
+    e = abs(t5_5_9 - t5_4_9) * inv_scale[9]
+    if e > err or e != e:
+        err = e
     fo = stance_field(t5_5_0, t5_5_1, t5_5_2, t5_5_3, t5_5_4, t5_5_5, t5_5_6, t5_5_7, t5_5_8, t5_5_9, c0, kp, m_f, m_b, r_c, I, k, l0, g)
     f_out[0] = fo[0]
     f_out[1] = fo[1]
@@ -517,6 +550,7 @@ def stance_step(y, f, h, out, f_out, c0, kp, m_f, m_b, r_c, I, k, l0, g):  # pra
     f_out[7] = fo[7]
     f_out[8] = fo[8]
     f_out[9] = fo[9]
+    return err
 
 
 @njit(cache=True)
