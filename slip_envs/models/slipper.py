@@ -3,21 +3,22 @@
 Two point masses on a massless spring leg: the frame (hip) mass ``m_f`` at the top of the
 leg and the body mass ``m_b`` hanging from the hip on a rigid link of length ``r_c``, at
 pendulum angle ``phi``; an optional extra rotational inertia ``I`` turns with the link.
-Positions follow the source code (MODELS.md): relative to the hip the body sits at
-``-r_c (sin phi, cos phi)``, so ``phi = 0`` hangs the body straight below the hip and a
-positive ``phi`` swings it backwards (``phi`` and the leg angle ``theta`` both grow
-clockwise). The notes write another offset; this one is the code's.
+Positions follow the source code (walkerModels, SLIPPER/dynamics): relative to the hip the
+body sits at ``-r_c (sin phi, cos phi)``, so ``phi = 0`` hangs the body straight below the
+hip and a positive ``phi`` swings it backwards (``phi`` and the leg angle ``theta`` both
+grow clockwise). The notes write another offset; this one is the code's (docs/models.md).
 
-Phases (MODELS.md "SLIPPER"):
+Phases:
 
 * **Flight**: the centre of mass (COM) is ballistic, ``phi_dot`` is constant (the leg is
   massless, so the hip torque is zero) and the angular momentum about the COM,
-  ``(I + mu r_c^2) phi_dot`` with ``mu = m_f m_b / (m_f + m_b)``, is conserved. The leg is
-  held at the touchdown angle ``beta`` (from the ground, foot ahead of the hip).
-* **Touchdown**: the hip height equals ``l0 sin(beta)`` while descending (the first
-  downward crossing after the apex). The leg is massless, so there is no impact: the
-  point-mass velocities are continuous, and the conversions COM <-> point masses
-  conserve linear and angular momentum.
+  ``(I + mu r_c^2) phi_dot`` with ``mu = m_f m_b / (m_f + m_b)``, is conserved. The swing
+  leg is placed at the touchdown angle ``beta`` (from the ground, foot ahead of the hip)
+  at the apex.
+* **Touchdown**: the first instant after the apex at which the hip descends through the
+  height ``l0 sin(beta)``. The leg is massless, so there is no impact: the point-mass
+  velocities are continuous, and the conversions COM <-> point masses conserve linear and
+  angular momentum.
 * **Stance**: generalized coordinates ``(l, theta, phi)`` about the pinned foot (hip at
   ``(-l cos theta, l sin theta)``), equations derived with sympy from the Lagrangian
   (``tools/derive_slipper.py`` writes ``_slipper_eom.py``), hip torque ``+tau`` on ``phi``
@@ -26,42 +27,53 @@ Phases (MODELS.md "SLIPPER"):
   rate, ``tau = -hip_gain (phi_dot - phi_dot_des)``.
 * **Liftoff**: ``l = l0`` while extending.
 
-Integrator: fixed-step Gragg–Bulirsch–Stoer extrapolation of order 12, as for SLIP
-(``_integrators``: the modified midpoint rule with the step sequence 2, 4, …, 12 and
-Aitken–Neville extrapolation in h²; Hairer, Nørsett & Wanner, *Solving ODEs I*, §II.9),
-generated for the stance field as ``_slipper_eom.stance_step``. The step is
-``STEP_FRACTION`` times the shortest stance time scale: the spring,
-``sqrt((m_f + m_b)/k)``; the rotation rates at touchdown; the P law's relaxation
-``(I + mu r_c^2)/hip_gain`` (times ``P_SCALE_FACTOR``, a guard for stiff gains); and the
-hip torque's ``sqrt((I + mu r_c^2)/|tau|)`` at touchdown. The liftoff step is located
-on the quintic Hermite interpolant of ``l`` and finished by Newton's method on the step
-length with the integrator itself. A fixed step makes the stride a smooth function of
-the state (good for finite-difference Jacobians and Newton) and fast: one compiled
-kernel per stride.
+Accuracy (checked, not assumed; the code is in ``_slipper_kernel``): flight events are
+exact (the hip and body heights are a parabola plus a sinusoid, cut into convex and concave
+pieces whose minima are known, so every touchdown and body strike is bracketed however fast
+the body spins). Stance uses the Gragg–Bulirsch–Stoer extrapolation of order 12 (Hairer,
+Nørsett & Wanner, *Solving ODEs I*, §II.9) with the tableau's error estimate: the step is
+chosen from every time scale at touchdown (the leg spring's fastest mode
+``sqrt((M - (m_b r_c)^2 / (I + m_b r_c^2)) / k)``, which is ``sqrt(m_f / k)``-like for a
+light hip mass; the rotation and leg-sweep rates; the body's pendulum about the
+accelerating hip; the P law's relaxation and the torque's time scale; a stance shorter than
+a step), each step must pass ``STEP_TOL`` or is halved, and a conservative stance must
+conserve energy to ``ENERGY_TOL`` or is integrated again with half the step. Events in
+stance are found inside every step on quintic Hermite interpolants and located with the
+integrator itself. A stride that cannot meet this is ``integration_failed`` — never a wrong
+success. Measured against an independent scipy reference (tests/reference_slipper.py) the
+next section state agrees to 1e-9 relative in the natural units, and a conservative stride
+conserves energy to 1e-9 relative to max(|E|, M g l0).
 
 Sections:
 
 * :class:`SLIPPER` — COM apex (``vy_c = 0`` in flight), state ``(y_c, vx_c, phi, phi_dot)``:
   COM apex height above the ground of the last stance [m], forward COM speed [m/s],
   pendulum angle [rad] (wrapped to [-pi, pi)) and rate [rad/s]. Used by the env.
-* :class:`SLIPPERTouchdown` — touchdown, state ``(delta, phi, phi_dot)`` at a given COM
-  touchdown speed (the source's choice), or ``(speed, delta, phi, phi_dot)`` with the
-  speed free. ``delta`` is the angle of the COM velocity below the horizontal [rad].
+* :class:`SLIPPERTouchdown` — touchdown (hip at ``l0 sin beta``), state ``(delta, phi,
+  phi_dot)`` at a held touchdown speed (the source's reduced section) or ``(speed, delta,
+  phi, phi_dot)`` with the speed free. ``velocity="hip"`` (the default, the source's):
+  ``speed`` and ``delta`` are those of the hip (frame mass) velocity, so the stance starts
+  from ``l_dot = -v cos(beta - delta)``, ``l theta_dot = v sin(beta - delta)``;
+  ``velocity="com"``: those of the COM velocity.
 
 Action: ``(beta,)``, the touchdown angle from the ground [rad] (a vertical-based angle of
-attack is ``pi/2 - beta``); in ``"p"`` mode with ``pitch_rate_action=True`` it is ``(beta,
-phi_dot_des)``, with the desired pitch rate [rad/s] of the P law for the coming stance.
+attack is ``pi/2 - beta``); in ``"p"`` mode with ``pitch_rate_action=True`` it is
+``(beta, phi_dot_des)``, with the desired pitch rate [rad/s] of the P law for the coming
+stance. The model's defaults (``SLIPPERParams()``: passive, 1-D action) differ from
+SLIPPER-v0's (the P law with ``pitch_rate_action=True``, 2-D action): for the env's action
+use ``SLIPPERParams(hip_mode="p", hip_gain=..., pitch_rate_action=True)``.
 
-Failures (MODELS.md): ``no_touchdown`` (the hip is below ``l0 sin(beta)`` at the apex, so
-the foot would start below the ground; or the hip moves away from the foot at touchdown,
-so the leg never loads; or a touchdown-section state has the hip rising); ``fell`` (the body mass reaches the ground, in stance or in
-flight; theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed``
-(COM horizontal velocity <= 0 in stance); ``no_liftoff`` (no liftoff within
-``STANCE_CAP_PERIODS`` spring periods); ``no_flight`` (COM vertical velocity <= 0 at
-liftoff: no apex follows); ``integration_failed`` (non-finite numbers). In stance the
-checks run at every step. Should the rates grow far beyond their touchdown values (a
-collapsing leg), the step is halved to keep the rotation and the leg shortening per step
-bounded (``STEP_ROTATION_LIMIT``, ``STEP_SHORTENING_LIMIT``); ordinary strides never do.
+Failures (slip_envs.models.base.FAILURES; the first event in time decides, exact ties in
+the order fell, reversed, liftoff): ``no_touchdown`` (the hip is below ``l0 sin(beta)`` at
+the apex, or a touchdown-section state has the hip rising, so the foot would start below
+the ground; or the hip does not approach the foot at touchdown, ``l_dot >= 0``, so the
+massless leg cannot load); ``fell`` (the body mass reaches the ground, in flight or stance;
+theta leaves (0, pi); or the leg collapses, l <= LEG_COLLAPSE l0); ``reversed`` (the COM's
+horizontal velocity <= 0 in stance, the touchdown instant included); ``no_liftoff``
+(stance still running at ``STANCE_CAP_PERIODS`` spring periods ``2 pi sqrt(M/k)``;
+``t_stance`` is then exactly that cap); ``no_flight`` (COM vertical velocity <= 0 at
+liftoff); ``integration_failed`` (the error estimate or the energy check could not be met
+within the bounded refinement, or non-finite numbers appeared).
 """
 from __future__ import annotations
 
@@ -70,25 +82,31 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numba import njit
 
-from slip_envs.models._slipper_eom import stance_energy, stance_field, stance_step
+from slip_envs.models import _slipper_kernel as _k
+from slip_envs.models._slipper_eom import stance_energy
+from slip_envs.models._slipper_kernel import (  # noqa: F401  (re-exported settings)
+    ENERGY_TOL,
+    LEG_COLLAPSE,
+    MAX_RECORD,
+    MAX_STANCE_STEPS,
+    RESULT_DTYPE,
+    STANCE_CAP_PERIODS,
+    STEP_FRACTION,
+    STEP_TOL,
+)
 from slip_envs.models.base import (
-    CODE_FELL,
-    CODE_INTEGRATION_FAILED,
-    CODE_NO_FLIGHT,
-    CODE_NO_LIFTOFF,
-    CODE_NO_TOUCHDOWN,
-    CODE_OK,
-    CODE_REVERSED,
     FAILURE_CODES,
+    StrideBatch,
     Stride,
     Trajectory,
     check_nonnegative,
     check_positive,
+    real_array,
+    real_scalar,
 )
 
-# --- the source's configuration (MODELS.md), in its units: body mass, l0, touchdown speed
+# --- the source's configuration (docs/models.md), in its units: body mass, l0, speed ---
 SOURCE_FRAME_MASS_RATIO = 0.37  #: m_f / m_b [-]
 SOURCE_LINK_RATIO = 0.57  #: r_c / l0 [-]
 SOURCE_GYRATION_RATIO = 0.18  #: radius of gyration / l0 [-]: I = (m_f + m_b) (0.18 l0)^2
@@ -104,76 +122,20 @@ DEFAULT_G = 9.81  #: gravity [m/s^2]
 #: the touchdown speed at which the defaults are the source's system [m/s] (~7 m/s)
 DEFAULT_SPEED = math.sqrt(DEFAULT_G * DEFAULT_L0 / SOURCE_G_TILDE)
 
-# --- integrator and event settings --------------------------------------------------
-#: step = STEP_FRACTION * (shortest stance time scale) [-]. With the order-12 GBS step,
-#: 0.25 keeps the tests' strides within 5e-11 (relative) of the fine-step limit and
-#: SLIPPER-v0's gait within 4e-13, at ~10 steps per stance (the former fixed 8th-order
-#: Dormand-Prince step reached 7e-10 and 4e-12 at 0.2, with ~18 steps)
-STEP_FRACTION = 0.25
-LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
-STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
-STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
-#: the P law's relaxation time (I + mu r_c^2)/K_phi counts this much [-]: a guard for
-#: stiff gains (the midpoint substeps must not outrun the relaxation by much)
-P_SCALE_FACTOR = 8.0
-#: the hip torque's time scale sqrt((I + mu r_c^2)/|tau|) at touchdown (from rest the
-#: pendulum turns 1/2 rad in it) counts this much [-]: a strongly driven pendulum needs
-#: shorter steps, a P law near its desired rate does not
-TORQUE_SCALE_FACTOR = 1.0
-STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
-MAX_STANCE_STEPS = 20_000  #: hard cap on integrator steps per stance [-]
-NEWTON_MAX_ITER = 6  #: full-step Newton iterations on the liftoff step length [-]
-EVENT_HEUN_TOL = 1e-6  #: Newton corrections below this (in steps) end with a Heun step [-]
-EVENT_SCAN = 16  #: samples of the Hermite interpolant to bracket liftoff [-]
-EVENT_BISECT = 30  #: bisections of the Hermite interpolant (Newton refines) [-]
-FLIGHT_ANGLE_STEP = 0.25  #: max pendulum rotation between flight scan points [rad]
-FLIGHT_SCAN_MIN = 16  #: min flight scan points when the body may touch the ground [-]
-MAX_FLIGHT_SCAN = 4096  #: cap on flight scan points [-]
-TOUCHDOWN_NEWTON_ITER = 60  #: safeguarded Newton iterations for the touchdown time [-]
-RECORD_FLIGHT_SAMPLES = 40  #: samples per flight half when recording [-]
-RECORD_SUBSTEPS = 6  #: samples per integrator step in stance when recording [-]
-#: record buffer rows: three flight halves and the stance samples
-MAX_RECORD = 3 * RECORD_FLIGHT_SAMPLES + RECORD_SUBSTEPS * 2048 + 8
-
 HIP_MODES = ("none", "constant", "p")
 _HIP_CODE = {"none": 0, "constant": 1, "p": 2}
-
-# Codes for bad inputs, found in the kernel (turned into ValueError by the front end).
-_BAD_STATE = -1
-_BAD_ACTION = -2
-_BAD_BETA = -3
-_BAD_GROUND = -4
-
-# cfg vector layout (parameters as one float array)
-_C_MF, _C_MB, _C_RC, _C_I, _C_K, _C_L0, _C_G = range(7)
-_C_MODE, _C_GAIN, _C_TORQUE, _C_PHD_DES, _C_RATE_ACTION, _C_STEP = range(7, 13)
-_N_CFG = 13
-
-# Layout of the kernel's float output vector.
-_O_STATE = 0  # 4 section coordinates (apex mode; touchdown mode: speed, delta, phi, phi_dot)
-_O_T_STANCE = 4
-_O_T_FLIGHT = 5
-_O_STRIDE_LENGTH = 6  # COM x from section to section [m]
-_O_TD_SPEED = 7  # COM speed at touchdown [m/s]
-_O_TD_DELTA = 8  # COM velocity angle below horizontal at touchdown [rad]
-_O_TD_GEN = 9  # (l, theta, phi, l_dot, theta_dot, phi_dot) at touchdown
-_O_LO_GEN = 15  # the same at liftoff
-_O_FOOT_X = 21  # foot x relative to the start COM x [m]
-_O_T_TD = 22  # time from the start of the stride to touchdown [s]
-_O_HIP_WORK = 23  # hip work in stance [J] (energy at liftoff - at touchdown)
-_O_STEPS = 24  # integrator steps in stance (incl. the liftoff iterations)
-_O_TD_COM = 25  # COM (x, y, vx, vy) at touchdown, start frame
-_O_LO_COM = 29  # COM (x, y, vx, vy) at liftoff, start frame
-_O_APEX = 33  # the apex (y_c from its ground, vx_c, phi, phi_dot) inside the stride
-_O_ENERGY = 37  # section energy of the new state [J]
-_N_OUT = 38
+VELOCITIES = ("hip", "com")  #: touchdown-section velocity: the frame mass's or the COM's
 
 #: Trajectory columns of ``record=True`` (after t and phase): hip (x, y), body (x_b,
 #: y_b), pendulum angle, COM (x_c, y_c), leg length and angle (NaN in flight).
 REC_NAMES = ("x", "y", "x_b", "y_b", "phi", "x_c", "y_c", "l", "theta")
-_N_REC = 2 + len(REC_NAMES)
 
-_NY = 10  #: integrator state size (see _slipper_eom.stance_field)
+#: float64 slot of each RESULT_DTYPE field (from the dtype itself), for reading a result
+#: record with one ``tolist()``
+_SLOT = {name: RESULT_DTYPE.fields[name][1] // 8 for name in RESULT_DTYPE.names}
+_N_SLOTS = RESULT_DTYPE.itemsize // 8
+_S = _SLOT
+_CODE, _T_STANCE, _T_FLIGHT = _S["code"], _S["t_stance"], _S["t_flight"]
 
 
 # ------------------------------------------------------------------------------------
@@ -232,9 +194,25 @@ class SLIPPERParams:
         check_positive(self, "m_f", "m_b", "k", "l0", "g")
         check_nonnegative(self, "r_c", "I", "hip_gain")
         _check_real(self, "hip_torque", "phi_dot_des")
-        if self.I + self.m_b * self.r_c ** 2 <= 0.0:
+        m_f, m_b, r_c, I = (float(self.m_f), float(self.m_b), float(self.r_c),
+                            float(self.I))
+        if I + m_b * r_c * r_c <= 0.0:
             raise ValueError("SLIPPERParams: r_c and I cannot both be 0 (the pendulum would "
                              f"have no inertia), got r_c={self.r_c!r}, I={self.I!r}")
+        # products the kernel forms must stay finite and positive (no overflow/underflow)
+        derived = {"m_f + m_b": m_f + m_b, "I + m_b r_c^2": I + m_b * r_c * r_c,
+                   "m_b r_c": m_b * r_c if r_c > 0.0 else 1.0,
+                   "k / (m_f + m_b)": float(self.k) / (m_f + m_b),
+                   "g l0": float(self.g) * float(self.l0),
+                   "g / l0": float(self.g) / float(self.l0),
+                   "k l0^2": float(self.k) * float(self.l0) * float(self.l0),
+                   "hip_gain": float(self.hip_gain) + 1.0}
+        for what, value in derived.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"SLIPPERParams out of range: {what} = {value!r} (from "
+                                 f"m_f={self.m_f!r}, m_b={self.m_b!r}, r_c={self.r_c!r}, "
+                                 f"I={self.I!r}, k={self.k!r}, l0={self.l0!r}, g={self.g!r}); "
+                                 "the parameters must keep these finite and > 0")
         if self.hip_mode not in HIP_MODES:
             raise ValueError(f"SLIPPERParams.hip_mode must be one of {HIP_MODES}, "
                              f"got {self.hip_mode!r}")
@@ -259,7 +237,7 @@ class SLIPPERParams:
     @property
     def pitch_inertia(self) -> float:
         """Rotational inertia about the COM in flight, I + mu r_c^2 [kg m^2]."""
-        return self.I + self.reduced_mass * self.r_c ** 2
+        return self.I + self.reduced_mass * self.r_c * self.r_c
 
     @classmethod
     def source(cls, k_tilde: float = SOURCE_K_TILDE, g_tilde: float = SOURCE_G_TILDE,
@@ -289,622 +267,180 @@ class SLIPPERParams:
 
 
 # ------------------------------------------------------------------------------------
-# Compiled kernel
+# Front ends
 # ------------------------------------------------------------------------------------
-@njit(cache=True)
-def _field(y, f, c0, kp, m_f, m_b, r_c, I, k, l0, g):  # pragma: no cover
-    """f = stance_field(y) for arrays (_NY,)."""
-    fo = stance_field(y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], y[8], y[9], c0, kp,
-                      m_f, m_b, r_c, I, k, l0, g)
-    for i in range(_NY):
-        f[i] = fo[i]
-
-
-@njit(cache=True)
-def _hermite5(s, p0, d0, a0, p1, d1, a1):  # pragma: no cover
-    """Quintic Hermite interpolant on [0, 1] from values, slopes and curvatures."""
-    s2 = s * s
-    s3 = s2 * s
-    s4 = s3 * s
-    s5 = s4 * s
-    return ((1.0 - 10.0 * s3 + 15.0 * s4 - 6.0 * s5) * p0
-            + (s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5) * d0
-            + (0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5) * a0
-            + (10.0 * s3 - 15.0 * s4 + 6.0 * s5) * p1
-            + (-4.0 * s3 + 7.0 * s4 - 3.0 * s5) * d1
-            + (0.5 * s3 - s4 + 0.5 * s5) * a1)
-
-
-@njit(cache=True)
-def _event_fraction(p0, d0, a0, p1, d1, a1):  # pragma: no cover
-    """Root s in (0, 1] of the Hermite interpolant: its first upward crossing of 0 after
-    it has been negative (p1 >= 0 at the end of the step)."""
-    s_lo = 0.0
-    s_hi = 1.0
-    seen_neg = p0 < 0.0
-    for i in range(1, EVENT_SCAN + 1):
-        s = i / EVENT_SCAN
-        pv = _hermite5(s, p0, d0, a0, p1, d1, a1)
-        if pv < 0.0:
-            seen_neg = True
-            s_lo = s
-        elif seen_neg:
-            s_hi = s
-            break
-    for _ in range(EVENT_BISECT):
-        s = 0.5 * (s_lo + s_hi)
-        if _hermite5(s, p0, d0, a0, p1, d1, a1) < 0.0:
-            s_lo = s
-        else:
-            s_hi = s
-    return 0.5 * (s_lo + s_hi)
-
-
-@njit(cache=True)
-def _wrap(angle):  # pragma: no cover
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@njit(cache=True)
-def _rec_row(rec, n, t, phase, xf, yf, xb, yb, ph, xc, yc, l, th):  # pragma: no cover
-    if n < rec.shape[0]:
-        rec[n, 0] = t
-        rec[n, 1] = phase
-        rec[n, 2] = xf
-        rec[n, 3] = yf
-        rec[n, 4] = xb
-        rec[n, 5] = yb
-        rec[n, 6] = ph
-        rec[n, 7] = xc
-        rec[n, 8] = yc
-        rec[n, 9] = l
-        rec[n, 10] = th
-        return n + 1
-    return n
-
-
-@njit(cache=True)
-def _flight_record(rec, n, t0, x0, y0, vx, vy, ph0, phd, dur, rho_f, rho_b, g,
-                   nsamp):  # pragma: no cover
-    """Samples of a ballistic COM flight from (x0, y0, vx, vy) for ``dur`` seconds."""
-    for i in range(nsamp):
-        s = dur * i / (nsamp - 1)
-        xc = x0 + vx * s
-        yc = y0 + vy * s - 0.5 * g * s * s
-        ph = ph0 + phd * s
-        sn = math.sin(ph)
-        cs = math.cos(ph)
-        n = _rec_row(rec, n, t0 + s, 0.0, xc + rho_f * sn, yc + rho_f * cs,
-                     xc - rho_b * sn, yc - rho_b * cs, ph, xc, yc, math.nan, math.nan)
-    return n
-
-
-@njit(cache=True)
-def _stance_record(rec, n, t, y, x_foot, y_ground, r_c, rho_f):  # pragma: no cover
-    l = y[0]
-    th = y[1]
-    ph = y[2]
-    xf = x_foot - l * math.cos(th)
-    yf = y_ground + l * math.sin(th)
-    sp = math.sin(ph)
-    cp = math.cos(ph)
-    return _rec_row(rec, n, t, 1.0, xf, yf, xf - r_c * sp, yf - r_c * cp, ph,
-                    xf - rho_f * sp, yf - rho_f * cp, l, th)
-
-
-@njit(cache=True)
-def _stance_substeps(rec, n, t, y, f, h, x_foot, y_ground, c0, kp, m_f, m_b, r_c, I, k,
-                     l0, g):  # pragma: no cover
-    """Record samples inside one step (t, t + h] by extra integrator calls."""
-    tmp = np.empty(_NY)
-    ftmp = np.empty(_NY)
-    rho_f = m_b * r_c / (m_f + m_b)
-    for i in range(1, RECORD_SUBSTEPS + 1):
-        hi = h * i / RECORD_SUBSTEPS
-        stance_step(y, f, hi, tmp, ftmp, c0, kp, m_f, m_b, r_c, I, k, l0, g)
-        n = _stance_record(rec, n, t + hi, tmp, x_foot, y_ground, r_c, rho_f)
-    return n
-
-
-@njit(cache=True)
-def _touchdown_time(f0, g, rho_f, ph0, phd):  # pragma: no cover
-    """First downward crossing of the hip height through the touchdown height.
-
-    Flight from a COM apex: hip height minus touchdown height is
-    F(t) = f0 - g t^2 / 2 + rho_f (cos(ph0 + phd t) - cos(ph0)), F(0) = f0 > 0. F > 0
-    before t_lo = sqrt(2 max(0, f0 - 2 rho_f) / g) and F < 0 after
-    t_hi = sqrt(2 (f0 + 2 rho_f) / g); the scan in between keeps the pendulum rotation
-    per interval below FLIGHT_ANGLE_STEP, then a safeguarded Newton refines.
-    Returns the time [s], or -1 if no crossing was bracketed.
-    """
-    if rho_f == 0.0 or phd == 0.0:
-        return math.sqrt(2.0 * f0 / g)
-    c0 = math.cos(ph0)
-    t_lo = math.sqrt(2.0 * max(0.0, f0 - 2.0 * rho_f) / g)
-    t_hi = math.sqrt(2.0 * (f0 + 2.0 * rho_f) / g)
-    nscan = int(math.ceil((t_hi - t_lo) * abs(phd) / FLIGHT_ANGLE_STEP)) + 2
-    if nscan > MAX_FLIGHT_SCAN:
-        nscan = MAX_FLIGHT_SCAN
-    ta = t_lo
-    if f0 - 0.5 * g * ta * ta + rho_f * (math.cos(ph0 + phd * ta) - c0) <= 0.0:
-        ta = 0.0  # only by rounding
-    tb = ta
-    found = False
-    for i in range(1, nscan + 1):
-        tb = t_lo + (t_hi - t_lo) * i / nscan
-        if f0 - 0.5 * g * tb * tb + rho_f * (math.cos(ph0 + phd * tb) - c0) <= 0.0:
-            found = True
-            break
-        ta = tb
-    if not found:
-        return -1.0
-    t = 0.5 * (ta + tb)
-    for _ in range(TOUCHDOWN_NEWTON_ITER):
-        ft = f0 - 0.5 * g * t * t + rho_f * (math.cos(ph0 + phd * t) - c0)
-        if ft > 0.0:
-            ta = t
-        else:
-            tb = t
-        dft = -g * t - rho_f * phd * math.sin(ph0 + phd * t)
-        tn = t - ft / dft if dft != 0.0 else 0.5 * (ta + tb)
-        if not (ta < tn < tb):
-            tn = 0.5 * (ta + tb)
-        if abs(tn - t) <= 4e-16 * t:
-            t = tn
-            break
-        t = tn
-    return t
-
-
-@njit(cache=True)
-def _body_hits_ground(y0, vy, ph0, phd, dur, g, rho_b):  # pragma: no cover
-    """Does the body touch y = 0 during a ballistic COM flight (y0, vy) of ``dur`` s?"""
-    nscan = int(math.ceil(dur * abs(phd) / FLIGHT_ANGLE_STEP)) + FLIGHT_SCAN_MIN
-    if nscan > MAX_FLIGHT_SCAN:
-        nscan = MAX_FLIGHT_SCAN
-    for i in range(nscan + 1):
-        s = dur * i / nscan
-        if y0 + vy * s - 0.5 * g * s * s - rho_b * math.cos(ph0 + phd * s) <= 0.0:
-            return True
-    return False
-
-
-@njit(cache=True)
-def _fall_to_touchdown(ya, ph, phd, h_td, rho_f, rho_b, g):  # pragma: no cover
-    """From a COM apex at height ``ya`` above the next ground to touchdown (hip at
-    ``h_td``): (code, fall time). NO_TOUCHDOWN if the hip starts below touchdown height,
-    FELL if the body reaches the ground first."""
-    f0 = ya + rho_f * math.cos(ph) - h_td
-    if not (f0 > 0.0):
-        return CODE_NO_TOUCHDOWN, 0.0
-    t = _touchdown_time(f0, g, rho_f, ph, phd)
-    if t < 0.0:
-        return CODE_INTEGRATION_FAILED, 0.0
-    # the COM falls monotonically: the body can only touch if it can reach below
-    if ya - 0.5 * g * t * t - rho_b <= 0.0:
-        if _body_hits_ground(ya, 0.0, ph, phd, t, g, rho_b):
-            return CODE_FELL, t
-    return CODE_OK, t
-
-
-@njit(cache=True)
-def _kernel(mode, state, action, ground, cfg, record, out, rec):  # pragma: no cover
-    """One stride of SLIPPER. Returns (status code, number of record rows).
-
-    mode 0 (apex section): state = (y_c, vx_c, phi, phi_dot) at a COM apex, heights from
-        the last stance's ground; ``ground`` is the next stance's ground relative to it.
-        Flight -> touchdown -> stance -> liftoff -> flight -> apex.
-    mode 1 (touchdown section): state = (speed, delta, phi, phi_dot) of the COM at a
-        touchdown (hip at l0 sin beta above its ground). Stance -> liftoff -> flight ->
-        apex -> flight -> touchdown on ``ground`` (relative).
-    Negative codes flag bad inputs (non-finite numbers, beta outside (0, pi)).
-    """
-    nrec = 0
-    for i in range(out.shape[0]):
-        out[i] = math.nan
-    for i in range(4):
-        if not math.isfinite(state[i]):
-            return _BAD_STATE, nrec
-    for i in range(action.shape[0]):
-        if not math.isfinite(action[i]):
-            return _BAD_ACTION, nrec
-    if not math.isfinite(ground):
-        return _BAD_GROUND, nrec
-    beta = action[0]
-    if not (0.0 < beta < math.pi):
-        return _BAD_BETA, nrec
-    m_f = cfg[_C_MF]
-    m_b = cfg[_C_MB]
-    r_c = cfg[_C_RC]
-    I = cfg[_C_I]
-    k = cfg[_C_K]
-    l0 = cfg[_C_L0]
-    g = cfg[_C_G]
-    hip_mode = int(cfg[_C_MODE])
-    c0 = 0.0  # tau = c0 - kp * phi_dot [N m]
-    kp = 0.0
-    if hip_mode == 1:
-        c0 = cfg[_C_TORQUE]
-    elif hip_mode == 2:
-        kp = cfg[_C_GAIN]
-        des = action[1] if cfg[_C_RATE_ACTION] != 0.0 else cfg[_C_PHD_DES]
-        c0 = kp * des
-    M = m_f + m_b
-    rho_f = m_b * r_c / M  # COM -> hip distance [m]
-    rho_b = m_f * r_c / M  # COM -> body distance [m]
-    h_td = l0 * math.sin(beta)
-    cb = math.cos(beta)
-    sb = math.sin(beta)
-    # ---------------- first part: reach a touchdown ----------------------------------
-    t_fA = 0.0
-    if mode == 0:
-        yc0 = state[0] - ground  # COM apex height above the new ground
-        vx = state[1]
-        ph = state[2]
-        phd = state[3]
-        code, t_fA = _fall_to_touchdown(yc0, ph, phd, h_td, rho_f, rho_b, g)
-        if code != CODE_OK:
-            return code, nrec
-        if record:
-            nrec = _flight_record(rec, nrec, 0.0, 0.0, state[0], vx, 0.0, ph, phd, t_fA,
-                                  rho_f, rho_b, g, RECORD_FLIGHT_SAMPLES)
-        xc = vx * t_fA
-        yc = state[0] - 0.5 * g * t_fA * t_fA  # start frame (last stance ground = 0)
-        vxc = vx
-        vyc = -g * t_fA
-        ph = ph + phd * t_fA
-        y_ground = ground
-    else:
-        speed = state[0]
-        delta = state[1]
-        ph = state[2]
-        phd = state[3]
-        xc = 0.0
-        yc = h_td - rho_f * math.cos(ph)
-        vxc = speed * math.cos(delta)
-        vyc = -speed * math.sin(delta)
-        y_ground = 0.0
-    out[_O_T_TD] = t_fA
-    out[_O_TD_COM] = xc
-    out[_O_TD_COM + 1] = yc
-    out[_O_TD_COM + 2] = vxc
-    out[_O_TD_COM + 3] = vyc
-    out[_O_TD_SPEED] = math.sqrt(vxc * vxc + vyc * vyc)
-    out[_O_TD_DELTA] = math.atan2(-vyc, vxc)
-    # ---------------- touchdown: COM -> hip -> (l, theta, phi) ------------------------
-    sp = math.sin(ph)
-    cp = math.cos(ph)
-    xf = xc + rho_f * sp
-    vxf = vxc + rho_f * phd * cp
-    vyf = vyc - rho_f * phd * sp
-    x_foot = xf + l0 * cb
-    out[_O_FOOT_X] = x_foot
-    ld = -vxf * cb + vyf * sb
-    thd = (vxf * sb + vyf * cb) / l0
-    if not (ld < 0.0):
-        return CODE_NO_TOUCHDOWN, nrec
-    if mode == 1 and vyf > 0.0:  # a given touchdown state whose hip rises: not a touchdown
-        return CODE_NO_TOUCHDOWN, nrec
-    work = np.empty((6, _NY))  # one allocation for the integrator's vectors
-    y = work[0]
-    ynew = work[1]
-    f = work[2]
-    fnew = work[3]
-    y_pred = work[4]
-    f_pred = work[5]
-    y[0] = l0
-    y[1] = beta
-    y[2] = ph
-    y[3] = cb
-    y[4] = sb
-    y[5] = cp
-    y[6] = sp
-    y[7] = ld
-    y[8] = thd
-    y[9] = phd
-    for i in range(3):
-        out[_O_TD_GEN + i] = y[i]
-        out[_O_TD_GEN + 3 + i] = y[7 + i]
-    e_td = stance_energy(l0, beta, ph, ld, thd, phd, m_f, m_b, r_c, I, k, l0, g)
-    # ---------------- stance ---------------------------------------------------------
-    t_spring = math.sqrt(M / k)
-    scale = t_spring
-    rate = max(abs(thd), abs(phd))
-    if rate * scale > 1.0:
-        scale = 1.0 / rate
-    i_pitch = I + m_f * m_b / M * r_c * r_c  # pitch inertia about the COM [kg m^2]
-    if kp > 0.0:  # the P law relaxes phi_dot at the rate ~ kp / (I + mu r_c^2)
-        t_p = P_SCALE_FACTOR * i_pitch / kp
-        if t_p < scale:
-            scale = t_p
-    tau_td = abs(c0 - kp * phd)  # hip torque at touchdown [N m]
-    if tau_td > 0.0:
-        t_tau = TORQUE_SCALE_FACTOR * math.sqrt(i_pitch / tau_td)
-        if t_tau < scale:
-            scale = t_tau
-    h = cfg[_C_STEP] * scale
-    t_cap = STANCE_CAP_PERIODS * 2.0 * math.pi * t_spring
-    t = 0.0
-    status = CODE_NO_LIFTOFF
-    steps = 0
-    _field(y, f, c0, kp, m_f, m_b, r_c, I, k, l0, g)
-    if record:
-        nrec = _stance_record(rec, nrec, t_fA, y, x_foot, y_ground, r_c, rho_f)
-    while steps < MAX_STANCE_STEPS and t < t_cap:
-        # keep the rotation and the leg shortening per step bounded if the rates grow far
-        # beyond their touchdown values (a collapsing leg): halve the step (this does not
-        # happen in ordinary strides)
-        while (max(abs(y[8]), abs(y[9])) * h > STEP_ROTATION_LIMIT
-               or -y[7] * h > STEP_SHORTENING_LIMIT * y[0]):
-            h *= 0.5
-        stance_step(y, f, h, ynew, fnew, c0, kp, m_f, m_b, r_c, I, k, l0, g)
-        steps += 1
-        finite = True
-        for i in range(_NY):
-            if not math.isfinite(ynew[i]):
-                finite = False
-        if not finite:
-            status = CODE_INTEGRATION_FAILED
-            break
-        if ynew[0] >= l0:
-            # Liftoff inside (t, t + h]: the quintic Hermite interpolant of l brackets it,
-            # Newton on the step length with the integrator refines it, and a Heun step
-            # over the last (tiny) correction dh finishes (error O(dh^3)).
-            frac = _event_fraction(y[0] - l0, y[7] * h, f[7] * h * h, ynew[0] - l0,
-                                   ynew[7] * h, fnew[7] * h * h)
-            hh = frac * h
-            done = False
-            for _ in range(NEWTON_MAX_ITER):
-                stance_step(y, f, hh, ynew, fnew, c0, kp, m_f, m_b, r_c, I, k, l0, g)
-                steps += 1
-                res = ynew[0] - l0
-                vel = ynew[7]
-                acc = fnew[7]
-                dh = -res / vel
-                dh = -res / (vel + 0.5 * acc * dh)
-                if not math.isfinite(dh):
-                    break
-                if abs(dh) <= EVENT_HEUN_TOL * h:
-                    for i in range(_NY):
-                        y_pred[i] = ynew[i] + dh * fnew[i]
-                    _field(y_pred, f_pred, c0, kp, m_f, m_b, r_c, I, k, l0, g)
-                    for i in range(_NY):
-                        ynew[i] += 0.5 * dh * (fnew[i] + f_pred[i])
-                    hh += dh
-                    done = True
-                    break
-                hh += dh
-            if not done:
-                status = CODE_INTEGRATION_FAILED
-                break
-            if record:
-                nrec = _stance_substeps(rec, nrec, t_fA + t, y, f, hh, x_foot, y_ground,
-                                        c0, kp, m_f, m_b, r_c, I, k, l0, g)
-            t += hh
-            for i in range(_NY):
-                y[i] = ynew[i]
-            status = CODE_OK
-            break
-        # failures inside stance
-        lq = ynew[0]
-        thq = ynew[1]
-        if lq <= LEG_COLLAPSE * l0 or thq <= 0.0 or thq >= math.pi:
-            status = CODE_FELL
-            break
-        if lq * ynew[4] - r_c * ynew[5] <= 0.0:  # body height l sin(theta) - r_c cos(phi)
-            status = CODE_FELL
-            break
-        vx_hip = -ynew[7] * ynew[3] + lq * ynew[8] * ynew[4]
-        if vx_hip - rho_f * ynew[9] * ynew[5] <= 0.0:
-            status = CODE_REVERSED
-            break
-        if record:
-            nrec = _stance_substeps(rec, nrec, t_fA + t, y, f, h, x_foot, y_ground, c0,
-                                    kp, m_f, m_b, r_c, I, k, l0, g)
-        for i in range(_NY):
-            y[i] = ynew[i]
-            f[i] = fnew[i]
-        t += h
-    out[_O_STEPS] = steps
-    out[_O_T_STANCE] = t
-    if status != CODE_OK:
-        return status, nrec
-    for i in range(3):
-        out[_O_LO_GEN + i] = y[i]
-        out[_O_LO_GEN + 3 + i] = y[7 + i]
-    out[_O_HIP_WORK] = stance_energy(y[0], y[1], y[2], y[7], y[8], y[9], m_f, m_b, r_c, I,
-                                     k, l0, g) - e_td
-    # ---------------- liftoff: (l, theta, phi) -> hip -> COM -------------------------
-    l = y[0]
-    th = y[1]
-    ph = y[2]
-    ld = y[7]
-    thd = y[8]
-    phd = y[9]
-    if l * math.sin(th) - r_c * math.cos(ph) <= 0.0 or th <= 0.0 or th >= math.pi:
-        return CODE_FELL, nrec
-    sp = math.sin(ph)
-    cp = math.cos(ph)
-    xf = x_foot - l * math.cos(th)
-    yf = y_ground + l * math.sin(th)
-    vxf = -ld * math.cos(th) + l * thd * math.sin(th)
-    vyf = ld * math.sin(th) + l * thd * math.cos(th)
-    xc = xf - rho_f * sp
-    yc = yf - rho_f * cp
-    vxc = vxf - rho_f * phd * cp
-    vyc = vyf + rho_f * phd * sp
-    out[_O_LO_COM] = xc
-    out[_O_LO_COM + 1] = yc
-    out[_O_LO_COM + 2] = vxc
-    out[_O_LO_COM + 3] = vyc
-    if vxc <= 0.0:  # reversed inside the liftoff step (the step checks miss it)
-        return CODE_REVERSED, nrec
-    if not (vyc > 0.0):
-        return CODE_NO_FLIGHT, nrec
-    # ---------------- flight to the apex ---------------------------------------------
-    t_fB = vyc / g
-    y_apex = yc + 0.5 * vyc * t_fB  # start frame
-    if yc - y_ground - rho_b <= 0.0:  # the COM rises: the body can only touch if low
-        if _body_hits_ground(yc - y_ground, vyc, ph, phd, t_fB, g, rho_b):
-            return CODE_FELL, nrec
-    if record:
-        nrec = _flight_record(rec, nrec, t_fA + t, xc, yc, vxc, vyc, ph, phd, t_fB,
-                              rho_f, rho_b, g, RECORD_FLIGHT_SAMPLES)
-    x_apex = xc + vxc * t_fB
-    ph_apex = ph + phd * t_fB
-    out[_O_APEX] = y_apex - y_ground
-    out[_O_APEX + 1] = vxc
-    out[_O_APEX + 2] = _wrap(ph_apex)
-    out[_O_APEX + 3] = phd
-    I_c = I + m_f * m_b / M * r_c * r_c
-    if mode == 0:
-        out[0] = y_apex - y_ground
-        out[1] = vxc
-        out[2] = _wrap(ph_apex)
-        out[3] = phd
-        out[_O_T_FLIGHT] = t_fA + t_fB
-        out[_O_STRIDE_LENGTH] = x_apex
-        out[_O_ENERGY] = 0.5 * M * vxc * vxc + M * g * out[0] + 0.5 * I_c * phd * phd
-        return CODE_OK, nrec
-    # mode 1: on from the apex to the next touchdown on ``ground`` (relative)
-    ya = y_apex - ground
-    code, t_fA2 = _fall_to_touchdown(ya, ph_apex, phd, h_td, rho_f, rho_b, g)
-    if code != CODE_OK:
-        return code, nrec
-    if record:
-        nrec = _flight_record(rec, nrec, t + t_fB, x_apex, y_apex, vxc, 0.0, ph_apex, phd,
-                              t_fA2, rho_f, rho_b, g, RECORD_FLIGHT_SAMPLES)
-    vy_td = -g * t_fA2
-    speed = math.sqrt(vxc * vxc + vy_td * vy_td)
-    ph_td = _wrap(ph_apex + phd * t_fA2)
-    out[0] = speed
-    out[1] = math.atan2(-vy_td, vxc)
-    out[2] = ph_td
-    out[3] = phd
-    out[_O_T_FLIGHT] = t_fB + t_fA2
-    out[_O_STRIDE_LENGTH] = x_apex + vxc * t_fA2
-    out[_O_ENERGY] = 0.5 * M * speed * speed + 0.5 * I_c * phd * phd - M * g * rho_f * math.cos(
-        ph_td)
-    return CODE_OK, nrec
-
-
-# ------------------------------------------------------------------------------------
-# Python front ends
-# ------------------------------------------------------------------------------------
-def _vector(value: Any, size: int, what: str, names: tuple[str, ...]) -> np.ndarray:
-    """float64 vector of length ``size`` or ValueError (finiteness: see _raise_bad)."""
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (size,):
-        return value  # the hot path: nothing to convert
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (size,):
-        if size == 1 and arr.ndim == 0:
-            return arr.reshape(1)
-        raise ValueError(f"{what} must have shape ({size},) ({', '.join(names)}), "
-                         f"got shape {arr.shape}")
-    return arr
-
-
-def _finite_vector(value: Any, size: int, what: str, names: tuple[str, ...]) -> np.ndarray:
-    arr = _vector(value, size, what, names)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{what} ({', '.join(names)}) must be finite, got {arr.tolist()}")
-    return arr
+def _vec(flat: np.ndarray, name: str, n: int) -> np.ndarray:
+    """The subarray field ``name`` (length n) of a result record's float64 view."""
+    i = _SLOT[name]
+    return flat[i:i + n]
 
 
 class _SLIPPERBase:
     """Shared parts of the two sections: parameters, the kernel call, conversions."""
 
     state_names: tuple[str, ...] = ()
+    _section: int = _k.SECTION_APEX
+    _held_speed: float = -1.0
 
     def __init__(self, params: SLIPPERParams | None = None, *,
                  step_fraction: float = STEP_FRACTION) -> None:
         params = SLIPPERParams() if params is None else params
         if not isinstance(params, SLIPPERParams):
             raise ValueError(f"params must be a SLIPPERParams, got {type(params).__name__}")
-        if isinstance(step_fraction, bool) or not (0.0 < float(step_fraction) <= 1.0):
+        frac = real_scalar(step_fraction, "step_fraction")
+        if not 0.0 < frac <= 1.0:
             raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction!r}")
         self.params = params
-        self.step_fraction = float(step_fraction)
-        p = params
-        cfg = np.zeros(_N_CFG)
-        cfg[:7] = (p.m_f, p.m_b, p.r_c, p.I, p.k, p.l0, p.g)
-        cfg[_C_MODE] = _HIP_CODE[p.hip_mode]
-        cfg[_C_GAIN] = p.hip_gain
-        cfg[_C_TORQUE] = p.hip_torque
-        cfg[_C_PHD_DES] = p.phi_dot_des
-        cfg[_C_RATE_ACTION] = 1.0 if p.pitch_rate_action else 0.0
-        cfg[_C_STEP] = self.step_fraction
-        self._cfg = cfg
-        self._p = tuple(float(v) for v in cfg[:7])
-        self.action_names: tuple[str, ...] = (("beta", "phi_dot_des") if p.pitch_rate_action
+        self.step_fraction = frac
+        self.action_names: tuple[str, ...] = (("beta", "phi_dot_des") if params.pitch_rate_action
                                               else ("beta",))
         self._na = len(self.action_names)
-        self._empty_rec = np.empty((0, _N_REC))
+        self._empty_rec = np.empty((0, _k.N_REC))
+        self._build()
+
+    def _build(self) -> None:
+        p = self.params
+        cfg = _k.Config(float(p.m_f), float(p.m_b), float(p.r_c), float(p.I), float(p.k),
+                        float(p.l0), float(p.g), _HIP_CODE[p.hip_mode], float(p.hip_gain),
+                        float(p.hip_torque), float(p.phi_dot_des),
+                        1 if p.pitch_rate_action else 0, self.step_fraction, self._section,
+                        float(self._held_speed), STEP_TOL)
+        self._cfg = tuple(cfg)  # a plain tuple: numba dispatches it much faster
+        self._p = (float(p.m_f), float(p.m_b), float(p.r_c), float(p.I), float(p.k),
+                   float(p.l0), float(p.g))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params!r})"
 
-    def _call(self, kmode: int, s: np.ndarray, action: Any, ground: float,
-              record: bool) -> tuple[int, np.ndarray, np.ndarray]:
-        a = _vector(action, self._na, "action", self.action_names)
+    # ---- input checks ----------------------------------------------------------------
+    def _action(self, action: Any) -> np.ndarray:
+        if type(action) is np.ndarray and action.dtype == np.float64 \
+                and action.shape == (self._na,):
+            return action  # the hot path; finiteness is checked in the kernel
+        try:
+            return real_array(action, f"action ({', '.join(self.action_names)})", (self._na,))
+        except ValueError as exc:
+            arr = np.asarray(action) if isinstance(action, (list, tuple, np.ndarray)) else None
+            if self._na == 1 and arr is not None and arr.shape == (2,):
+                raise ValueError(
+                    f"{exc}. This model's action is (beta,) only; the 2-D action (beta, "
+                    "phi_dot_des) of SLIPPER-v0 needs the P law with the desired pitch rate "
+                    "as an action: SLIPPERParams(hip_mode='p', hip_gain=..., "
+                    "pitch_rate_action=True)") from None
+            raise
+
+    def _state(self, state: Any, n: int) -> np.ndarray:
+        if type(state) is np.ndarray and state.dtype == np.float64 and state.shape == (n,):
+            return state
+        return real_array(state, f"state ({', '.join(self.state_names)})", (n,))
+
+    @staticmethod
+    def _ground(ground: Any) -> float:
         if type(ground) is float:
-            gr = ground
-        else:
-            try:
-                gr = float(ground)
-            except (TypeError, ValueError):
-                raise ValueError(f"ground must be a finite height [m], got {ground!r}") from None
-        out = np.empty(_N_OUT)
-        rec = np.empty((MAX_RECORD, _N_REC)) if record else self._empty_rec
-        code, nrec = _kernel(kmode, s, a, gr, self._cfg, bool(record), out, rec)
-        if code < 0:
-            self._raise_bad(code, s, a, gr)
-        return code, out, rec[:nrec]
+            return ground  # finiteness is checked in the kernel
+        return real_scalar(ground, "ground")
 
     def _raise_bad(self, code: int, s: np.ndarray, a: np.ndarray, ground: float) -> None:
-        if code == _BAD_STATE:
+        if code == _k.BAD_STATE:
             given = s.tolist()[-len(self.state_names):]  # without a held section speed
             raise ValueError(f"state ({', '.join(self.state_names)}) must be finite, "
                              f"got {given}")
-        if code == _BAD_ACTION:
+        if code == _k.BAD_ACTION:
             raise ValueError(f"action ({', '.join(self.action_names)}) must be finite, "
                              f"got {a.tolist()}")
-        if code == _BAD_GROUND:
+        if code == _k.BAD_GROUND:
             raise ValueError(f"ground must be a finite height [m], got {ground!r}")
+        if code == _k.BAD_SPEED:
+            raise ValueError(f"speed (the touchdown speed [m/s]) must be >= 0, got {s[0]!r}")
         raise ValueError("beta (the touchdown angle from the ground) must be in (0, pi) rad, "
                          f"got {a[0]!r}")
 
-    def _stride(self, out: np.ndarray, code: int, new: np.ndarray, traj: Trajectory | None,
-                n: int) -> Stride:
-        o = out.tolist()
-        info = {
-            "stride_length": o[_O_STRIDE_LENGTH],
-            "energy": o[_O_ENERGY],
-            "hip_work": o[_O_HIP_WORK],
-            "touchdown_speed": o[_O_TD_SPEED],
-            "touchdown_delta": o[_O_TD_DELTA],
-            "foot_x": o[_O_FOOT_X],
-            "touchdown_state": out[_O_TD_GEN:_O_TD_GEN + 6],
-            "liftoff_state": out[_O_LO_GEN:_O_LO_GEN + 6],
-            "raw": out,
-        }
-        if code != CODE_OK:
-            return Stride(np.full(n, np.nan), FAILURE_CODES[code], o[_O_T_STANCE],
-                          math.nan, info, traj)
-        return Stride(new, None, o[_O_T_STANCE], o[_O_T_FLIGHT], info, traj)
+    # ---- the kernel call ---------------------------------------------------------------
+    def _run(self, s4: np.ndarray, a: np.ndarray, ground: float,
+             record: bool) -> tuple[np.ndarray, list[float], np.ndarray]:
+        """The kernel on one stride: (the result record's float64 view, its values as a
+        list, the record buffer's rows)."""
+        flat = np.empty(_N_SLOTS)
+        if record:
+            rec = np.empty((MAX_RECORD, _k.N_REC))
+            _k.stride_one(self._cfg, s4, a, ground, flat, rec, True)
+        else:
+            rec = self._empty_rec
+            _k.stride_one(self._cfg, s4, a, ground, flat, rec, False)
+        vals = flat.tolist()
+        if vals[_CODE] < 0.0:
+            self._raise_bad(int(vals[_CODE]), s4, a, ground)
+        return flat, vals, rec[:int(vals[_SLOT["n_record"]])] if record else rec
 
-    def _trajectory(self, rec: np.ndarray, out: np.ndarray, ground: float,
-                    t_td: float) -> Trajectory:
-        t_st = float(out[_O_T_STANCE])
+    def _stride(self, flat: np.ndarray, vals: list[float], new: np.ndarray,
+                traj: Trajectory | None) -> Stride:
+        info = {"stride_length": vals[_S["stride_length"]], "energy": vals[_S["energy"]],
+                "hip_work": vals[_S["hip_work"]],
+                "touchdown_speed": vals[_S["touchdown_speed"]],
+                "touchdown_delta": vals[_S["touchdown_delta"]], "foot_x": vals[_S["foot_x"]],
+                "touchdown_state": flat[_S["touchdown_state"]:_S["touchdown_state"] + 6],
+                "liftoff_state": flat[_S["liftoff_state"]:_S["liftoff_state"] + 6],
+                "steps": int(vals[_S["steps"]])}
+        code = vals[_CODE]
+        if code != 0.0:
+            return Stride(np.full(len(self.state_names), math.nan), FAILURE_CODES[int(code)],
+                          vals[_T_STANCE], math.nan, info, traj)
+        return Stride(new, None, vals[_T_STANCE], vals[_T_FLIGHT], info, traj)
+
+    def _trajectory(self, rec: np.ndarray, vals: list[float], ground: float) -> Trajectory:
+        t_td = vals[_SLOT["t_touchdown"]]
+        t_st = vals[_SLOT["t_stance"]]
         events = {"touchdown": t_td}
-        if math.isfinite(t_st) and math.isfinite(float(out[_O_LO_GEN])):
+        if math.isfinite(t_st) and math.isfinite(vals[_SLOT["liftoff_state"]]):
             events["liftoff"] = t_td + t_st
         traj = Trajectory(t=rec[:, 0].copy(), q=rec[:, 2:].copy(), names=REC_NAMES,
-                          phase=rec[:, 1].copy(), foot=(float(out[_O_FOOT_X]), float(ground)),
+                          phase=rec[:, 1].copy(), foot=(vals[_SLOT["foot_x"]], float(ground)),
                           events=events)
         traj.ground = float(ground)  # the stance ground in the trajectory's frame [m]
         return traj
+
+    def _batch(self, states: Any, actions: Any, grounds: Any, n: int) -> np.ndarray:
+        """Check a batch (whole-batch ValueError naming the row) and run it."""
+        S = real_array(states, "states", (-1, n), self.state_names)
+        N = S.shape[0]
+        try:
+            A = real_array(actions, "actions", (N, self._na), self.action_names)
+        except ValueError as exc:
+            arr = np.asarray(actions) if isinstance(actions, (list, tuple, np.ndarray)) else None
+            if self._na == 1 and arr is not None and arr.ndim == 2 and arr.shape[1] == 2:
+                raise ValueError(f"{exc}; the 2-D action (beta, phi_dot_des) needs "
+                                 "SLIPPERParams(hip_mode='p', pitch_rate_action=True)") from None
+            raise
+        if grounds is None:
+            G = np.zeros(N)
+        else:
+            try:
+                G = real_array(grounds, "grounds", (N,))
+            except ValueError:
+                arr = np.asarray(grounds) if isinstance(grounds, np.ndarray) else None
+                if arr is not None and arr.dtype.kind in "iuf" and arr.shape == (N,):
+                    i = int(np.flatnonzero(~np.isfinite(arr))[0])
+                    raise ValueError(f"grounds must be finite: row {i} is {arr[i]!r}") from None
+                raise
+        bad = np.flatnonzero(~((A[:, 0] > 0.0) & (A[:, 0] < math.pi)))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError("actions: beta (the touchdown angle from the ground) must be in "
+                             f"(0, pi) rad: row {i} is {A[i].tolist()}")
+        return S, A, G
+
+    def _batch_run(self, S4: np.ndarray, A: np.ndarray, G: np.ndarray) -> np.ndarray:
+        out = np.empty(S4.shape[0], RESULT_DTYPE)
+        _k.stride_batch(self._cfg, np.ascontiguousarray(S4), np.ascontiguousarray(A),
+                        np.ascontiguousarray(G), out)
+        return out
+
+    @staticmethod
+    def _batch_info(out: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: out[name].copy() for name in (
+            "stride_length", "energy", "hip_work", "touchdown_speed", "touchdown_delta",
+            "foot_x", "touchdown_state", "liftoff_state", "touchdown_com", "liftoff_com")} | {
+            "steps": out["steps"].astype(np.int64)}
 
     # ---- conversions and energy (SI) -----------------------------------------------
     def com_to_masses(self, com: Any, phi: float, phi_dot: float) -> np.ndarray:
@@ -914,7 +450,9 @@ class _SLIPPERBase:
         cos phi); velocities by differentiation. The total momentum is M v_COM and the
         angular momentum about the COM is (I + mu r_c^2) phi_dot, by construction.
         """
-        x, y, vx, vy = _finite_vector(com, 4, "com", ("x", "y", "vx", "vy")).tolist()
+        x, y, vx, vy = real_array(com, "com", (4,), ("x", "y", "vx", "vy")).tolist()
+        phi = real_scalar(phi, "phi")
+        phi_dot = real_scalar(phi_dot, "phi_dot")
         p = self.params
         rf = p.m_b * p.r_c / p.total_mass
         rb = p.m_f * p.r_c / p.total_mass
@@ -924,8 +462,8 @@ class _SLIPPERBase:
 
     def masses_to_com(self, hip: Any, body: Any) -> tuple[np.ndarray, float, float]:
         """Hip and body (x, y, vx, vy) -> (COM (x, y, vx, vy), phi, phi_dot). Needs r_c > 0."""
-        hf = _finite_vector(hip, 4, "hip", ("x", "y", "vx", "vy"))
-        hb = _finite_vector(body, 4, "body", ("x", "y", "vx", "vy"))
+        hf = real_array(hip, "hip", (4,), ("x", "y", "vx", "vy"))
+        hb = real_array(body, "body", (4,), ("x", "y", "vx", "vy"))
         p = self.params
         if p.r_c <= 0.0:
             raise ValueError(f"masses_to_com needs r_c > 0, got r_c={p.r_c!r}")
@@ -939,26 +477,33 @@ class _SLIPPERBase:
     def stance_energy(self, gen: Any) -> float:
         """Mechanical energy [J] of a stance state (l, theta, phi, l_dot, theta_dot,
         phi_dot), foot at height 0 (code generated from the Lagrangian)."""
-        y = _finite_vector(gen, 6, "stance state",
-                           ("l", "theta", "phi", "l_dot", "theta_dot", "phi_dot"))
+        y = real_array(gen, "stance state", (6,),
+                       ("l", "theta", "phi", "l_dot", "theta_dot", "phi_dot"))
         return float(stance_energy(*y.tolist(), *self._p))
 
 
 class SLIPPER(_SLIPPERBase):
-    """SLIPPER on the COM apex section (see the module docstring; MODELS.md "SLIPPER").
+    """SLIPPER on the COM apex section (see the module docstring; docs/models.md).
 
     State ``(y_c, vx_c, phi, phi_dot)``: COM apex height above the last stance's ground
     [m], forward COM speed [m/s], pendulum angle [rad] (phi = 0: body below the hip;
     wrapped to [-pi, pi)) and rate [rad/s]. Action ``(beta,)`` [rad] from the ground, or
     ``(beta, phi_dot_des)`` [rad, rad/s] with ``params.pitch_rate_action`` in "p" mode.
 
+    The defaults differ from SLIPPER-v0's: ``SLIPPER()`` is the passive runner
+    (hip_mode "none") with the 1-D action ``(beta,)``; the env uses the source's P law with
+    the desired pitch rate as a second action, ``SLIPPERParams(hip_mode="p",
+    hip_gain=..., pitch_rate_action=True)``.
+
     ``stride(state, action, ground=h)`` lands on ground ``h`` [m] relative to the last one;
     the new apex height is measured from the new ground. ``Stride.info`` holds the stride
-    length [m] (COM, apex to apex), the energy [J] of the new state, the hip work [J], the
-    touchdown COM speed [m/s] and angle [rad], the stance states (l, theta, phi, rates) at
-    touchdown and liftoff, the COM (x, y, vx, vy) there and the foot's x [m].
-    ``record=True`` adds a Trajectory with columns :data:`REC_NAMES` (hip "x", "y"; body
-    "x_b", "y_b"; "phi"; COM "x_c", "y_c"; "l", "theta"), the foot and the event times.
+    length [m] (COM, apex to apex), the energy [J] of the new state, the hip work [J] (the
+    stance work of the hip torque; 0 if no stance began; up to the failure event on a
+    failed stance), the touchdown COM speed [m/s] and angle [rad], the stance states (l,
+    theta, phi, rates) at touchdown and liftoff, the COM (x, y, vx, vy) there, the foot's x
+    [m] and the integrator ``steps``. ``record=True`` adds a Trajectory with columns
+    :data:`REC_NAMES` (hip "x", "y"; body "x_b", "y_b"; "phi"; COM "x_c", "y_c"; "l",
+    "theta"), the foot and the event times.
     """
 
     state_names: tuple[str, ...] = ("y_c", "vx_c", "phi", "phi_dot")
@@ -971,22 +516,72 @@ class SLIPPER(_SLIPPERBase):
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One stride apex -> apex. Failures come back as data (``Stride.failure``)."""
-        s = _vector(state, 4, "state", self.state_names)
-        code, out, rec = self._call(0, s, action, ground, record)
-        traj = self._trajectory(rec, out, ground, float(out[_O_T_TD])) if record else None
-        return self._stride(out, code, out[:4].copy(), traj, 4)
+        s = self._state(state, 4)
+        a = self._action(action)
+        gr = self._ground(ground)
+        flat, vals, rec = self._run(s, a, gr, record)
+        traj = self._trajectory(rec, vals, gr) if record else None
+        return self._stride(flat, vals, _vec(flat, "state", 4), traj)
+
+    def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
+        """N strides in one compiled, parallel call (numba ``prange``).
+
+        ``states`` (N, 4), ``actions`` (N, m), ``grounds`` (N,) or None (flat). Each row is
+        bit-identical to ``stride`` on the same inputs. Bad input (a non-finite entry, a
+        wrong shape, bool/str/complex dtype, beta outside (0, pi)) raises ValueError for
+        the whole batch, naming the first bad row. ``info`` holds (N,) arrays
+        ``stride_length``, ``energy``, ``hip_work``, ``touchdown_speed``,
+        ``touchdown_delta``, ``foot_x``, ``steps`` and (N, 6) ``touchdown_state``,
+        ``liftoff_state``, (N, 4) ``touchdown_com``, ``liftoff_com``, as in ``stride``.
+        """
+        S, A, G = self._batch(states, actions, grounds, 4)
+        out = self._batch_run(S, A, G)
+        return StrideBatch(out["state"].copy(), out["code"].astype(np.int64),
+                           out["t_stance"].copy(), out["t_flight"].copy(),
+                           self._batch_info(out))
 
     def energy(self, state: Any) -> float:
         """E = 1/2 M vx_c^2 + M g y_c + 1/2 (I + mu r_c^2) phi_dot^2 [J] at an apex, from
         the state's ground."""
-        y, vx, _, phd = _finite_vector(state, 4, "state", self.state_names).tolist()
+        y, vx, _, phd = real_array(state, "state", (4,), self.state_names).tolist()
         p = self.params
         M = p.total_mass
         return 0.5 * M * vx * vx + M * p.g * y + 0.5 * p.pitch_inertia * phd * phd
 
+    def energy_gradient(self, state: Any) -> np.ndarray:
+        """dE/d(y_c, vx_c, phi, phi_dot) = (M g, M vx_c, 0, (I + mu r_c^2) phi_dot)."""
+        _, vx, _, phd = real_array(state, "state", (4,), self.state_names).tolist()
+        p = self.params
+        M = p.total_mass
+        return np.array([M * p.g, M * vx, 0.0, p.pitch_inertia * phd])
+
+    def with_energy(self, state: Any, energy: float, index: int) -> np.ndarray:
+        """``state`` with coordinate ``index`` (0 y_c, 1 vx_c, 3 phi_dot; phi does not
+        enter the energy) changed so that energy(result) = ``energy`` [J]; a speed keeps
+        its sign. ValueError if no real value gives the energy."""
+        x = real_array(state, "state", (4,), self.state_names).copy()
+        E = real_scalar(energy, "energy")
+        p = self.params
+        M = p.total_mass
+        if index == 0:
+            x[0] = (E - 0.5 * M * x[1] ** 2 - 0.5 * p.pitch_inertia * x[3] ** 2) / (M * p.g)
+            return x
+        if index in (1, 3):
+            other = x.copy()
+            other[index] = 0.0
+            rest = E - self.energy(other)
+            coef = 0.5 * (M if index == 1 else p.pitch_inertia)
+            if rest < 0.0:
+                raise ValueError(f"with_energy: energy {E!r} J is below what the other "
+                                 f"coordinates of {x.tolist()} hold")
+            x[index] = math.copysign(math.sqrt(rest / coef), x[index])
+            return x
+        raise ValueError(f"with_energy: index must be 0 (y_c), 1 (vx_c) or 3 (phi_dot), "
+                         f"got {index!r} (phi does not enter the apex energy)")
+
     def hip_height(self, state: Any) -> float:
         """Hip height [m] at the apex: y_c + (m_b r_c / M) cos(phi)."""
-        y, _, ph, _ = _finite_vector(state, 4, "state", self.state_names).tolist()
+        y, _, ph, _ = real_array(state, "state", (4,), self.state_names).tolist()
         p = self.params
         return y + p.m_b * p.r_c / p.total_mass * math.cos(ph)
 
@@ -994,30 +589,44 @@ class SLIPPER(_SLIPPERBase):
 class SLIPPERTouchdown(_SLIPPERBase):
     """SLIPPER on the touchdown section, as in the source.
 
-    ``SLIPPERTouchdown(params, speed=v)``: state ``(delta, phi, phi_dot)`` with the COM
-    touchdown speed held at ``v`` [m/s] — the source's reduced section: the next
+    ``SLIPPERTouchdown(params, speed=v, velocity="hip")``: state ``(delta, phi, phi_dot)``
+    with the touchdown speed held at ``v`` [m/s] — the source's reduced section: the next
     touchdown's speed is reported in ``info["speed"]`` but not fed back.
     ``SLIPPERTouchdown(params, speed=None)``: the full section, state ``(speed, delta,
     phi, phi_dot)``, speed free.
 
-    ``delta`` [rad] is the angle of the COM velocity below the horizontal at touchdown,
-    when the hip is at l0 sin(beta) above the ground; ``phi``, ``phi_dot`` are the
-    pendulum angle [rad] and rate [rad/s]. A stride runs touchdown -> stance -> liftoff ->
-    apex -> touchdown with one action; ``info["apex"]`` is the apex in between.
+    ``velocity`` says whose velocity ``speed`` and ``delta`` [rad, below the horizontal]
+    describe: ``"hip"`` (the default) the frame mass m_f's, as in the source code
+    (walkerModels, SLIPPER/oneStepSimulationSLIPPER.m), whose stance then starts from
+    l_dot = -v cos(beta - delta), l theta_dot = v sin(beta - delta); ``"com"`` the centre of
+    mass's. The touchdown is the hip at l0 sin(beta) above the ground, descending; ``phi``,
+    ``phi_dot`` are the pendulum angle [rad] and rate [rad/s]. A stride runs touchdown ->
+    stance -> liftoff -> apex -> touchdown with one action; ``info["apex"]`` is the apex in
+    between (y_c, vx_c, phi, phi_dot) and ``info["touchdown_speed"]``/``"touchdown_delta"``
+    the COM's speed and angle at the starting touchdown (whatever ``velocity``).
     """
 
     def __init__(self, params: SLIPPERParams | None = None, speed: float | None = 1.0, *,
-                 step_fraction: float = STEP_FRACTION) -> None:
-        super().__init__(params, step_fraction=step_fraction)
+                 velocity: str = "hip", step_fraction: float = STEP_FRACTION) -> None:
+        if velocity not in VELOCITIES:
+            raise ValueError(f"velocity must be one of {VELOCITIES} (whose velocity the "
+                             f"section's speed and delta are), got {velocity!r}")
         if speed is not None:
-            if isinstance(speed, bool) or not isinstance(speed, (int, float, np.floating,
-                                                                 np.integer)) \
-                    or not math.isfinite(speed) or speed <= 0.0:
+            speed = real_scalar(speed, "speed")
+            if speed <= 0.0:
                 raise ValueError(f"speed must be finite and > 0 [m/s] or None, got {speed!r}")
-            speed = float(speed)
         self.speed = speed
+        self.velocity = velocity
+        self._section = (_k.SECTION_TOUCHDOWN_HIP if velocity == "hip"
+                         else _k.SECTION_TOUCHDOWN_COM)
+        self._held_speed = -1.0 if speed is None else speed
         self.state_names = (("delta", "phi", "phi_dot") if speed is not None
                             else ("speed", "delta", "phi", "phi_dot"))
+        super().__init__(params, step_fraction=step_fraction)
+
+    def __repr__(self) -> str:
+        return (f"SLIPPERTouchdown({self.params!r}, speed={self.speed!r}, "
+                f"velocity={self.velocity!r})")
 
     @property
     def conserves_energy(self) -> bool:
@@ -1026,7 +635,8 @@ class SLIPPERTouchdown(_SLIPPERBase):
         return self.speed is None and self.params.hip_mode == "none"
 
     def _full(self, state: Any) -> np.ndarray:
-        s = _vector(state, len(self.state_names), "state", self.state_names)
+        n = len(self.state_names)
+        s = self._state(state, n)
         if self.speed is not None:
             s = np.array([self.speed, s[0], s[1], s[2]])
         return s
@@ -1035,29 +645,99 @@ class SLIPPERTouchdown(_SLIPPERBase):
                record: bool = False) -> Stride:
         """One stride touchdown -> touchdown (the next one on ``ground`` [m], relative)."""
         s = self._full(state)
-        n = len(self.state_names)
-        if math.isfinite(s[0]) and s[0] <= 0.0:
-            _vector(action, self._na, "action", self.action_names)
-            return Stride(np.full(n, np.nan), FAILURE_CODES[CODE_REVERSED], math.nan,
-                          math.nan, {})
-        code, out, rec = self._call(1, s, action, ground, record)
-        traj = self._trajectory(rec, out, ground, 0.0) if record else None
-        new = out[:4].copy() if self.speed is None else out[1:4].copy()
-        st = self._stride(out, code, new, traj, n)
-        st.info["apex"] = out[_O_APEX:_O_APEX + 4]
-        if st.ok:
-            st.info["speed"] = float(out[0])
-            if self.speed is not None:
-                st.info["energy"] = self.energy(new)
+        a = self._action(action)
+        gr = self._ground(ground)
+        flat, vals, rec = self._run(s, a, gr, record)
+        traj = self._trajectory(rec, vals, gr) if record else None
+        new = _vec(flat, "state", 4)
+        st = self._stride(flat, vals, new if self.speed is None else new[1:], traj)
+        st.info["apex"] = _vec(flat, "apex", 4)
+        st.info["speed"] = vals[_SLOT["state"]] if st.ok else math.nan
         return st
 
+    def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
+        """N strides in one compiled, parallel call (numba ``prange``); each row is
+        bit-identical to ``stride``. ``states`` (N, 3) on the reduced section, (N, 4) on
+        the full one; bad input raises ValueError for the whole batch naming the row.
+        ``info`` as for :meth:`SLIPPER.stride_batch`, plus ``speed`` (N,), the next
+        touchdown speed, and ``apex`` (N, 4)."""
+        n = len(self.state_names)
+        S, A, G = self._batch(states, actions, grounds, n)
+        if self.speed is not None:
+            S = np.column_stack([np.full(S.shape[0], self.speed), S])
+        neg = np.flatnonzero(S[:, 0] < 0.0)
+        if neg.size:
+            i = int(neg[0])
+            raise ValueError(f"states: speed must be >= 0 [m/s]: row {i} is {S[i].tolist()}")
+        out = self._batch_run(S, A, G)
+        state = out["state"].copy() if self.speed is None else out["state"][:, 1:].copy()
+        info = self._batch_info(out)
+        info["speed"] = out["state"][:, 0].copy()
+        info["apex"] = out["apex"].copy()
+        return StrideBatch(state, out["code"].astype(np.int64), out["t_stance"].copy(),
+                           out["t_flight"].copy(), info)
+
     def energy(self, state: Any) -> float:
-        """E - M g l0 sin(beta) [J] at a touchdown: 1/2 M v^2 + 1/2 (I + mu r_c^2)
-        phi_dot^2 - g m_b r_c cos(phi), heights counted from the hip's touchdown height.
-        The omitted constant depends on beta only, so with hip_mode == "none" and a fixed
-        beta this is conserved from stride to stride (reduced section: at ``speed``)."""
-        v, _, ph, phd = self._full(state).tolist()
+        """E - M g l0 sin(beta) [J] at a touchdown: 1/2 M |v_c|^2 + 1/2 (I + mu r_c^2)
+        phi_dot^2 - g m_b r_c cos(phi), heights counted from the hip's touchdown height,
+        v_c the COM velocity (from the hip's with ``velocity="hip"``). The omitted
+        constant depends on beta only, so with hip_mode == "none" and a fixed beta this is
+        conserved from stride to stride (reduced section: at ``speed``)."""
+        v, de, ph, phd = self._checked_full(state)
+        d = _k.derived(_k.Config(*self._cfg))
+        return float(_k.touchdown_energy(d, self.params.g, self.velocity == "hip", v, de, ph,
+                                         phd))
+
+    def _checked_full(self, state: Any) -> list[float]:
+        s = real_array(state, "state", (len(self.state_names),), self.state_names)
+        if self.speed is not None:
+            return [self.speed, *s.tolist()]
+        return s.tolist()
+
+    def energy_gradient(self, state: Any) -> np.ndarray:
+        """dE/d(state) [J per unit] of :meth:`energy` (the section's coordinates)."""
+        v, de, ph, phd = self._checked_full(state)
         p = self.params
         M = p.total_mass
-        return (0.5 * M * v * v + 0.5 * p.pitch_inertia * phd * phd
-                - p.g * p.m_b * p.r_c * math.cos(ph))
+        rho = p.m_b * p.r_c / M
+        J = p.pitch_inertia
+        if self.velocity == "hip":
+            c = math.cos(de - ph)
+            s = math.sin(de - ph)
+            grad = [M * (v - rho * phd * c), M * rho * phd * v * s,
+                    -M * rho * phd * v * s + M * p.g * rho * math.sin(ph),
+                    M * (rho * rho * phd - rho * v * c) + J * phd]
+        else:
+            grad = [M * v, 0.0, M * p.g * rho * math.sin(ph), J * phd]
+        return np.array(grad if self.speed is None else grad[1:])
+
+    def with_energy(self, state: Any, energy: float, index: int) -> np.ndarray:
+        """``state`` with coordinate ``index`` (the speed on the full section, or phi_dot)
+        changed so that energy(result) = ``energy`` [J]; phi_dot keeps its sign, the speed
+        stays >= 0. ValueError if no real value gives it (or for the angles)."""
+        x = real_array(state, "state", (len(self.state_names),), self.state_names).copy()
+        E = real_scalar(energy, "energy")
+        names = self.state_names
+        if not (isinstance(index, (int, np.integer)) and 0 <= index < len(names)
+                and names[index] in ("speed", "phi_dot")):
+            raise ValueError(f"with_energy: index must name 'speed' or 'phi_dot' in {names}, "
+                             f"got {index!r}")
+        # energy is quadratic in the coordinate: E(q) = a q^2 + b q + c
+        x0, x1, xm = x.copy(), x.copy(), x.copy()
+        x0[index], x1[index], xm[index] = 0.0, 1.0, -1.0
+        c = self.energy(x0) - E
+        a = 0.5 * (self.energy(x1) + self.energy(xm)) - self.energy(x0)
+        b = 0.5 * (self.energy(x1) - self.energy(xm))
+        disc = b * b - 4.0 * a * c
+        if not (a > 0.0 and disc >= 0.0):
+            raise ValueError(f"with_energy: no real {names[index]} gives {E!r} J with the "
+                             f"other coordinates of {x.tolist()}")
+        roots = ((-b + math.sqrt(disc)) / (2.0 * a), (-b - math.sqrt(disc)) / (2.0 * a))
+        if names[index] == "speed":
+            q = max(roots)
+            if q < 0.0:
+                raise ValueError(f"with_energy: no speed >= 0 gives {E!r} J")
+        else:
+            q = roots[0] if x[index] >= 0.0 else roots[1]
+        x[index] = q
+        return x
