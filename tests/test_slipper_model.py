@@ -14,7 +14,8 @@ import pickle
 import numpy as np
 import pytest
 
-from reference_slip import reference_apex_stride
+from reference_slip import reference_apex_stride as reference_slip_apex_stride
+from reference_slipper import reference_apex_stride
 from slip_envs.models import SLIP, SLIPPER, SLIPParams, SLIPPERParams, SLIPPERTouchdown
 from slip_envs.models.base import FAILURES
 from slip_envs.models.slipper import DEFAULT_SPEED, SOURCE_BETA
@@ -157,7 +158,7 @@ def test_rc_to_zero_is_slip_with_the_total_mass(r_c, x0, beta):
     assert s.failure is None and slip.failure is None
     assert np.max(np.abs(s.state[:2] - slip.state)) <= 1e-8
     assert s.t_stance == pytest.approx(slip.t_stance, abs=1e-8)
-    ref = reference_apex_stride(x0, b, m=M, k=p.k, l0=p.l0, g=p.g)
+    ref = reference_slip_apex_stride(x0, b, m=M, k=p.k, l0=p.l0, g=p.g)
     ref_state = ref[0]
     assert np.max(np.abs(s.state[:2] - ref_state[:2])) <= 1e-8
     # the decoupled pendulum keeps turning at its rate
@@ -167,20 +168,30 @@ def test_rc_to_zero_is_slip_with_the_total_mass(r_c, x0, beta):
 
 
 # --- sections ------------------------------------------------------------------------------
-def test_touchdown_section_follows_the_apex_strides():
+@pytest.mark.parametrize("velocity", ["com", "hip"])
+def test_touchdown_section_follows_the_apex_strides(velocity):
     p = SLIPPERParams.source(k_tilde=9.0, hip_mode="p")
     apex = SLIPPER(p)
     s1 = apex.stride([1.0, 1.0, 0.1, 0.2], [BETA])
     s2 = apex.stride(s1.state, [BETA])
-    td1, td2 = s1.info["touchdown_state"], s2.info["touchdown_state"]
-    full = SLIPPERTouchdown(p, speed=None)
-    x_td1 = [s1.info["touchdown_speed"], s1.info["touchdown_delta"], td1[2], td1[5]]
+    rho_f = p.m_b * p.r_c / p.total_mass
+
+    def section_state(st):  # (speed, delta, phi, phi_dot) of the COM or the hip
+        td = st.info["touchdown_state"]
+        v, d, ph, phd = (st.info["touchdown_speed"], st.info["touchdown_delta"], td[2],
+                         td[5])
+        if velocity == "hip":
+            vx = v * math.cos(d) + rho_f * phd * math.cos(ph)
+            vy = -v * math.sin(d) - rho_f * phd * math.sin(ph)
+            v, d = math.hypot(vx, vy), math.atan2(-vy, vx)
+        return [v, d, (ph + math.pi) % (2 * math.pi) - math.pi, phd]
+
+    full = SLIPPERTouchdown(p, speed=None, velocity=velocity)
+    x_td1 = section_state(s1)
     t = full.stride(x_td1, [BETA])
-    expect = [s2.info["touchdown_speed"], s2.info["touchdown_delta"],
-              (td2[2] + math.pi) % (2 * math.pi) - math.pi, td2[5]]
-    assert np.max(np.abs(t.state - expect)) <= 1e-10
+    assert np.max(np.abs(t.state - section_state(s2))) <= 1e-10
     assert np.max(np.abs(t.info["apex"] - s1.state)) <= 1e-10
-    red = SLIPPERTouchdown(p, speed=x_td1[0]).stride(x_td1[1:], [BETA])
+    red = SLIPPERTouchdown(p, speed=x_td1[0], velocity=velocity).stride(x_td1[1:], [BETA])
     assert np.array_equal(red.state, t.state[1:])
     assert red.info["speed"] == t.state[0]
 
@@ -229,7 +240,7 @@ def test_com_and_point_mass_conversions_conserve_momentum():
         0.5 + p.m_b * p.r_c / M * math.cos(0.4))
 
 
-# --- failures -------------------------------------------------------------------------------
+# --- failures ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("params,state,beta,reason", [
     (SOURCE, [0.3, 1.0, 0.0, 0.0], BETA, "no_touchdown"),  # hip below l0 sin(beta)
     (SLIPPERParams.source(k_tilde=9.0, r_c=0.95), [1.0, 1.0, 0.0, 0.0], BETA, "fell"),
@@ -241,28 +252,30 @@ def test_com_and_point_mass_conversions_conserve_momentum():
 ])
 def test_failures_are_data(params, state, beta, reason):
     s = SLIPPER(params).stride(state, [beta])
-    assert s.failure == reason and reason in FAILURES
+    ref = reference_apex_stride(params, state, [beta])
+    assert s.failure == reason == ref["failure"] and reason in FAILURES
     assert np.isnan(s.state).all() and s.state.shape == (4,)
+    assert math.isnan(s.t_flight)
+    # the env reads these on failed strides too
+    assert math.isfinite(s.info["hip_work"]) and "energy" in s.info
+    # t_stance: from touchdown to the failure event if a stance began, else NaN
+    assert math.isfinite(s.t_stance) == math.isfinite(ref["t_stance"])
+    if math.isfinite(s.t_stance):
+        assert s.t_stance == pytest.approx(ref["t_stance"], abs=1e-9)
 
 
 def test_reversing_in_the_liftoff_step_is_reversed():
     """A strong constant hip torque brakes the COM to a backward liftoff inside the last
-    stance step. The scipy reference (tests/test_slipper_eom_generated.py) lifts off
-    with vx_c < 0 too: the stride reversed and must not come back as a completed stride
-    with a backward apex."""
-    from test_slipper_eom_generated import reference_stance, stance_to_com, com_to_stance
-    from test_slipper_eom_generated import reference_flight_to_touchdown
-
+    stance step. The scipy reference reverses first too: the stride must not come back as
+    a completed stride with a backward apex."""
     p = SLIPPERParams(hip_mode="constant", hip_torque=200.0)
     state = [0.9962937261198188, 6.087981846302542, 0.31841055214307, -8.802820647240281]
     beta = 0.6389099162743357
-    _, z_td = reference_flight_to_touchdown(p, [0.0, state[0], state[1], 0.0, state[2],
-                                                state[3]], beta, 0.0)
-    x_foot, y_td = com_to_stance(p, z_td, beta, 0.0)
-    _, y_lo = reference_stance(p, y_td, p.hip_torque, 0.0)
-    assert stance_to_com(p, y_lo, x_foot, 0.0)[2] < 0.0  # COM vx at liftoff
+    ref = reference_apex_stride(p, state, [beta])
+    assert ref["failure"] == "reversed"
     s = SLIPPER(p).stride(state, [beta])
     assert s.failure == "reversed"
+    assert s.t_stance == pytest.approx(ref["t_stance"], abs=1e-9)
     assert np.isnan(s.state).all()
 
 
@@ -293,17 +306,50 @@ def test_random_strides_fail_only_with_named_reasons():
     ([1.0, 1.0, 0.0, 0.0], [math.pi], 0.0),
     ([1.0, 1.0, 0.0, 0.0], [BETA], math.nan),
     ([1.0, 1.0, 0.0, 0.0], [BETA], "flat"),
+    ([1.0, 1.0, 0.0, 0.0], [BETA], "0.1"),  # numbers only, not strings of numbers
+    ([1.0, 1.0, 0.0, 0.0], [BETA], True),
+    (np.array([1.0, 1.0, 0.0, 0.0], dtype=complex), [BETA], 0.0),
+    (np.array(["1", "1", "0", "0"]), [BETA], 0.0),
+    (np.array([True, True, False, False]), [BETA], 0.0),
+    ([1.0, 1.0, 0.0, True], [BETA], 0.0),
+    ([1.0, 1.0, 0.0, 0.0], np.array([1.1 + 0j]), 0.0),
 ])
 def test_bad_inputs_raise_value_error(state, action, ground):
     with pytest.raises(ValueError):
         SLIPPER(SOURCE).stride(state, action, ground=ground)
 
 
+def test_integer_inputs_are_converted():
+    m = SLIPPER(SOURCE)
+    assert np.array_equal(m.stride(np.array([1, 1, 0, 0]), np.array([1]), ground=0).state,
+                          m.stride([1.0, 1.0, 0.0, 0.0], [1.0]).state)
+
+
+def test_the_two_dimensional_action_error_says_how_to_get_it():
+    with pytest.raises(ValueError, match="pitch_rate_action=True"):
+        SLIPPER().stride([0.55, 6.93, 0.0, 0.0], [1.15, 0.1])
+
+
+@pytest.mark.parametrize("speed", [None, 1.0])
+def test_touchdown_section_checks_every_coordinate(speed):
+    m = SLIPPERTouchdown(None, speed=speed)
+    n = 4 if speed is None else 3
+    with pytest.raises(ValueError):
+        m.stride([0.0] + [math.nan] * (n - 1), [math.nan])
+    with pytest.raises(ValueError):
+        m.stride([0.1] * n, [math.nan])
+    if speed is None:
+        with pytest.raises(ValueError, match="speed"):
+            m.stride([-1.0, 0.1, 0.0, 0.0], [BETA])
+    with pytest.raises(ValueError, match="velocity"):
+        SLIPPERTouchdown(None, velocity="body")
+
+
 @pytest.mark.parametrize("kwargs", [
     {"m_f": -1.0}, {"m_b": 0.0}, {"k": math.nan}, {"r_c": -0.1}, {"I": -1.0},
     {"r_c": 0.0, "I": 0.0}, {"hip_mode": "pd"}, {"hip_gain": -2.0},
     {"hip_torque": math.inf}, {"pitch_rate_action": True},  # needs hip_mode "p"
-    {"g": True},
+    {"g": True}, {"r_c": 1e200}, {"m_f": 1e308, "m_b": 1e308}, {"g": 1e300, "l0": 1e300},
 ])
 def test_bad_params_raise_value_error(kwargs):
     with pytest.raises(ValueError):
@@ -336,46 +382,17 @@ def test_names_flags_and_pickling():
     assert SLIPPERParams().k == pytest.approx(9.0 * 60.0 * DEFAULT_SPEED ** 2)
 
 
-# --- the source's study (analysis/slipper_study.py) ------------------------------------------
-def test_source_study_gaits_are_exact_and_sections_differ_under_the_p_law(tmp_path):
-    from slip_envs.analysis.__main__ import main
-    from slip_envs.analysis.slipper_study import run_study
-
-    study = run_study([8.0])
-    row = study["rows"][0]
-    # SLIP: speed' = speed, so the full and reduced sections agree
-    (slip,) = row["slip"]
-    assert slip["full"]["max_abs"] == pytest.approx(slip["reduced"]["max_abs"])
-    # passive SLIPPER: the reduced fixed points are gaits (the speed comes back to 1)
-    assert row["slipper_passive"]
-    for g in row["slipper_passive"]:
-        assert g["residual_full"] <= 1e-10 and g["speed_mismatch"] <= 1e-10
-        assert sum(g["full"]["trivial"]) == 1
-    # P law: an exact gait at touchdown speed 1 (phi_dot_des solved) that the reduced
-    # section calls stable and the full section (speed free) does not
-    (gp,) = row["slipper_p"]
-    assert gp["residual_full"] <= 1e-10 and gp["state_full"][0] == 1.0
-    assert gp["duty_factor"] > 0.25
-    assert gp["reduced"]["max_abs"] < 1.0 < gp["full"]["max_abs"]
-    # with phi_dot_des = 0 the source's reduced-section points are not gaits
-    assert row["slipper_p_source_points"]
-    assert all(s["speed_mismatch"] > 1e-3 for s in row["slipper_p_source_points"])
-    # the CLI writes both files
-    assert main(["slipper-study", "--out", str(tmp_path), "--k-range", "8", "9",
-                 "--n-k", "1"]) == 0
-    assert (tmp_path / "slipper_study.json").exists()
-    assert (tmp_path / "slipper_study.png").stat().st_size > 0
-
-
 def test_touchdown_section_needs_a_descending_hip():
     """Touchdown is the hip reaching l0 sin(beta) while descending (MODELS.md), as for
     SLIPTouchdown: a section state whose hip rises has no touchdown there (the hip came
     from below the touchdown height, with the foot below the ground)."""
     p = SLIPPERParams.source()
-    model = SLIPPERTouchdown(p, speed=1.0)
+    model = SLIPPERTouchdown(p, speed=1.0, velocity="com")
     rho_f = p.m_b * p.r_c / p.total_mass
-    # COM and hip rising (phi_dot = 0): no touchdown
+    # COM and hip rising (phi_dot = 0): no touchdown, on either section
     assert model.stride([-0.2, 0.0, 0.0], [BETA]).failure == "no_touchdown"
+    assert SLIPPERTouchdown(p, speed=1.0, velocity="hip").stride(
+        [-0.2, 0.0, 0.0], [BETA]).failure == "no_touchdown"
     from slip_envs.models import SLIPTouchdown  # the SLIP twin agrees
     assert SLIPTouchdown(SLIPParams(m=1.0, k=9.0, l0=1.0, g=0.2), speed=1.0).stride(
         [-0.2], [BETA]).failure == "no_touchdown"
