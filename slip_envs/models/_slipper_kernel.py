@@ -48,8 +48,18 @@ from slip_envs.models.base import (
 #: initial stance step = STEP_FRACTION x (shortest stance time scale at touchdown) [-]
 STEP_FRACTION = 0.5
 STEP_TOL = 1e-10  #: max scaled error estimate of an accepted stance step [-]
+#: ... and at most STANCE_TOL_FACTOR x STEP_TOL x h / (pi sqrt(M/k)): the errors of a stance
+#: of typical length pi sqrt(M/k) add up to STANCE_TOL_FACTOR x STEP_TOL, however many
+#: steps it takes (error per unit step) [-]
+STANCE_TOL_FACTOR = 10.0
+#: ... but never below this: the error estimate's own round-off floor (in the scaled
+#: units), which halving cannot get under [-]
+STEP_TOL_FLOOR = 1e-12
 #: the stance error units are never tightened below this fraction of the natural unit [-]
 UNIT_FLOOR = 1e-3
+#: units tightened by more than this: the stance runs first with the natural units (the
+#: outcome), then with the tight ones if it lifted off (the next state) [-]
+TWO_PASS_RATIO = 10.0
 #: conservative stances: |E(liftoff) - E(touchdown)| <= ENERGY_TOL max(|E|, M g l0) [-]
 ENERGY_TOL = 1e-10
 MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
@@ -58,7 +68,7 @@ MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
 STEP_GROWTH = 4096.0
 MAX_REFINE = 3  #: stance re-integrations with half the step for the energy check [-]
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
-MAX_STANCE_STEPS = 20_000  #: cap on accepted stance steps before integration_failed [-]
+MAX_STANCE_STEPS = 200_000  #: cap on stance integrator steps before integration_failed [-]
 LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
 STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
 STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
@@ -843,6 +853,15 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
     return Located(-1, hh, EVENT_MAX_ITER)
 
 
+@njit(cache=True, inline="always")
+def _step_tol(cfg, d, h):  # pragma: no cover
+    """The error tolerance of a stance step of length h (STEP_TOL, error per unit step)."""
+    tol = STANCE_TOL_FACTOR * cfg.step_tol * h / (math.pi * d.t_spring)
+    if tol > cfg.step_tol:
+        return cfg.step_tol
+    return tol if tol > STEP_TOL_FLOOR else min(STEP_TOL_FLOOR, cfg.step_tol)
+
+
 @njit(cache=True)
 def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t_rec,
                 x_foot, y_ground, record):  # pragma: no cover
@@ -899,7 +918,7 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
             err = stance_step(y, f, hs, yn, fn, inv_scale, c0, kp, m_f, m_b, r_c, I, k,
                               l0, g)
             steps += 1
-            if err <= cfg.step_tol:
+            if err <= _step_tol(cfg, d, hs):
                 accepted = True
                 break
             hs *= 0.5
@@ -934,7 +953,8 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
                     break
                 cand[e_next] = 3.0  # located (or tried)
                 loc = _locate(e_next, y, f, hs, s_next, yb, fb, scratch, inv_scale, c0,
-                              kp, m_f, m_b, r_c, I, k, l0, g, rho_f, cfg.step_tol)
+                              kp, m_f, m_b, r_c, I, k, l0, g, rho_f,
+                              _step_tol(cfg, d, s_next * hs))
                 steps += loc.calls
                 if loc.ok < 0:
                     return CODE_INTEGRATION_FAILED, t, steps, nrec
@@ -984,7 +1004,7 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
         if last:
             return CODE_NO_LIFTOFF, t_cap, steps, nrec
         t += hs
-        if h < h0 and err * STEP_GROWTH < cfg.step_tol:  # grow back after a halving
+        if h < h0 and err * STEP_GROWTH < _step_tol(cfg, d, 2.0 * h):  # grow back
             h = min(2.0 * h, h0)
 
 
@@ -1014,22 +1034,22 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     for i in range(NY):
         f0[i] = fo[i]
     h0 = initial_step(cfg, d, y0, f0, c0, kp, v_hip)
-    # error units: the natural units, or the touchdown values where those are larger;
-    # tighter where the flight after liftoff amplifies an error into the next section's
-    # angles: a vertical speed error dv shifts the apex phase by |phi_dot| dv / g, a rate
-    # error dw by about t_flight dw ~ (v / g) dw (but never tighter than UNIT_FLOOR of the
-    # natural unit: the estimate has a round-off floor)
+    # error units: the natural units, or the touchdown values where those are larger.
+    # A completed stride's next state needs tighter ones where the flight after liftoff
+    # amplifies an error into the next section's angles: a vertical speed error dv shifts
+    # the apex phase by |phi_dot| dv / g, a rate error dw by about t_flight dw ~ (v / g) dw
+    # (never tighter than UNIT_FLOOR of the natural unit: the estimate's round-off floor).
+    # The outcome does not need them: if they are more than TWO_PASS_RATIO tighter, the
+    # stance runs with the natural units, and again with the tight ones only if it lifted
+    # off (a mild tightening costs little: one pass with the tight units).
     v_nat = max(math.sqrt(cfg.g * cfg.l0), v_hip)
     w_nat = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(phd))
-    v_unit = max(min(v_nat, cfg.g / max(abs(phd), 1e-300)), UNIT_FLOOR * v_nat)
-    w_unit = max(min(w_nat, cfg.g / v_nat), UNIT_FLOOR * w_nat)
+    v_amp = max(min(v_nat, cfg.g / max(abs(phd), 1e-300)), UNIT_FLOOR * v_nat)
+    w_amp = max(min(w_nat, cfg.g / v_nat), UNIT_FLOOR * w_nat)
     inv_scale = work[13]
     inv_scale[0] = 1.0 / cfg.l0
     for i in range(1, 7):
         inv_scale[i] = 1.0
-    inv_scale[7] = 1.0 / v_unit
-    inv_scale[8] = 1.0 / w_unit
-    inv_scale[9] = 1.0 / w_unit
     e_td = stance_energy(cfg.l0, beta, ph, ld, thd, phd, cfg.m_f, cfg.m_b, cfg.r_c, cfg.I,
                          cfg.k, cfg.l0, cfg.g)
     e_scale = max(abs(e_td), d.M * cfg.g * cfg.l0)
@@ -1038,20 +1058,29 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     t = 0.0
     steps = 0
     e_end = e_td
-    for refine in range(MAX_REFINE + 1):
-        code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap, inv_scale,
-                                             c0, kp, cfg, d, work, rec, nrec0, t_rec,
-                                             x_foot, y_ground, record)
-        steps += n_steps
-        y = work[0]
-        if code == CODE_INTEGRATION_FAILED:
+    amplified = max(v_nat / v_amp, w_nat / w_amp) > TWO_PASS_RATIO
+    for units in range(2 if amplified else 1):
+        v_unit = v_nat if units == 0 and amplified else v_amp
+        w_unit = w_nat if units == 0 and amplified else w_amp
+        inv_scale[7] = 1.0 / v_unit
+        inv_scale[8] = 1.0 / w_unit
+        inv_scale[9] = 1.0 / w_unit
+        for refine in range(MAX_REFINE + 1):
+            code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap,
+                                                 inv_scale, c0, kp, cfg, d, work, rec, nrec0,
+                                                 t_rec, x_foot, y_ground, record)
+            steps += n_steps
+            y = work[0]
+            if code == CODE_INTEGRATION_FAILED:
+                break
+            e_end = stance_energy(y[0], y[1], y[2], y[7], y[8], y[9], cfg.m_f, cfg.m_b,
+                                  cfg.r_c, cfg.I, cfg.k, cfg.l0, cfg.g)
+            if cfg.hip_mode != 0 or abs(e_end - e_td) <= ENERGY_TOL * e_scale:
+                break
+            if refine == MAX_REFINE:
+                code = CODE_INTEGRATION_FAILED
+        if code != CODE_OK:
             break
-        e_end = stance_energy(y[0], y[1], y[2], y[7], y[8], y[9], cfg.m_f, cfg.m_b,
-                              cfg.r_c, cfg.I, cfg.k, cfg.l0, cfg.g)
-        if cfg.hip_mode != 0 or abs(e_end - e_td) <= ENERGY_TOL * e_scale:
-            break
-        if refine == MAX_REFINE:
-            code = CODE_INTEGRATION_FAILED
     y = work[0]
     return StanceEnd(code, t, steps, y[0], y[1], y[2], y[7], y[8], y[9], e_end - e_td,
                      nrec)
