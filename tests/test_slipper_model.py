@@ -367,6 +367,61 @@ def test_other_bad_arguments():
         SLIPPERTouchdown(SOURCE, speed=1.0).stride([0.1, 0.0], [BETA])
 
 
+# --- optional abilities -------------------------------------------------------------------------
+def test_nominal_states_are_periodic_gaits():
+    from slip_envs.models.base import HasNominalState
+
+    env_like = SLIPPERParams(hip_mode="p", hip_gain=2.0 * 60.0 * 1.0 * DEFAULT_SPEED,
+                             pitch_rate_action=True)
+    for model in (SLIPPER(), SLIPPER(env_like), SLIPPERTouchdown(speed=None),
+                  SLIPPERTouchdown(SLIPPERParams.source(), speed=1.0),
+                  SLIPPERTouchdown(SLIPPERParams.source(hip_mode="p", pitch_rate_action=True),
+                                   speed=1.0, velocity="com")):
+        assert isinstance(model, HasNominalState)
+        x, u = model.nominal_state()
+        s = model.stride(x, u)
+        assert s.ok and np.max(np.abs(s.state - x)) <= 1e-10
+        if isinstance(model, SLIPPERTouchdown) and model.speed is not None:
+            assert s.info["speed"] == pytest.approx(model.speed, abs=1e-10)
+    x, u = SLIPPER().nominal_state()  # the documented gait of the defaults
+    assert x[:2].tolist() == [0.55, 6.93] and abs(x[3] - 0.2333) < 1e-3
+    assert math.degrees(u[0]) == pytest.approx(66.35, abs=0.01)
+    with pytest.raises(ValueError, match="speed=None"):
+        SLIPPERTouchdown(SLIPPERParams(), speed=1.0).nominal_state()
+
+
+@pytest.mark.parametrize("model,state", [
+    (SLIPPER(SLIPPERParams()), [0.6, 6.9, -0.1, 1.0]),
+    (SLIPPERTouchdown(SOURCE, speed=None, velocity="hip"), [1.1, 0.15, 0.3, 0.7]),
+    (SLIPPERTouchdown(SOURCE, speed=None, velocity="com"), [1.1, 0.15, 0.3, 0.7]),
+    (SLIPPERTouchdown(SOURCE, speed=0.9, velocity="hip"), [0.15, 0.3, 0.7]),
+])
+def test_energy_gradient_and_with_energy(model, state):
+    from slip_envs.models.base import HasEnergyGradient, HasWithEnergy
+
+    assert isinstance(model, HasEnergyGradient) and isinstance(model, HasWithEnergy)
+    x = np.array(state)
+    g = model.energy_gradient(x)
+    for i in range(len(x)):  # against central differences of energy()
+        h = 1e-6 * max(1.0, abs(x[i]))
+        e = np.zeros(len(x))
+        e[i] = h
+        fd = (model.energy(x + e) - model.energy(x - e)) / (2 * h)
+        assert g[i] == pytest.approx(fd, rel=1e-6, abs=1e-6 * max(1.0, abs(model.energy(x))))
+    E = model.energy(x) * 1.1 + 0.05
+    names = model.state_names
+    for name in ("vx_c", "y_c", "phi_dot", "speed"):
+        if name in names:
+            i = names.index(name)
+            y = model.with_energy(x, E, i)
+            assert model.energy(y) == pytest.approx(E, rel=1e-12)
+            assert np.array_equal(np.delete(y, i), np.delete(x, i))
+    with pytest.raises(ValueError):
+        model.with_energy(x, -1e9, names.index("phi_dot"))
+    with pytest.raises(ValueError):
+        model.with_energy(x, E, names.index("phi"))
+
+
 def test_names_flags_and_pickling():
     m = SLIPPER(SLIPPERParams(hip_mode="p", hip_gain=800.0, pitch_rate_action=True))
     assert m.state_names == ("y_c", "vx_c", "phi", "phi_dot")

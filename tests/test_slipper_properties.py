@@ -28,7 +28,7 @@ MATCH = 1e-9  #: the accuracy contract
 #: rtol = atol = 1e-14: at 1e-12 the reference's own error in phi, amplified by the spin
 #: over the flight, exceeds the contract
 FAST_TURN = 5.0
-COMMON = dict(deadline=None, derandomize=True,
+COMMON = dict(deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 

@@ -17,13 +17,19 @@ implementation:
   search needs a handful of pieces (at most ``MAX_FLIGHT_PIECES``).
 * **Stance** (:func:`stance`): the generated Gragg–Bulirsch–Stoer step (``_slipper_eom``)
   with the tableau's error estimate; the step is chosen from every time scale at touchdown
-  (:func:`initial_step`) and halved where the estimate exceeds ``STEP_TOL``; a conservative
-  stance must also conserve energy to ``ENERGY_TOL`` or it is integrated again with half the
-  step (at most ``MAX_REFINE`` times). Events are found inside every step on quintic Hermite
-  interpolants (value, rate and acceleration at both ends) by their Bernstein coefficients
-  (no sign change is missed, a crossing and re-crossing inside one step included), then
-  located with the integrator itself by safeguarded Newton on the step length; the first
-  event in time wins, exact ties in the order fell, reversed, liftoff.
+  (:func:`initial_step`), halved where the estimate exceeds the tolerance (``STEP_TOL``, and
+  error per unit step over a typical stance, ``STANCE_TOL_FACTOR``) and grown back when it
+  is small; a conservative stance must also conserve energy to ``ENERGY_TOL`` or it is
+  integrated again with half the step (at most ``MAX_REFINE`` times). The error units are
+  the natural ones; where the next flight amplifies liftoff errors into the next section's
+  angles by more than ``TWO_PASS_RATIO`` (a fast spin), the stance is integrated a second
+  time with units tightened by that amplification. Events are found inside every step on
+  quintic Hermite interpolants (value, rate and acceleration at both ends) by their
+  Bernstein coefficients (no sign change is missed, a crossing and re-crossing inside one
+  step included), then located with the integrator itself by safeguarded Newton on the step
+  length; the first event in time wins, exact ties in the order fell, reversed, liftoff.
+  ``integration_failed`` means the tolerance could not be met within ``MAX_HALVINGS``
+  halvings or ``MAX_STANCE_STEPS`` steps, or non-finite numbers.
 """
 from __future__ import annotations
 
@@ -57,9 +63,9 @@ STANCE_TOL_FACTOR = 10.0
 STEP_TOL_FLOOR = 1e-12
 #: the stance error units are never tightened below this fraction of the natural unit [-]
 UNIT_FLOOR = 1e-3
-#: units tightened by more than this: the stance runs first with the natural units (the
-#: outcome), then with the tight ones if it lifted off (the next state) [-]
-TWO_PASS_RATIO = 10.0
+#: liftoff errors amplified by the next flight more than this: the stance runs again with
+#: units tightened by the amplification [-]
+TWO_PASS_RATIO = 3.0
 #: conservative stances: |E(liftoff) - E(touchdown)| <= ENERGY_TOL max(|E|, M g l0) [-]
 ENERGY_TOL = 1e-10
 MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
@@ -667,35 +673,36 @@ def _bern_eval(c, n, s):  # pragma: no cover
 
 @njit(cache=True)
 def _bern_bisect(c, n):  # pragma: no cover
-    """The single root in (0, 1] of a Bernstein polynomial with c_0 > 0 >= c_n, by the
-    Illinois variant of regula falsi (superlinear, bracketing) to BERN_ROOT_TOL."""
+    """The single root in (0, 1] of a Bernstein polynomial with c_0 > 0 >= c_n:
+    safeguarded Newton on its power form (Horner), from the chord's root, to
+    BERN_ROOT_TOL."""
+    m = np.zeros(6)  # power-form coefficients: m_k = C(n, k) sum_i (-1)^(k-i) C(k, i) c_i
+    for k in range(n + 1):
+        acc = 0.0
+        for i in range(k + 1):
+            sgn = 1.0 if (k - i) % 2 == 0 else -1.0
+            acc += sgn * BINOM[k, i] * c[i]
+        m[k] = BINOM[n, k] * acc
     a = 0.0
     b = 1.0
-    fa = c[0]
-    fb = c[n]
-    side = 0
+    s = c[0] / (c[0] - c[n])
     for _ in range(BERN_BISECT):
-        if b - a <= BERN_ROOT_TOL:
-            break
-        s = (a * fb - b * fa) / (fb - fa)
-        if not (a < s < b):
-            s = 0.5 * (a + b)
-        fs = _bern_eval(c, n, s)
-        if fs > 0.0:
+        p = m[n]
+        dp = 0.0
+        for k in range(n - 1, -1, -1):
+            dp = dp * s + p
+            p = p * s + m[k]
+        if p > 0.0:
             a = s
-            fa = fs
-            if side == -1:
-                fb *= 0.5
-            side = -1
         else:
             b = s
-            fb = fs
-            if side == 1:
-                fa *= 0.5
-            side = 1
-            if fs == 0.0:
-                break
-    return b
+        sn = s - p / dp if dp != 0.0 else 0.5 * (a + b)
+        if not (a < sn < b):
+            sn = 0.5 * (a + b)
+        if abs(sn - s) <= BERN_ROOT_TOL or p == 0.0:
+            return sn if a < sn <= b else s
+        s = sn
+    return s
 
 
 @njit(cache=True)
@@ -769,6 +776,29 @@ def bernstein_first_root(b, n):  # pragma: no cover
         lo[top] = a
         wd[top] = 0.5 * w
     return 2.0
+
+
+@njit(cache=True, inline="always")
+def _pos6(p0, d0, a0, p1, d1, a1):  # pragma: no cover
+    """True if all six Bernstein coefficients of the quintic Hermite interpolant with
+    (scaled) end values p, slopes d and curvatures a are > 0."""
+    return (p0 > 0.0 and p1 > 0.0 and p0 + 0.2 * d0 > 0.0 and p1 - 0.2 * d1 > 0.0
+            and p0 + 0.4 * d0 + 0.05 * a0 > 0.0 and p1 - 0.4 * d1 + 0.05 * a1 > 0.0)
+
+
+@njit(cache=True, inline="always")
+def _screen(j0, j1, h):  # pragma: no cover
+    """Bit e set if event e may cross zero in the step (see :func:`_may_cross`), in
+    straight-line code: this runs after every step."""
+    h2 = h * h
+    mask = 0
+    for e in (0, 1, 2, 3, 5):
+        if not _pos6(j0[e, 0], h * j0[e, 1], h2 * j0[e, 2], j1[e, 0], h * j1[e, 1],
+                     h2 * j1[e, 2]):
+            mask |= 1 << e
+    if _may_cross(4, j0, j1, h):
+        mask |= 1 << 4
+    return mask
 
 
 @njit(cache=True)
@@ -854,8 +884,11 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
 
 
 @njit(cache=True, inline="always")
-def _step_tol(cfg, d, h):  # pragma: no cover
-    """The error tolerance of a stance step of length h (STEP_TOL, error per unit step)."""
+def _step_tol(cfg, d, h, per_unit_step):  # pragma: no cover
+    """The error tolerance of a stance step of length h: STEP_TOL, and (per_unit_step)
+    the error per unit step."""
+    if not per_unit_step:
+        return cfg.step_tol
     tol = STANCE_TOL_FACTOR * cfg.step_tol * h / (math.pi * d.t_spring)
     if tol > cfg.step_tol:
         return cfg.step_tol
@@ -863,13 +896,16 @@ def _step_tol(cfg, d, h):  # pragma: no cover
 
 
 @njit(cache=True)
-def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t_rec,
-                x_foot, y_ground, record):  # pragma: no cover
+def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, work, jets,
+                rec, nrec, t_rec, x_foot, y_ground, record):  # pragma: no cover
     """Integrate one stance from the touchdown state y0 (field f0) with steps <= h0.
 
-    Returns (code, t, steps, nrec); the end state (the event, or the cap) is work[0] and
-    its field work[2]. code: CODE_OK (liftoff), FELL, REVERSED, NO_LIFTOFF,
-    INTEGRATION_FAILED."""
+    ``units``: the error unit of each integrator component. ``relative``: the leg length
+    and the rates are measured relative to their current size where it is larger (else
+    the units are absolute). ``per_unit``: the tolerance is also per unit step
+    (:func:`_step_tol`). Returns (code, t, steps, nrec); the end state (the event, or the
+    cap) is work[0] and its field work[2]. code: CODE_OK (liftoff), FELL, REVERSED,
+    NO_LIFTOFF, INTEGRATION_FAILED."""
     m_f = cfg.m_f
     m_b = cfg.m_b
     r_c = cfg.r_c
@@ -888,14 +924,15 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
     fb = work[7]
     scratch = work[8:10]
     bern = work[10]
+    inv_scale = work[13]
     cand = work[14]
     for i in range(NY):
         y[i] = y0[i]
         f[i] = f0[i]
+        inv_scale[i] = 1.0 / units[i]
     if record:
         nrec = _stance_record(rec, nrec, t_rec, y, x_foot, y_ground, r_c, rho_f)
-    jets = np.empty((2, 6, 3))  # event jets at the start and the end of a step
-    j0 = jets[0]
+    j0 = jets[0]  # event jets at the start and the end of a step (swapped, not copied)
     j1 = jets[1]
     _jets(y, f, l0, r_c, rho_f, j0)
     t = 0.0
@@ -908,6 +945,9 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
         while (max(abs(y[8]), abs(y[9])) * h > STEP_ROTATION_LIMIT
                or -y[7] * h > STEP_SHORTENING_LIMIT * y[0]):
             h *= 0.5
+        if relative:  # relative to the current size where it exceeds the unit
+            for i in (0, 7, 8, 9):
+                inv_scale[i] = 1.0 / max(abs(y[i]), units[i])
         hs = h
         last = False
         if t + hs >= t_cap:
@@ -918,7 +958,7 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
             err = stance_step(y, f, hs, yn, fn, inv_scale, c0, kp, m_f, m_b, r_c, I, k,
                               l0, g)
             steps += 1
-            if err <= _step_tol(cfg, d, hs):
+            if err <= _step_tol(cfg, d, hs, per_unit):
                 accepted = True
                 break
             hs *= 0.5
@@ -932,12 +972,14 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
         # events inside (t, t + hs]: the interpolants' first roots
         _jets(yn, fn, l0, r_c, rho_f, j1)
         s_min = 2.0
-        for e in range(6):
-            cand[e] = 2.0
-            if _may_cross(e, j0, j1, hs):
-                cand[e] = _event_root(e, j0, j1, hs, bern)
-                if cand[e] < s_min:
-                    s_min = cand[e]
+        mask = _screen(j0, j1, hs)
+        if mask != 0:
+            for e in range(6):
+                cand[e] = 2.0
+                if mask & (1 << e):
+                    cand[e] = _event_root(e, j0, j1, hs, bern)
+                    if cand[e] < s_min:
+                        s_min = cand[e]
         if s_min <= 1.0:
             best_e = -1
             best_hh = math.inf
@@ -954,7 +996,7 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
                 cand[e_next] = 3.0  # located (or tried)
                 loc = _locate(e_next, y, f, hs, s_next, yb, fb, scratch, inv_scale, c0,
                               kp, m_f, m_b, r_c, I, k, l0, g, rho_f,
-                              _step_tol(cfg, d, s_next * hs))
+                              _step_tol(cfg, d, s_next * hs, per_unit))
                 steps += loc.calls
                 if loc.ok < 0:
                     return CODE_INTEGRATION_FAILED, t, steps, nrec
@@ -998,13 +1040,11 @@ def _run_stance(y0, f0, h0, t_cap, inv_scale, c0, kp, cfg, d, work, rec, nrec, t
         for i in range(NY):
             y[i] = yn[i]
             f[i] = fn[i]
-        for e in range(6):
-            for i in range(3):
-                j0[e, i] = j1[e, i]
+        j0, j1 = j1, j0
         if last:
             return CODE_NO_LIFTOFF, t_cap, steps, nrec
         t += hs
-        if h < h0 and err * STEP_GROWTH < _step_tol(cfg, d, 2.0 * h):  # grow back
+        if h < h0 and err * STEP_GROWTH < _step_tol(cfg, d, 2.0 * h, per_unit):
             h = min(2.0 * h, h0)
 
 
@@ -1016,7 +1056,9 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     Returns StanceEnd(code, t [s], steps, the stance state at the end, hip work [J],
     record rows). The hip work is the energy at the end minus at touchdown (exact zero
     is not claimed: a conservative stance is certified to ENERGY_TOL)."""
-    work = np.empty((15, NY))  # integrator vectors (rows 0-10), y0, f0, inv_scale, events
+    buf = np.empty(16 * NY + 36)  # one allocation for all vectors: integrator (rows 0-10),
+    work = buf[:16 * NY].reshape((16, NY))  # y0, f0, inverse scales, events, units
+    jets = buf[16 * NY:].reshape((2, 6, 3))  # event jets
     y0 = work[11]
     y0[0] = cfg.l0
     y0[1] = beta
@@ -1034,22 +1076,25 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     for i in range(NY):
         f0[i] = fo[i]
     h0 = initial_step(cfg, d, y0, f0, c0, kp, v_hip)
-    # error units: the natural units, or the touchdown values where those are larger.
-    # A completed stride's next state needs tighter ones where the flight after liftoff
-    # amplifies an error into the next section's angles: a vertical speed error dv shifts
-    # the apex phase by |phi_dot| dv / g, a rate error dw by about t_flight dw ~ (v / g) dw
-    # (never tighter than UNIT_FLOOR of the natural unit: the estimate's round-off floor).
-    # The outcome does not need them: if they are more than TWO_PASS_RATIO tighter, the
-    # stance runs with the natural units, and again with the tight ones only if it lifted
-    # off (a mild tightening costs little: one pass with the tight units).
+    # Error units. Pass 1: the natural units (l0, sqrt(g l0), sqrt(g/l0), 1 rad, or the
+    # touchdown's speed and rates where larger), relative to the current size where that
+    # is larger (l, l_dot, theta_dot, phi_dot), error per unit step. A completed stance's
+    # next state may need more: the flight after liftoff amplifies liftoff errors into the
+    # next section's angles (a vertical speed error dv shifts the apex phase by
+    # |phi_dot| dv / g; a rate error dw by t_up dw, t_up = vy / g, and through its share
+    # of vy by |phi_dot| times the lever). Where that amplification, from the liftoff
+    # state, exceeds TWO_PASS_RATIO and a flight follows, pass 2 integrates again with
+    # absolute speed and rate units tightened by it (never below UNIT_FLOOR of the natural
+    # unit: the estimate's round-off floor).
     v_nat = max(math.sqrt(cfg.g * cfg.l0), v_hip)
-    w_nat = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(phd))
-    v_amp = max(min(v_nat, cfg.g / max(abs(phd), 1e-300)), UNIT_FLOOR * v_nat)
-    w_amp = max(min(w_nat, cfg.g / v_nat), UNIT_FLOOR * w_nat)
-    inv_scale = work[13]
-    inv_scale[0] = 1.0 / cfg.l0
+    w_nat = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(phd), abs(thd))
+    unit_vec = work[15]
+    unit_vec[0] = cfg.l0
     for i in range(1, 7):
-        inv_scale[i] = 1.0
+        unit_vec[i] = 1.0
+    unit_vec[7] = v_nat
+    unit_vec[8] = w_nat
+    unit_vec[9] = w_nat
     e_td = stance_energy(cfg.l0, beta, ph, ld, thd, phd, cfg.m_f, cfg.m_b, cfg.r_c, cfg.I,
                          cfg.k, cfg.l0, cfg.g)
     e_scale = max(abs(e_td), d.M * cfg.g * cfg.l0)
@@ -1058,17 +1103,12 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     t = 0.0
     steps = 0
     e_end = e_td
-    amplified = max(v_nat / v_amp, w_nat / w_amp) > TWO_PASS_RATIO
-    for units in range(2 if amplified else 1):
-        v_unit = v_nat if units == 0 and amplified else v_amp
-        w_unit = w_nat if units == 0 and amplified else w_amp
-        inv_scale[7] = 1.0 / v_unit
-        inv_scale[8] = 1.0 / w_unit
-        inv_scale[9] = 1.0 / w_unit
+    for pass_ in range(2):  # the natural units, then (fast spins) the tight ones
         for refine in range(MAX_REFINE + 1):
             code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap,
-                                                 inv_scale, c0, kp, cfg, d, work, rec, nrec0,
-                                                 t_rec, x_foot, y_ground, record)
+                                                 unit_vec, pass_ == 0, pass_ == 0, c0, kp,
+                                                 cfg, d, work, jets, rec, nrec0, t_rec,
+                                                 x_foot, y_ground, record)
             steps += n_steps
             y = work[0]
             if code == CODE_INTEGRATION_FAILED:
@@ -1079,8 +1119,24 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
                 break
             if refine == MAX_REFINE:
                 code = CODE_INTEGRATION_FAILED
-        if code != CODE_OK:
+        if code != CODE_OK or pass_ == 1:
             break
+        # the flight's amplification, from the liftoff state (no flight, no amplification:
+        # vy <= 0 is no_flight whatever the last digits)
+        y = work[0]
+        w_lo = abs(y[9])
+        vy = (y[7] * y[4] + y[0] * y[8] * y[3]) + d.rho_f * y[9] * y[6]  # COM vy
+        if not vy > 0.0:
+            break
+        t_up = max(vy, math.sqrt(cfg.g * cfg.l0)) / cfg.g
+        u_v = max(min(v_nat, cfg.g / max(w_lo, 1e-300)), UNIT_FLOOR * v_nat)
+        u_w = max(min(w_nat, 1.0 / t_up, cfg.g / max(w_lo * max(d.rho_f, cfg.l0), 1e-300)),
+                  UNIT_FLOOR * w_nat)
+        if max(v_nat / u_v, w_nat / u_w) <= TWO_PASS_RATIO:
+            break
+        unit_vec[7] = u_v
+        unit_vec[8] = u_w
+        unit_vec[9] = u_w
     y = work[0]
     return StanceEnd(code, t, steps, y[0], y[1], y[2], y[7], y[8], y[9], e_end - e_td,
                      nrec)

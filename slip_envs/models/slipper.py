@@ -36,13 +36,20 @@ chosen from every time scale at touchdown (the leg spring's fastest mode
 ``sqrt((M - (m_b r_c)^2 / (I + m_b r_c^2)) / k)``, which is ``sqrt(m_f / k)``-like for a
 light hip mass; the rotation and leg-sweep rates; the body's pendulum about the
 accelerating hip; the P law's relaxation and the torque's time scale; a stance shorter than
-a step), each step must pass ``STEP_TOL`` or is halved, and a conservative stance must
-conserve energy to ``ENERGY_TOL`` or is integrated again with half the step. Events in
-stance are found inside every step on quintic Hermite interpolants and located with the
-integrator itself. A stride that cannot meet this is ``integration_failed`` — never a wrong
-success. Measured against an independent scipy reference (tests/reference_slipper.py) the
-next section state agrees to 1e-9 relative in the natural units, and a conservative stride
-conserves energy to 1e-9 relative to max(|E|, M g l0).
+a step), each step must pass ``STEP_TOL`` (and the error per unit step) or is halved, a
+conservative stance must conserve energy to ``ENERGY_TOL`` or is integrated again with
+half the step, and where the next flight would amplify liftoff errors (a fast spin) the
+stance is integrated again with correspondingly tighter error units. Events in stance are
+found inside every step on quintic Hermite interpolants and located with the integrator
+itself. A stride that cannot meet this is ``integration_failed`` — never a wrong success.
+
+Measured against an independent scipy reference (tests/reference_slipper.py), over mass
+ratios m_f/m_b from 1e-3 to 1e3, touchdown speeds up to 10 sqrt(k/M) l0 and spins up to
+~300 sqrt(g/l0): the outcome names agree, the next section state agrees to 1e-9 relative in
+the natural units and a conservative stride conserves energy to 1e-11 relative to
+max(|E|, M g l0). The limit: when the next flight turns a fast-spinning body by hundreds of
+radians the next phi is that many times more sensitive to the liftoff state, and
+double-precision round-off of the stance (~1e-13 relative) can reach a few 1e-9 there.
 
 Sections:
 
@@ -122,6 +129,17 @@ DEFAULT_G = 9.81  #: gravity [m/s^2]
 #: the touchdown speed at which the defaults are the source's system [m/s] (~7 m/s)
 DEFAULT_SPEED = math.sqrt(DEFAULT_G * DEFAULT_L0 / SOURCE_G_TILDE)
 
+#: the nominal gait's apex (nominal_state): y_c = NOMINAL_APEX_HEIGHT l0 and vx_c =
+#: NOMINAL_APEX_SPEED sqrt(g l0), the env's target (0.55 m, 6.93 m/s) for the defaults
+NOMINAL_APEX_HEIGHT = 0.55  #: [-]
+NOMINAL_APEX_SPEED = 6.93 / math.sqrt(9.81)  #: [-]
+#: a reduced touchdown section's nominal gait starts from the apex gait at this fraction
+#: of the held touchdown speed [-]
+NOMINAL_SPEED_RATIO = 0.99
+NEWTON_TOL = 1e-11  #: nominal_state: scaled residual of the periodic gait [-]
+NEWTON_MAX_ITER = 40  #: nominal_state: Newton iterations [-]
+NEWTON_FD_STEP = 1e-7  #: nominal_state: relative central-difference step [-]
+
 HIP_MODES = ("none", "constant", "p")
 _HIP_CODE = {"none": 0, "constant": 1, "p": 2}
 VELOCITIES = ("hip", "com")  #: touchdown-section velocity: the frame mass's or the COM's
@@ -135,6 +153,7 @@ REC_NAMES = ("x", "y", "x_b", "y_b", "phi", "x_c", "y_c", "l", "theta")
 _SLOT = {name: RESULT_DTYPE.fields[name][1] // 8 for name in RESULT_DTYPE.names}
 _N_SLOTS = RESULT_DTYPE.itemsize // 8
 _S = _SLOT
+_F64 = np.dtype(np.float64)  #: the float64 dtype (a singleton: compared with ``is``)
 _CODE, _T_STANCE, _T_FLIGHT = _S["code"], _S["t_stance"], _S["t_flight"]
 
 
@@ -267,6 +286,48 @@ class SLIPPERParams:
 
 
 # ------------------------------------------------------------------------------------
+# A small Newton solver for nominal_state (models must not import slip_envs.analysis)
+# ------------------------------------------------------------------------------------
+def _newton(fun: Any, z0: np.ndarray, what: str) -> np.ndarray:
+    """z with fun(z) = 0 (max |fun| <= NEWTON_TOL max(1, |z|)) by damped Newton with a
+    central-difference Jacobian, or ValueError naming ``what``."""
+    z = np.array(z0, dtype=np.float64)
+
+    def res(v: np.ndarray) -> np.ndarray:
+        r = fun(v)
+        return r if np.isfinite(r).all() else np.full(len(z), np.inf)
+
+    r = res(z)
+    for _ in range(NEWTON_MAX_ITER):
+        if np.max(np.abs(r)) <= NEWTON_TOL * max(1.0, float(np.max(np.abs(z)))):
+            return z
+        J = np.empty((len(r), len(z)))
+        for j in range(len(z)):
+            h = NEWTON_FD_STEP * max(1.0, abs(z[j]))
+            e = np.zeros(len(z))
+            e[j] = h
+            J[:, j] = (res(z + e) - res(z - e)) / (2.0 * h)
+        if not np.isfinite(J).all():
+            break
+        dz = np.linalg.lstsq(J, -r, rcond=None)[0]
+        lam = 1.0
+        while lam > 1e-4:
+            r_new = res(z + lam * dz)
+            if np.max(np.abs(r_new)) < np.max(np.abs(r)):
+                break
+            lam *= 0.5
+        else:
+            break
+        z = z + lam * dz
+        r = r_new
+    raise ValueError(f"nominal_state: no periodic gait found for {what}")
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return (a - b + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# ------------------------------------------------------------------------------------
 # Front ends
 # ------------------------------------------------------------------------------------
 def _vec(flat: np.ndarray, name: str, n: int) -> np.ndarray:
@@ -314,8 +375,7 @@ class _SLIPPERBase:
 
     # ---- input checks ----------------------------------------------------------------
     def _action(self, action: Any) -> np.ndarray:
-        if type(action) is np.ndarray and action.dtype == np.float64 \
-                and action.shape == (self._na,):
+        if type(action) is np.ndarray and action.dtype is _F64 and action.shape == (self._na,):
             return action  # the hot path; finiteness is checked in the kernel
         try:
             return real_array(action, f"action ({', '.join(self.action_names)})", (self._na,))
@@ -330,7 +390,7 @@ class _SLIPPERBase:
             raise
 
     def _state(self, state: Any, n: int) -> np.ndarray:
-        if type(state) is np.ndarray and state.dtype == np.float64 and state.shape == (n,):
+        if type(state) is np.ndarray and state.dtype is _F64 and state.shape == (n,):
             return state
         return real_array(state, f"state ({', '.join(self.state_names)})", (n,))
 
@@ -579,6 +639,55 @@ class SLIPPER(_SLIPPERBase):
         raise ValueError(f"with_energy: index must be 0 (y_c), 1 (vx_c) or 3 (phi_dot), "
                          f"got {index!r} (phi does not enter the apex energy)")
 
+    def nominal_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """A periodic gait of this model's parameters: (apex state, action).
+
+        The gait through the apex y_c = NOMINAL_APEX_HEIGHT l0 (0.55 l0) at the forward
+        speed NOMINAL_APEX_SPEED sqrt(g l0) (the env's target 6.93 m/s for g = 9.81 m/s^2,
+        l0 = 1 m), solved by Newton from beta = 66 deg, phi = phi_dot = 0: passive, the
+        touchdown angle and (phi, phi_dot) are solved (the speed returns by energy); with
+        the P law and the rate action, beta and phi_dot_des; otherwise beta and the speed.
+        For the defaults (SLIPPERParams()): apex (0.55 m, 6.93 m/s, phi ~ 0, phi_dot
+        0.233 rad/s), beta = 66.35 deg. Cached; ValueError if no gait is found near the
+        start."""
+        cached = getattr(self, "_nominal", None)
+        if cached is None:
+            p = self.params
+            cached = self._nominal = self._apex_gait(
+                NOMINAL_APEX_SPEED * math.sqrt(p.g * p.l0))
+        return cached[0].copy(), cached[1].copy()
+
+    def _apex_gait(self, vx_star: float) -> tuple[np.ndarray, np.ndarray]:
+        """The periodic gait through the apex (NOMINAL_APEX_HEIGHT l0, vx_star)."""
+        p = self.params
+        y_star = NOMINAL_APEX_HEIGHT * p.l0
+        mode = "none" if p.hip_mode == "none" else (
+            "rate" if p.pitch_rate_action else "speed")
+
+        def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            if mode == "none":
+                return np.array([y_star, vx_star, z[1], z[2]]), np.array([z[0]])
+            if mode == "rate":
+                return np.array([y_star, vx_star, z[2], z[3]]), np.array([z[0], z[1]])
+            return np.array([y_star, z[1], z[2], z[3]]), np.array([z[0]])
+
+        def residual(z: np.ndarray) -> np.ndarray:
+            x, u = unpack(z)
+            if not 0.0 < u[0] < math.pi:
+                return np.full(len(z), np.inf)
+            s = self.stride(x, u)
+            if not s.ok:
+                return np.full(len(z), np.inf)
+            r = s.state - x
+            r[2] = _angle_diff(s.state[2], x[2])
+            return r[[0, 2, 3]] if mode == "none" else r
+
+        z0 = {"none": [SOURCE_BETA, 0.0, 0.0], "rate": [SOURCE_BETA, 0.0, 0.0, 0.0],
+              "speed": [SOURCE_BETA, vx_star, 0.0, 0.0]}[mode]
+        z = _newton(residual, np.array(z0), f"{p!r} through the apex ({y_star!r} m, "
+                                             f"{vx_star!r} m/s)")
+        return unpack(z)
+
     def hip_height(self, state: Any) -> float:
         """Hip height [m] at the apex: y_c + (m_b r_c / M) cos(phi)."""
         y, _, ph, _ = real_array(state, "state", (4,), self.state_names).tolist()
@@ -676,6 +785,62 @@ class SLIPPERTouchdown(_SLIPPERBase):
         info["apex"] = out["apex"].copy()
         return StrideBatch(state, out["code"].astype(np.int64), out["t_stance"].copy(),
                            out["t_flight"].copy(), info)
+
+    def nominal_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """A periodic gait on this section: (state, action).
+
+        The full section: the apex gait of :meth:`SLIPPER.nominal_state` seen at its
+        touchdown (exactly that gait). The reduced section: the fixed point at the held
+        speed (with the P law's rate action, (delta, phi, phi_dot) and phi_dot_des solved
+        so that the next touchdown speed is the held one too), by Newton from the apex gait
+        at NOMINAL_SPEED_RATIO times the held speed seen at its touchdown. Cached;
+        ValueError if none is found."""
+        cached = getattr(self, "_nominal", None)
+        if cached is not None:
+            return cached[0].copy(), cached[1].copy()
+        p = self.params
+        apex = SLIPPER(p, step_fraction=self.step_fraction)
+        try:
+            x_a, u = (apex.nominal_state() if self.speed is None
+                      else apex._apex_gait(NOMINAL_SPEED_RATIO * self.speed))
+        except ValueError as exc:
+            raise ValueError(f"{exc}; the reduced section holds the touchdown speed at "
+                             f"{self.speed!r} m/s: hold it near the runner's own (e.g. "
+                             "SLIPPERParams() runs at ~7 m/s; SLIPPERParams.source() at 1) "
+                             "or use speed=None") from None
+        s = apex.stride(x_a, u)
+        td = s.info["touchdown_state"]
+        ph, phd = float(td[2]), float(td[5])
+        v, de = s.info["touchdown_speed"], s.info["touchdown_delta"]
+        if self.velocity == "hip":
+            rho = p.m_b * p.r_c / p.total_mass
+            vx = v * math.cos(de) + rho * phd * math.cos(ph)
+            vy = -v * math.sin(de) - rho * phd * math.sin(ph)
+            v, de = math.hypot(vx, vy), math.atan2(-vy, vx)
+        x_full = np.array([v, de, _angle_diff(ph, 0.0), phd])
+        if self.speed is None:
+            self._nominal = (x_full, u)
+            return x_full.copy(), u.copy()
+        rate = p.pitch_rate_action
+
+        def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return z[:3], (np.array([u[0], z[3]]) if rate else u)
+
+        def residual(z: np.ndarray) -> np.ndarray:
+            x, a = unpack(z)
+            st = self.stride(x, a)
+            if not st.ok:
+                return np.full(len(z), np.inf)
+            r = st.state - x
+            r[0] = _angle_diff(st.state[0], x[0])
+            r[1] = _angle_diff(st.state[1], x[1])
+            return np.append(r, st.info["speed"] - self.speed) if rate else r
+
+        z0 = np.append(x_full[1:], u[1]) if rate else x_full[1:]
+        z = _newton(residual, z0, f"{p!r} at speed {self.speed!r}")
+        x, a = unpack(z)
+        self._nominal = (x, a)
+        return x.copy(), a.copy()
 
     def energy(self, state: Any) -> float:
         """E - M g l0 sin(beta) [J] at a touchdown: 1/2 M |v_c|^2 + 1/2 (I + mu r_c^2)
