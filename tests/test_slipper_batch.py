@@ -42,10 +42,11 @@ def _same(a, b) -> bool:
 def _check_rows(model, states, actions, grounds=None):
     b = model.stride_batch(states, actions, grounds)
     assert isinstance(b, StrideBatch) and len(b) == len(states)
+    names = b.failure
     for i in range(len(states)):
         g = 0.0 if grounds is None else float(grounds[i])
         s = model.stride(states[i], actions[i], ground=g)
-        assert b.failure[i] == s.failure
+        assert names[i] == s.failure
         assert _same(b.state[i], s.state), i
         assert _same(b.t_stance[i], s.t_stance) and _same(b.t_flight[i], s.t_flight), i
         for key in INFO_KEYS:

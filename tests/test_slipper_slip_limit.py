@@ -81,8 +81,9 @@ def test_slipper_with_rc_zero_is_slip_with_the_total_mass():
         slip_state = np.array([s.state for s in runs])
     shortcut, no_load = _slip_shortcut(), _slip_no_load()
     unexplained, kinds, both_ok = [], {"shortcut": 0, "no_load": 0}, 0
+    slipper_fail = b.failure  # (a property that builds the list: read it once)
     for i in range(N_PAIRS):
-        a, s = b.failure[i], slip_fail[i]
+        a, s = slipper_fail[i], slip_fail[i]
         if a is None and s is None:
             both_ok += 1
             assert np.max(np.abs(b.state[i, :2] - slip_state[i])) <= STATE_TOL, i

@@ -66,6 +66,9 @@ UNIT_FLOOR = 1e-3
 #: liftoff errors amplified by the next flight more than this: the stance runs again with
 #: units tightened by the amplification [-]
 TWO_PASS_RATIO = 3.0
+#: ... and if UNIT_FLOOR keeps those units more than this above what the flight needs,
+#: the next state cannot be certified: integration_failed [-]
+MAX_UNIT_DEFICIT = 10.0
 #: conservative stances: |E(liftoff) - E(touchdown)| <= ENERGY_TOL max(|E|, M g l0) [-]
 ENERGY_TOL = 1e-10
 MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
@@ -1087,14 +1090,15 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     # absolute speed and rate units tightened by it (never below UNIT_FLOOR of the natural
     # unit: the estimate's round-off floor).
     v_nat = max(math.sqrt(cfg.g * cfg.l0), v_hip)
-    w_nat = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(phd), abs(thd))
+    w_th = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(thd))  # leg rate
+    w_ph = max(math.sqrt(cfg.g / cfg.l0), v_hip / cfg.l0, abs(phd))  # pitch rate
     unit_vec = work[15]
     unit_vec[0] = cfg.l0
     for i in range(1, 7):
         unit_vec[i] = 1.0
     unit_vec[7] = v_nat
-    unit_vec[8] = w_nat
-    unit_vec[9] = w_nat
+    unit_vec[8] = w_th
+    unit_vec[9] = w_ph
     e_td = stance_energy(cfg.l0, beta, ph, ld, thd, phd, cfg.m_f, cfg.m_b, cfg.r_c, cfg.I,
                          cfg.k, cfg.l0, cfg.g)
     e_scale = max(abs(e_td), d.M * cfg.g * cfg.l0)
@@ -1103,6 +1107,7 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     t = 0.0
     steps = 0
     e_end = e_td
+    deficit = 1.0
     for pass_ in range(2):  # the natural units, then (fast spins) the tight ones
         for refine in range(MAX_REFINE + 1):
             code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap,
@@ -1119,7 +1124,11 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
                 break
             if refine == MAX_REFINE:
                 code = CODE_INTEGRATION_FAILED
-        if code != CODE_OK or pass_ == 1:
+        if code != CODE_OK:
+            break
+        if pass_ == 1:
+            if deficit > MAX_UNIT_DEFICIT:
+                code = CODE_INTEGRATION_FAILED
             break
         # the flight's amplification, from the liftoff state (no flight, no amplification:
         # vy <= 0 is no_flight whatever the last digits)
@@ -1129,14 +1138,21 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
         if not vy > 0.0:
             break
         t_up = max(vy, math.sqrt(cfg.g * cfg.l0)) / cfg.g
-        u_v = max(min(v_nat, cfg.g / max(w_lo, 1e-300)), UNIT_FLOOR * v_nat)
-        u_w = max(min(w_nat, 1.0 / t_up, cfg.g / max(w_lo * max(d.rho_f, cfg.l0), 1e-300)),
-                  UNIT_FLOOR * w_nat)
-        if max(v_nat / u_v, w_nat / u_w) <= TWO_PASS_RATIO:
+        # a speed error enters vy directly, a leg-rate error through l, a pitch-rate error
+        # through rho_f (and accumulates over t_up)
+        want_v = min(v_nat, cfg.g / max(w_lo, 1e-300))
+        want_th = min(w_th, cfg.g / max(w_lo * cfg.l0, 1e-300))
+        want_ph = min(w_ph, 1.0 / t_up, cfg.g / max(w_lo * d.rho_f, 1e-300))
+        u_v = max(want_v, UNIT_FLOOR * v_nat)
+        u_th = max(want_th, UNIT_FLOOR * w_th)
+        u_ph = max(want_ph, UNIT_FLOOR * w_ph)
+        if max(v_nat / u_v, w_th / u_th, w_ph / u_ph) <= TWO_PASS_RATIO:
             break
+        # units floored this far above what the flight needs: the tolerance is out of reach
+        deficit = max(u_v / want_v, u_th / want_th, u_ph / want_ph)
         unit_vec[7] = u_v
-        unit_vec[8] = u_w
-        unit_vec[9] = u_w
+        unit_vec[8] = u_th
+        unit_vec[9] = u_ph
     y = work[0]
     return StanceEnd(code, t, steps, y[0], y[1], y[2], y[7], y[8], y[9], e_end - e_td,
                      nrec)
