@@ -1,4 +1,5 @@
-"""Periodic gaits by single shooting: Newton on P(x, u) - x (notes §1.3.2, §6.1).
+"""Periodic gaits: Newton on P(x, u) - x by single shooting (notes §1.3.2, §6.1), or
+multiple shooting and collocation.
 
 A fixed point x* = P(x*, u*) of the return map is a periodic gait. :func:`find_fixed_point`
 solves for it by Newton's method with a backtracking line search, the Jacobian coming
@@ -19,6 +20,16 @@ otherwise). Options:
 Non-square systems (more or fewer unknowns than equations) are solved in the
 least-squares / minimum-norm sense.
 
+Solvers. ``method=`` chooses how the periodic gait is solved for: single shooting as
+above (the default), multiple shooting over the model's hybrid phases
+(:mod:`slip_envs.analysis.shooting`) or Hermite–Simpson collocation through CasADi
+(:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). The options above mean
+the same for every solver, and every solver returns a :class:`FixedPoint` whose
+residual and multipliers come from the model's stride map at the solution.
+``jacobian=`` ("auto", "exact", "fd") chooses how the stride map is linearized; a
+Jacobian method passed as ``method=`` (the keyword's former meaning) still selects single
+shooting with that Jacobian.
+
 Residual and convergence. ``residual = max_i |P_i(x*, u*) - x_i*| / max(1, max_i |x_i*|)``:
 relative to the state's magnitude for states larger than 1 (in SI units), absolute
 below. ``converged`` is True only if ``residual <= tol``.
@@ -31,12 +42,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from slip_envs.analysis._metrics import SAME_POINT_TOL, scaled_distance, scaled_residual
 from slip_envs.analysis.linearize import linearize, policy_action, policy_jacobian
 from slip_envs.analysis.stability import classify_multipliers, restrict_to_invariants
+from slip_envs.models.base import HasEnergyGradient, HasStrideBatch, HasWithEnergy, Model
 
 #: Armijo sufficient-decrease constant of the line search [dimensionless]
 ARMIJO = 1e-4
@@ -48,8 +61,11 @@ ENERGY_RTOL = 1e-15
 ENERGY_MAX_ITER = 60
 #: relative step of the central differences of model.energy [dimensionless]
 ENERGY_FD_STEP = 1e-6
+#: relative spacing of the three points of the parabola fitted to E along the eliminated
+#: coordinate [dimensionless] (project_to_energy)
+ENERGY_FIT_STEP = 1e-3
 #: distance (scaled like the residual) under which two fixed points are the same
-DEDUP_TOL = 1e-7
+DEDUP_TOL = SAME_POINT_TOL
 
 
 @dataclass
@@ -72,6 +88,10 @@ class FixedPoint:
             the iteration cap).
         energy: E(x*) for energy-conserving models, else None.
         stride: facts of the stride at x*: t_stance, t_flight, duty_factor, info.
+        solver: "single_shooting", "multiple_shooting" or "collocation".
+        solver_info: what the solver reports beside the common fields (multiple
+            shooting: its defect, segments, phase durations; collocation: its mesh,
+            IPOPT's status and the collocation result before the Newton polish).
     """
 
     state: np.ndarray
@@ -88,6 +108,8 @@ class FixedPoint:
     failure: str | None = None
     energy: float | None = None
     stride: dict[str, Any] = field(default_factory=dict)
+    solver: str = "single_shooting"
+    solver_info: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (complex multipliers as [re, im] pairs)."""
@@ -103,7 +125,26 @@ class FixedPoint:
             "energy": None if self.energy is None else float(self.energy),
             "stride": {k: (float(v) if isinstance(v, (float, int, np.floating)) else v)
                        for k, v in self.stride.items() if k != "info"},
+            "solver": self.solver,
+            "solver_info": _json_ready(self.solver_info),
         }
+
+
+def _json_ready(value: Any) -> Any:
+    """``value`` with arrays as lists and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    return value
 
 
 # --- helpers -----------------------------------------------------------------------------
@@ -127,46 +168,89 @@ def _resolve(names: Sequence[str], items: Iterable[str | int] | str | int | None
     return sorted(set(out))
 
 
-def scaled_residual(x: np.ndarray, Px: np.ndarray) -> float:
-    """max |P(x) - x| / max(1, max |x|) (inf if P(x) is not finite)."""
-    if not np.isfinite(Px).all():
-        return math.inf
-    return float(np.max(np.abs(Px - x)) / max(1.0, float(np.max(np.abs(x)))))
+_ABILITY_CACHE: dict[tuple[type, type], bool] = {}
 
 
-def energy_gradient(model: Any, x: np.ndarray) -> np.ndarray:
-    """dE/dx at a section state (analytic if the model offers ``energy_gradient``)."""
-    fn = getattr(model, "energy_gradient", None)
-    if callable(fn):
-        return np.asarray(fn(x), dtype=np.float64)
-    g = np.empty(x.size)
-    for i in range(x.size):
-        h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
-        e = np.zeros_like(x)
-        e[i] = h
-        g[i] = (float(model.energy(x + e)) - float(model.energy(x - e))) / (2.0 * h)
-    return g
+def has_ability(model: Model, protocol: type) -> bool:
+    """``isinstance(model, protocol)`` for the optional-ability protocols of
+    :mod:`slip_envs.models.base`, remembered per model class (a runtime protocol check
+    costs about as much as a stride; abilities are methods of the class)."""
+    key = (type(model), protocol)
+    hit = _ABILITY_CACHE.get(key)
+    if hit is None:
+        hit = _ABILITY_CACHE[key] = isinstance(model, protocol)
+    return hit
 
 
-def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> np.ndarray:
+def energy_gradient(model: Model, x: np.ndarray) -> np.ndarray:
+    """dE/dx at a section state: the model's own if it has the ability
+    (:class:`~slip_envs.models.base.HasEnergyGradient`), else central differences of
+    ``model.energy`` (step ``ENERGY_FD_STEP`` relative)."""
+    if has_ability(model, HasEnergyGradient):
+        return np.asarray(model.energy_gradient(x), dtype=np.float64)
+    return np.array([_energy_slope(model, x, i) for i in range(x.size)])
+
+
+def _energy_slope(model: Model, x: np.ndarray, i: int) -> float:
+    """dE/dx_i by a central difference of ``model.energy``."""
+    h = ENERGY_FD_STEP * max(abs(x[i]), 1.0)
+    xp = x.copy()
+    xm = x.copy()
+    xp[i] += h
+    xm[i] -= h
+    return (float(model.energy(xp)) - float(model.energy(xm))) / (2.0 * h)
+
+
+def project_to_energy(model: Model, x: np.ndarray, energy: float, index: int) -> np.ndarray:
     """x with coordinate ``index`` changed so that E(x) = energy (NaN if impossible).
 
-    Uses ``model.state_from_energy(y, E)`` for 2-D states eliminating coordinate 1 (as
-    SLIP offers), else a scalar Newton solve from the current value.
+    Uses the model's ``with_energy`` if it has the ability
+    (:class:`~slip_envs.models.base.HasWithEnergy`). Otherwise a numerical solve from the
+    current value: E along the coordinate is fitted by a parabola through three points
+    ``ENERGY_FIT_STEP`` apart (exact when the coordinate is a velocity: kinetic energy is
+    quadratic in it) and its root nearest the current value taken; then Newton steps
+    with the parabola's slope (or ``energy_gradient``) until |E - energy| <=
+    ``ENERGY_RTOL`` max(|energy|, 1).
     """
     x = np.array(x, dtype=np.float64)
-    sfe = getattr(model, "state_from_energy", None)
-    if callable(sfe) and x.size == 2 and index == 1:
+    if has_ability(model, HasWithEnergy):
         try:
-            return np.asarray(sfe(float(x[0]), float(energy)), dtype=np.float64)
+            return np.asarray(model.with_energy(x, float(energy), int(index)), dtype=np.float64)
         except ValueError:
             return np.full_like(x, np.nan)
     scale = max(abs(energy), 1.0)
+    c0 = x[index]
+    h = ENERGY_FIT_STEP * max(abs(c0), 1.0)
+    e0 = float(model.energy(x)) - energy
+    if abs(e0) <= ENERGY_RTOL * scale:
+        return x
+    xp, xm = x.copy(), x.copy()
+    xp[index] += h
+    xm[index] -= h
+    ep, em = float(model.energy(xp)) - energy, float(model.energy(xm)) - energy
+    a = (ep - em) / (2.0 * h)  # slope at c0
+    b = (ep - 2.0 * e0 + em) / (2.0 * h * h)  # curvature / 2
+    disc = a * a - 4.0 * b * e0
+    if b != 0.0 and disc >= 0.0:
+        # the root of e0 + a d + b d^2 nearest d = 0, in the cancellation-free form
+        q = -0.5 * (a + math.copysign(math.sqrt(disc), a))
+        d = e0 / q if q != 0.0 else math.nan
+    elif a != 0.0:
+        d = -e0 / a
+    else:
+        d = math.nan
+    if math.isfinite(d):
+        x[index] = c0 + d
+    has_grad = has_ability(model, HasEnergyGradient)
     for _ in range(ENERGY_MAX_ITER):
         r = float(model.energy(x)) - energy
         if abs(r) <= ENERGY_RTOL * scale:
             return x
-        g = energy_gradient(model, x)[index]
+        if has_grad:
+            g = float(model.energy_gradient(x)[index])
+        else:
+            g = a + 2.0 * b * (x[index] - c0) if math.isfinite(d) else _energy_slope(
+                model, x, index)
         if g == 0.0 or not math.isfinite(g):
             x[index] += ENERGY_FD_STEP * max(abs(x[index]), 1.0)
             continue
@@ -179,7 +263,7 @@ def project_to_energy(model: Any, x: np.ndarray, energy: float, index: int) -> n
     return np.full_like(x, np.nan)
 
 
-def _stride_facts(model: Any, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
+def _stride_facts(model: Model, x: np.ndarray, u: np.ndarray, ground: float) -> dict[str, Any]:
     try:
         s = model.stride(x, u, ground=ground)
     except ValueError as exc:  # e.g. NaN state
@@ -224,7 +308,7 @@ class _Problem:
         self.energy = None if energy is None else float(energy)
         self.e_idx = None
         if self.energy is not None:
-            if not getattr(model, "conserves_energy", False):
+            if not model.conserves_energy:
                 raise ValueError(f"energy= needs a model that conserves energy; "
                                  f"{type(model).__name__} does not")
             if not math.isfinite(self.energy):
@@ -312,38 +396,101 @@ def _failed_result(problem: _Problem, x, u, residual, iterations, reason) -> Fix
                       False, np.full((n, n), np.nan), reason, None, {})
 
 
-def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: float | None = None,
+#: the solvers of :func:`find_fixed_point` (its ``method=``)
+SOLVERS = ("single_shooting", "multiple_shooting", "collocation")
+#: the Jacobian methods of ``linearize`` (``jacobian=``; formerly ``method=``, still accepted)
+JACOBIAN_METHODS = ("auto", "exact", "fd")
+
+
+def _solver_and_jacobian(method: Any, jacobian: Any) -> tuple[str, str]:
+    """(solver, Jacobian method) from ``method=`` and ``jacobian=``. ``method`` names a
+    solver ("single" is short for "single_shooting"); a Jacobian method given as
+    ``method`` (the keyword's former meaning) selects single shooting with that
+    Jacobian."""
+    if jacobian not in JACOBIAN_METHODS:
+        raise ValueError(f"jacobian must be one of {JACOBIAN_METHODS}, got {jacobian!r}")
+    if method == "single":
+        method = "single_shooting"
+    if method in JACOBIAN_METHODS:
+        if jacobian not in ("auto", method):
+            raise ValueError(f"method={method!r} (a Jacobian method: the keyword's former "
+                             f"meaning) conflicts with jacobian={jacobian!r}; use "
+                             f"method='single_shooting', jacobian=...")
+        return "single_shooting", method
+    if method not in SOLVERS:
+        raise ValueError(f"method must be one of {SOLVERS} (or, as formerly, a Jacobian "
+                         f"method {JACOBIAN_METHODS}), got {method!r}")
+    return method, jacobian
+
+
+def find_fixed_point(model: Model, state_guess: Any, action: Any = None, energy: float | None = None,
                      free_action: bool | Sequence[str | int] = False,
-                     fixed: Sequence[str | int] = (), policy: Any = None, tol: float = 1e-12,
-                     max_iter: int = 50, *, method: str = "auto",
-                     eliminate: str | int | None = None, ground: float = 0.0,
-                     step: float | Sequence[float] | None = None) -> FixedPoint:
-    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search).
+                     fixed: Sequence[str | int] = (), policy: Callable[[np.ndarray], Any] | None = None,
+                     tol: float = 1e-12,
+                     max_iter: int = 50, *, method: str = "single_shooting",
+                     jacobian: str = "auto", eliminate: str | int | None = None,
+                     ground: float = 0.0, step: float | Sequence[float] | None = None,
+                     segments: int | None = None, mesh: int | None = None) -> FixedPoint:
+    """Find a periodic gait x* = P(x*, u*) by single shooting (Newton + line search),
+    multiple shooting or collocation.
 
     Args:
-        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``).
+        model: any model (``stride``, ``state_names``, ``action_names``, ``energy``);
+            multiple shooting and collocation need its hybrid phases
+            (:class:`~slip_envs.models.hybrid.HasHybridPhases`).
         state_guess: starting section state (SI units).
         action: the held action, or the starting guess of the free action coordinates.
         energy: work on the energy level set E(x) = energy [J] (energy-conserving models).
         free_action: True, or names/indices of action coordinates to solve for.
         fixed: names/indices of state coordinates held at their guessed values.
-        policy: callable obs -> action for the closed loop (excludes ``free_action``).
-        tol: convergence threshold on the scaled residual (module docstring).
+        policy: callable obs -> action for the closed loop (excludes ``free_action``;
+            not with collocation).
+        tol: convergence threshold: on the scaled residual (single shooting, module
+            docstring) or on the lifted system's defect in natural units (multiple
+            shooting, collocation's polish; ``slip_envs.analysis.shooting``).
         max_iter: Newton iteration cap.
-        method: Jacobian method, "auto", "exact" or "fd" (see ``linearize``).
+        method: the solver: "single_shooting" (default; "single" for short),
+            "multiple_shooting" (:mod:`slip_envs.analysis.shooting`) or "collocation"
+            (:mod:`slip_envs.analysis.collocation`, the ``[opt]`` extra). For backward
+            compatibility a Jacobian method ("auto", "exact", "fd"), the keyword's
+            former meaning, selects single shooting with that Jacobian.
+        jacobian: how the stride map's Jacobian is computed, "auto", "exact" or "fd"
+            (see ``linearize``): single shooting's Newton steps, and the multipliers of
+            every solver.
         eliminate: with ``energy``, the coordinate computed from E (name or index).
         ground: relative height of the next stance's ground [m] (0: flat).
-        step: finite-difference step(s) for ``method="fd"``.
+        step: finite-difference step(s) for ``jacobian="fd"`` (and a policy's Jacobian).
+        segments: shooting segments per numerically integrated phase (multiple
+            shooting; default ``shooting.DEFAULT_SEGMENTS``; collocation: the Newton
+            polish).
+        mesh: collocation intervals per segment (collocation only; default
+            ``collocation.DEFAULT_MESH``).
 
-    Returns a :class:`FixedPoint`; it never raises for a failing stride (``failure``
-    says what happened), only for bad arguments (ValueError).
+    Returns a :class:`FixedPoint` (``solver`` names the method); it never raises for a
+    failing stride (``failure`` says what happened), only for bad arguments
+    (ValueError) and, for collocation without casadi, ImportError. Whatever the solver,
+    ``residual`` is max |P(x*) - x*| / max(1, |x*|) with the model's stride map P and the
+    multipliers come from P's Jacobian at x*.
     """
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
         raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
     if not (tol > 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, method,
+    solver, jac = _solver_and_jacobian(method, jacobian)
+    if solver == "single_shooting" and segments is not None:
+        raise ValueError("segments= applies to method='multiple_shooting' or 'collocation'")
+    if solver != "collocation" and mesh is not None:
+        raise ValueError("mesh= applies to method='collocation' only")
+    pr = _Problem(model, state_guess, action, energy, free_action, fixed, policy, jac,
                   eliminate, ground, step)
+    if solver == "multiple_shooting":
+        from slip_envs.analysis.shooting import multiple_shooting
+
+        return multiple_shooting(pr, tol, int(max_iter), segments)
+    if solver == "collocation":
+        from slip_envs.analysis.collocation import collocation
+
+        return collocation(pr, tol, int(max_iter), segments, mesh)
     z = pr.z0()
     F, x, u, Px, why = pr.residual_vec(z)
     if why is not None:
@@ -390,16 +537,32 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
         reason = None
     elif reason is None:
         reason = f"no convergence in {max_iter} iterations"
+    return fixed_point_at(pr, x, u, Px, res, it, converged, reason)
+
+
+def fixed_point_at(pr: _Problem, x: np.ndarray, u: np.ndarray, Px: np.ndarray,
+                   residual: float, iterations: int, converged: bool, reason: str | None,
+                   solver: str = "single_shooting",
+                   solver_info: dict[str, Any] | None = None) -> FixedPoint:
+    """The :class:`FixedPoint` at (x, u) found by a solver: the stride map's Jacobian
+    there, its multipliers (the energy direction labelled trivial) and the stride's
+    facts. ``Px`` is the stride map's P(x, u) (NaN for a failed stride)."""
+    info = dict(solver_info or {})
+    model = pr.model
     if not np.isfinite(Px).all():
-        return _failed_result(pr, x, u, res, it, reason)
+        fp = _failed_result(pr, x, u, residual, iterations, reason)
+        fp.solver, fp.solver_info = solver, info
+        return fp
     # linearization and multipliers at the final iterate
     try:
         _, J = pr.jacobian(x, u)
     except ValueError as exc:  # pragma: no cover - defensive
-        return _failed_result(pr, x, u, res, it, f"linearization failed: {exc}")
+        fp = _failed_result(pr, x, u, residual, iterations, f"linearization failed: {exc}")
+        fp.solver, fp.solver_info = solver, info
+        return fp
     E = None
     invariants = None
-    if getattr(model, "conserves_energy", False):
+    if model.conserves_energy:
         try:
             E = float(model.energy(x))
             gE = energy_gradient(model, x)
@@ -418,17 +581,16 @@ def find_fixed_point(model: Any, state_guess: Any, action: Any = None, energy: f
         nontriv = mult.copy()
         max_abs, stable = math.nan, False
     facts = _stride_facts(model, x, u, pr.ground)
-    return FixedPoint(x, u, converged, res, it, mult, triv, nontriv, max_abs,
-                      bool(converged and stable), J, reason, E, facts)
+    return FixedPoint(x, u, converged, residual, iterations, mult, triv, nontriv, max_abs,
+                      bool(converged and stable), J, reason, E, facts, solver, info)
 
 
 def _same(a: FixedPoint, b: FixedPoint, tol: float) -> bool:
-    va = np.concatenate([a.state, a.action])
-    vb = np.concatenate([b.state, b.action])
-    return float(np.max(np.abs(va - vb))) / max(1.0, float(np.max(np.abs(va)))) <= tol
+    return scaled_distance(np.concatenate([b.state, b.action]),
+                           np.concatenate([a.state, a.action])) <= tol
 
 
-def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float | None = None,
+def find_fixed_points(model: Model, starts: Any, action: Any = None, energy: float | None = None,
                       *, actions: Any = None, dedup_tol: float = DEDUP_TOL,
                       keep_failed: bool = False, **kwargs: Any) -> list[FixedPoint]:
     """Every fixed point reached from a set of starting states, deduplicated.
@@ -446,6 +608,10 @@ def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float
 
     Returns the converged fixed points (stable and unstable branches alike), sorted by
     their first state coordinate, then the failures if ``keep_failed``.
+
+    A model with ``stride_batch`` has its starts screened first in one batch: starts
+    whose first stride fails are skipped (they cannot converge). Results are the same as
+    without the screening (and with ``keep_failed`` every start is solved).
     """
     S = np.atleast_2d(np.asarray(starts, dtype=np.float64))
     n = len(model.state_names)
@@ -457,7 +623,11 @@ def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float
             raise ValueError(f"actions must have one row per start, got {A.shape} for {S.shape}")
     found: list[FixedPoint] = []
     failed: list[FixedPoint] = []
+    hopeless = _first_strides_fail(model, S, A if actions is not None else None, action,
+                                   energy, kwargs) if not keep_failed else np.zeros(len(S), bool)
     for i, x0 in enumerate(S):
+        if hopeless[i]:
+            continue  # Newton would stop at its first stride: not a fixed point
         u0 = A[i] if actions is not None else action
         fp = find_fixed_point(model, x0, u0, energy, **kwargs)
         if not fp.converged:
@@ -467,6 +637,44 @@ def find_fixed_points(model: Any, starts: Any, action: Any = None, energy: float
             found.append(fp)
     found.sort(key=lambda p: tuple(p.state))
     return found + (failed if keep_failed else [])
+
+
+def _first_strides_fail(model: Model, S: np.ndarray, A: np.ndarray | None, action: Any,
+                        energy: float | None, kwargs: dict[str, Any]) -> np.ndarray:
+    """(N,) bool: the starts whose first Newton iterate (the start on the energy level,
+    with its action, as :func:`find_fixed_point` forms it) has a failing stride, found by
+    one ``stride_batch`` call. Such a start cannot give a fixed point, so
+    :func:`find_fixed_points` skips it. All False (no screening) for a model without the
+    batch ability, where a loop of strides would save nothing over Newton's own."""
+    out = np.zeros(len(S), dtype=bool)
+    if len(S) < 2 or not has_ability(model, HasStrideBatch):
+        return out
+    from slip_envs.analysis.engines import batch_strides
+
+    rows, xs, us = [], [], []
+    for i, x0 in enumerate(S):
+        try:
+            pr = _Problem(model, x0, A[i] if A is not None else action, energy,
+                          kwargs.get("free_action", False), kwargs.get("fixed", ()),
+                          kwargs.get("policy"), kwargs.get("method", "auto"),
+                          kwargs.get("eliminate"), kwargs.get("ground", 0.0),
+                          kwargs.get("step"))
+            x, u = pr.unpack(pr.z0())
+        except ValueError:
+            continue  # find_fixed_point reports it
+        if np.isfinite(x).all() and np.isfinite(u).all():
+            rows.append(i)
+            xs.append(x)
+            us.append(u)
+    if rows:
+        ground = float(kwargs.get("ground", 0.0))
+        try:
+            b = batch_strides(model, np.array(xs), np.array(us),
+                              np.full(len(rows), ground) if ground != 0.0 else None)
+        except ValueError:
+            return out  # e.g. an action out of range: each start reports it itself
+        out[np.array(rows)[~b.ok]] = True
+    return out
 
 
 # --- bifurcations -----------------------------------------------------------------------
@@ -493,7 +701,7 @@ class Bifurcation:
     converged: bool
 
 
-def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "fold",
+def locate_bifurcation(model: Model, state_guess: Any, action: Any, kind: str = "fold",
                        parameter: str | int = 0, energy: float | None = None,
                        tol: float = 1e-10, max_iter: int = 40, *, method: str = "auto",
                        eliminate: str | int | None = None, param_step: float = 1e-6
@@ -515,7 +723,7 @@ def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "f
     p_idx = pr.free_act[0]
 
     def invariants(x):
-        if getattr(model, "conserves_energy", False):
+        if model.conserves_energy:
             g = energy_gradient(model, x)
             if np.isfinite(g).all() and np.linalg.norm(g) > 0:
                 return [g]
@@ -559,7 +767,7 @@ def locate_bifurcation(model: Any, state_guess: Any, action: Any, kind: str = "f
         Gw = Gn
     x, u = pr.unpack(w)
     # polish the fixed point itself at the found parameter value
-    fp = find_fixed_point(model, x, u, energy=energy, method=method, eliminate=eliminate,
+    fp = find_fixed_point(model, x, u, energy=energy, jacobian=method, eliminate=eliminate,
                           tol=1e-12)
     test = float(Gw[-1]) if np.isfinite(Gw).all() else math.nan
     ok = bool(np.isfinite(Gw).all() and np.max(np.abs(Gw)) <= tol)

@@ -1,11 +1,12 @@
 """Linearization of a return map P(x, u): Jacobians by central differences or exactly.
 
 * :func:`return_map_jacobian` gives dP/dx at (x, u); under a policy u = pi(x) it gives
-  the closed-loop Jacobian dP/dx + dP/du . dpi/dx (MODELS.md, "Poincaré sections and
-  strides"). ``method="fd"`` uses central differences; ``method="exact"`` uses a
-  model-specific linearization (for SLIP: variational equations through stance with
-  the event-time corrections, :mod:`slip_envs.analysis._slip_variational`); ``"auto"`` picks the
-  exact one when the model has it.
+  the closed-loop Jacobian dP/dx + dP/du . dpi/dx
+  (docs/models.md, "Strides, sections and the return map"). ``method="fd"`` uses central differences; ``method="exact"`` uses the
+  model's own exact linearization, the :class:`~slip_envs.models.base.HasExactLinearization`
+  ability (for SLIP: variational equations through stance with the event-time
+  corrections, :mod:`slip_envs.models._slip_variational`); ``"auto"`` picks the exact
+  one when the model has it.
 * :func:`action_jacobian` gives dP/du.
 * :func:`estimate_linear_map` fits the linear map from a sequence of section states
   by least squares (notes §6.1).
@@ -17,6 +18,9 @@ h_i = ``FD_REL_STEP`` * max(|x_i|, ``FD_MIN_SCALE``): about 1e-5 of the coordina
 magnitude, which keeps both errors below ~1e-9 for smooth maps. If one side of the
 difference fails (a failed stride), a one-sided difference is used instead; if both
 fail the column is NaN.
+
+Batches. For a model with ``stride_batch`` the 1 + 2n (+ 2m) strides of a
+finite-difference Jacobian are one batch call, with the same numbers as stride by stride.
 """
 from __future__ import annotations
 
@@ -25,38 +29,38 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from slip_envs.models.base import HasExactLinearization
+
 #: relative central-difference step [dimensionless] (see module docstring)
 FD_REL_STEP = 1e-5
 #: coordinate magnitude below which the FD step stops shrinking [same unit as the coordinate]
 FD_MIN_SCALE = 1.0
 
-#: exact linearizations by model class name: fn(model, state, action, ground) -> (P, Jx, Ju)
-_EXACT: dict[str, Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
 
-
-def register_exact_linearization(class_name: str,
-                                 fn: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
-                                 ) -> None:
-    """Register ``fn(model, state, action, ground) -> (P(x,u), dP/dx, dP/du)`` for a model class.
-
-    Looked up by ``type(model).__name__`` so analysis never imports models it does not
-    need. Built in: ``SLIP`` and ``SLIPTouchdown``.
-    """
-    _EXACT[class_name] = fn
-
-
-def _exact_for(model: Any) -> Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
-    name = type(model).__name__
-    if name not in _EXACT and name in ("SLIP", "SLIPTouchdown"):
-        from slip_envs.analysis import _slip_variational  # registers itself
-
-        _slip_variational.register()
-    return _EXACT.get(name)
+_EXACT_CACHE: dict[type, bool] = {}
 
 
 def has_exact_linearization(model: Any) -> bool:
-    """True if ``method="exact"`` is available for this model."""
-    return _exact_for(model) is not None
+    """True if ``method="exact"`` is available: the model has the
+    :class:`~slip_envs.models.base.HasExactLinearization` ability (remembered per model
+    class: a runtime protocol check costs about as much as a stride)."""
+    hit = _EXACT_CACHE.get(type(model))
+    if hit is None:
+        hit = _EXACT_CACHE[type(model)] = isinstance(model, HasExactLinearization)
+    return hit
+
+
+def _exact(model: Any, x: np.ndarray, u: np.ndarray, ground: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``model.linearize``, with NaN Jacobians where it cannot differentiate (a failed
+    stride, or e.g. a grazing touchdown): the FD Jacobians are NaN there too. Bad input
+    still raises (from the stride)."""
+    try:
+        return model.linearize(x, u, ground)
+    except ValueError:
+        P = stride_map(model, x, u, ground)  # raises ValueError on bad input
+        n, m = len(model.state_names), len(model.action_names)
+        return P, np.full((n, n), np.nan), np.full((n, m), np.nan)
 
 
 # --- the map and its finite differences ---------------------------------------------
@@ -91,25 +95,82 @@ def fd_jacobian(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
     """
     x = np.asarray(x, dtype=np.float64)
     h = fd_steps(x, step)
-    cols = []
+    plus, minus = _perturbed(x, h)
+    fps = [np.asarray(fn(z), dtype=np.float64) for z in plus]
+    fms = [np.asarray(fn(z), dtype=np.float64) for z in minus]
+    need_f0 = any(not (np.isfinite(fp).all() and np.isfinite(fm).all())
+                  for fp, fm in zip(fps, fms))
+    if need_f0 and f0 is None:
+        f0 = np.asarray(fn(x), dtype=np.float64)
+    return _fd_columns(fps, fms, f0, h)
+
+
+def _perturbed(x: np.ndarray, h: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The points x + h_i e_i and x - h_i e_i of the central differences."""
+    plus, minus = [], []
     for i in range(x.size):
         e = np.zeros_like(x)
         e[i] = h[i]
-        fp = np.asarray(fn(x + e), dtype=np.float64)
-        fm = np.asarray(fn(x - e), dtype=np.float64)
+        plus.append(x + e)
+        minus.append(x - e)
+    return plus, minus
+
+
+def _fd_columns(fps: Sequence[np.ndarray], fms: Sequence[np.ndarray], f0: np.ndarray | None,
+                h: np.ndarray) -> np.ndarray:
+    """The Jacobian's columns from the values at x +- h_i e_i: central differences, or
+    one-sided (with ``f0``) where one side is not finite, NaN where neither is."""
+    cols = []
+    for i, (fp, fm) in enumerate(zip(fps, fms)):
         ok_p, ok_m = np.isfinite(fp).all(), np.isfinite(fm).all()
         if ok_p and ok_m:
             cols.append((fp - fm) / (2.0 * h[i]))
-            continue
-        if f0 is None:
-            f0 = np.asarray(fn(x), dtype=np.float64)
-        if ok_p:
+        elif ok_p:
             cols.append((fp - f0) / h[i])
         elif ok_m:
             cols.append((f0 - fm) / h[i])
         else:
             cols.append(np.full(np.size(f0), np.nan))
     return np.column_stack(cols) if cols else np.zeros((0, 0))
+
+
+def _fd_by_batch(model: Any, x: np.ndarray, u: np.ndarray, ground: float,
+                 step: float | Sequence[float] | None, need_state: bool, need_action: bool,
+                 action_step: float | Sequence[float] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None:
+    """(P, dP/dx, dP/du) by central differences with all 1 + 2n (+ 2m) strides in one
+    ``stride_batch`` call: the same numbers as stride by stride (each row of a batch is
+    bit-identical to ``stride``). None if the model has no batch, or the batch rejects
+    the input (the stride-by-stride path then raises its own error)."""
+    from slip_envs.analysis.engines import batch_strides, has_batch
+
+    if not has_batch(model):
+        return None
+    n = x.size
+    hx = fd_steps(x, step) if need_state else np.zeros(0)
+    hu = fd_steps(u, action_step) if need_action else np.zeros(0)
+    xp, xm = _perturbed(x, hx) if need_state else ([], [])
+    up, um = _perturbed(u, hu) if need_action else ([], [])
+    states = [x] + xp + xm + [x] * (2 * len(up))
+    actions = [u] * (1 + 2 * len(xp)) + up + um
+    try:
+        b = batch_strides(model, np.array(states), np.array(actions),
+                          np.full(len(states), ground) if ground != 0.0 else None)
+    except ValueError:
+        return None
+    out = np.where(b.ok[:, None], b.state, np.nan)
+    if out.shape[1] != len(model.state_names):  # pragma: no cover - a model's own error
+        return None
+    P = out[0]
+    k = 1
+    Jx = Ju = None
+    if need_state:
+        Jx = _fd_columns(list(out[k:k + n]), list(out[k + n:k + 2 * n]), P, hx)
+        k += 2 * n
+    if need_action:
+        m = u.size
+        Ju = _fd_columns(list(out[k:k + m]), list(out[k + m:k + 2 * m]), P, hu)
+    return P, Jx, Ju
 
 
 # --- policies ----------------------------------------------------------------------------
@@ -139,12 +200,13 @@ def _check_method(method: str) -> None:
         raise ValueError(f"method must be 'auto', 'fd' or 'exact', got {method!r}")
 
 
-def _exact_method(model: Any, method: str):
-    """The model's exact linearization for ``method`` ("auto", "exact"), or None for FD."""
+def _use_exact(model: Any, method: str) -> bool:
+    """Whether ``method`` ("auto", "exact", "fd") means the model's exact linearization."""
     _check_method(method)
-    exact = _exact_for(model) if method in ("auto", "exact") else None
-    if method == "exact" and exact is None:
-        raise ValueError(f"no exact linearization for {type(model).__name__}; use method='fd'")
+    exact = method in ("auto", "exact") and has_exact_linearization(model)
+    if method == "exact" and not exact:
+        raise ValueError(f"no exact linearization for {type(model).__name__} (it has no "
+                         "linearize(state, action, ground) ability); use method='fd'")
     return exact
 
 
@@ -157,9 +219,11 @@ def linearize(model: Any, state: Any, action: Any, *, ground: float = 0.0,
     """
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_method(model, method)
-    if exact is not None:
-        return exact(model, x, u, ground)
+    if _use_exact(model, method):
+        return _exact(model, x, u, ground)
+    batched = _fd_by_batch(model, x, u, ground, step, True, need_action)
+    if batched is not None:
+        return batched
     P = stride_map(model, x, u, ground)
     Jx = fd_jacobian(lambda z: stride_map(model, z, u, ground), x, step, f0=P)
     Ju = None
@@ -206,9 +270,11 @@ def action_jacobian(model: Any, state: Any, action: Any, step: float | Sequence[
     """dP/du at (x, u) (n_state x n_action), by central differences or exactly."""
     x = np.asarray(state, dtype=np.float64).reshape(-1)
     u = np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
-    exact = _exact_method(model, method)
-    if exact is not None:
-        return exact(model, x, u, ground)[2]
+    if _use_exact(model, method):
+        return _exact(model, x, u, ground)[2]
+    batched = _fd_by_batch(model, x, u, ground, None, False, True, action_step=step)
+    if batched is not None:
+        return batched[2]
     P = stride_map(model, x, u, ground)
     return fd_jacobian(lambda v: stride_map(model, x, v, ground), u, step, f0=P)
 

@@ -69,7 +69,7 @@ def test_henon_fixed_points_and_multipliers():
     m = Henon()
     a = 0.9
     starts = np.array([[x, 0.0] for x in np.linspace(-2.5, 2.5, 11)])
-    fps = find_fixed_points(m, starts, [a], method="fd")
+    fps = find_fixed_points(m, starts, [a], jacobian="fd")
     expected = m.fixed_points(a)
     assert len(fps) == 2
     for fp, xs in zip(fps, expected):
@@ -86,7 +86,7 @@ def test_henon_fixed_points_and_multipliers():
 def test_free_action_with_held_coordinate():
     # hold x = 0.5: then y = b x and a = (1 - x + b x) / x^2
     m = Henon()
-    fp = find_fixed_point(m, [0.5, 0.0], [1.0], free_action=True, fixed=("x",), method="fd")
+    fp = find_fixed_point(m, [0.5, 0.0], [1.0], free_action=True, fixed=("x",), jacobian="fd")
     assert fp.converged
     assert fp.state[0] == 0.5
     assert fp.action[0] == pytest.approx((1 - 0.5 + 0.3 * 0.5) / 0.25, abs=1e-12)
@@ -99,7 +99,7 @@ def test_closed_loop_fixed_point_and_multipliers():
     xs = m.fixed_points(a0)[1]
     K = np.array([[0.4, 0.2]])
     pol = LinearPolicy(xs, [a0], K)
-    fp = find_fixed_point(m, xs + 0.01, policy=pol, method="fd")
+    fp = find_fixed_point(m, xs + 0.01, policy=pol, jacobian="fd")
     assert fp.converged
     np.testing.assert_allclose(fp.state, xs, atol=1e-12)
     Ju = np.array([[-xs[0] ** 2], [0.0]])
@@ -109,9 +109,9 @@ def test_closed_loop_fixed_point_and_multipliers():
 
 def test_failures_are_reported_not_raised():
     m = Henon()
-    fp = find_fixed_point(m, [20.0, 0.0], [0.9], method="fd")
+    fp = find_fixed_point(m, [20.0, 0.0], [0.9], jacobian="fd")
     assert not fp.converged and "initial guess" in fp.failure and "fell" in fp.failure
-    fp = find_fixed_point(m, [2.0, 0.0], [0.9], method="fd", max_iter=1)
+    fp = find_fixed_point(m, [2.0, 0.0], [0.9], jacobian="fd", max_iter=1)
     assert not fp.converged and fp.residual > 1e-12 and fp.iterations == 1
     assert not fp.stable
     with pytest.raises(ValueError, match="conserves energy"):
@@ -161,8 +161,8 @@ def test_energy_fixed_point_reproduces_under_scipy_reference():
 
 
 def test_exact_and_fd_newton_agree():
-    a = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, method="exact")
-    b = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, method="fd")
+    a = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, jacobian="exact")
+    b = find_fixed_point(SLIP_MODEL, [1.0, 5.0], [BETA_68], energy=E_SLIP, jacobian="fd")
     np.testing.assert_allclose(a.state, b.state, atol=1e-11)
     np.testing.assert_allclose(a.nontrivial, b.nontrivial, atol=1e-6)
 
@@ -250,7 +250,7 @@ def test_upper_edge_is_a_period_doubling(edges):
         p1 = find_fixed_point(SLIP_MODEL, xs.state, [beta], energy=E_SLIP)
         starts = np.column_stack([np.linspace(xs.state[0] - 0.03, xs.state[0] + 0.03, 41),
                                   np.full(41, 5.0)])
-        orbit = [fp for fp in find_fixed_points(two, starts, [beta], energy=E_SLIP, method="fd")
+        orbit = [fp for fp in find_fixed_points(two, starts, [beta], energy=E_SLIP, jacobian="fd")
                  if abs(fp.state[0] - p1.state[0]) > 1e-5]
         assert len(orbit) == 2
         a, b = orbit
@@ -258,3 +258,44 @@ def test_upper_edge_is_a_period_doubling(edges):
         np.testing.assert_allclose(SLIP_MODEL.stride(a.state, [beta]).state, b.state, atol=1e-9)
         amps.append(abs(a.state[0] - b.state[0]))
     assert amps[1] < 0.6 * amps[0]
+
+
+# --- energy abilities: protocol, not attribute probes -----------------------------------------
+def test_energy_projection_fallback_matches_the_closed_form():
+    from slip_envs.analysis.fixed_points import energy_gradient, project_to_energy
+
+    model = SLIP(P_SLIP)
+    for y, vx in ((1.0, 5.0), (0.9, 5.3), (1.2, 4.0), (0.95, 5.2)):
+        x = project_to_energy(model, np.array([y, vx]), E_SLIP, 1)
+        np.testing.assert_allclose(x, model.state_from_energy(y, E_SLIP), rtol=1e-14)
+        g = energy_gradient(model, np.array([y, vx]))
+        np.testing.assert_allclose(g, [P_SLIP.m * P_SLIP.g, P_SLIP.m * vx], rtol=1e-8)
+    too_high = E_SLIP / (P_SLIP.m * P_SLIP.g) + 0.1
+    assert np.isnan(project_to_energy(model, np.array([too_high, 5.0]), E_SLIP, 1)).all()
+
+
+def test_energy_abilities_are_used_when_the_model_has_them():
+    from slip_envs.analysis.fixed_points import energy_gradient, has_ability, project_to_energy
+    from slip_envs.models.base import HasEnergyGradient, HasWithEnergy
+
+    calls = []
+
+    class WithAbilities(SLIP):
+        def energy_gradient(self, state):
+            calls.append("gradient")
+            return np.array([self.params.m * self.params.g, self.params.m * state[1]])
+
+        def with_energy(self, state, energy, index):
+            calls.append("with_energy")
+            assert index == 1
+            return SLIP.with_energy(self, state, energy, index)
+
+    m = WithAbilities(P_SLIP)
+    assert has_ability(m, HasEnergyGradient) and has_ability(m, HasWithEnergy)
+    x = project_to_energy(m, np.array([1.0, 4.0]), E_SLIP, 1)
+    np.testing.assert_allclose(x, [1.0, 5.0], rtol=1e-14)
+    energy_gradient(m, x)
+    assert calls == ["with_energy", "gradient"]
+    fp = find_fixed_point(m, [0.94, 5.1], [BETA_68], energy=E_SLIP)
+    ref = find_fixed_point(SLIP(P_SLIP), [0.94, 5.1], [BETA_68], energy=E_SLIP)
+    np.testing.assert_allclose(fp.state, ref.state, atol=1e-10)

@@ -106,3 +106,34 @@ def test_bad_arguments():
         stability_map(SPEC, [], BETAS, workers=1, progress=False)
     with pytest.raises(ValueError, match="workers"):
         stability_map(SPEC, KS, BETAS, workers=0, progress=False)
+
+
+def test_scan_uses_stride_batch_when_the_model_has_it():
+    """A model with stride_batch (the HasStrideBatch ability) gets each row's scan in one
+    batch (cells x starts), and the map is the same as with single strides."""
+    from slip_envs.analysis.engines import loop_strides
+    from slip_envs.models.base import HasStrideBatch
+    from slip_envs.models.slip import SLIP, SLIPParams
+
+    calls = []
+
+    class BatchSLIP(SLIP):
+        def stride_batch(self, states, actions, grounds=None):
+            calls.append(len(states))
+            return loop_strides(SLIP(self.params), states, actions, grounds)
+
+    BatchSLIP.__name__ = "SLIP"  # the same linearization as SLIP's
+
+    class BatchSweep(SLIPApexSweep):
+        def model(self, r, c):
+            return BatchSLIP(SLIPParams(m=self.m, k=float(r), l0=self.l0, g=self.g))
+
+    assert isinstance(BatchSLIP(), HasStrideBatch)
+    ks, betas = [18_000.0, 22_000.0], np.deg2rad([66.5, 68.0, 69.5])
+    plain = stability_map(SLIPApexSweep(), ks, betas, workers=1, progress=False)
+    batched = stability_map(BatchSweep(), ks, betas, workers=1, progress=False)
+    assert calls and max(calls) == len(betas) * SLIPApexSweep().n_scan
+    assert np.array_equal(plain.n_fixed, batched.n_fixed)
+    assert np.array_equal(plain.stable, batched.stable)
+    assert np.array_equal(plain.max_abs, batched.max_abs, equal_nan=True)
+    assert plain.points == batched.points
