@@ -111,6 +111,40 @@ def test_hidden_and_misordered_outcomes(params, state, beta, truth):
     assert s.failure == truth
 
 
+@pytest.mark.parametrize("params,state,beta", [
+    (dict(m_f=0.8407171510320949, m_b=0.01733970928546972, r_c=0.0006196807921047129,
+          I=0.00028423079834245503, k=47.72257780406036, l0=0.21895236267785148,
+          g=2.7517954544198533),
+     [0.08307152783744112, 6.495834781455287e-05, 1.375205505007413, 8.976762245705324e-289],
+     0.19223545635383077),
+    (dict(m_f=0.020397288721132764, m_b=0.05665906143925669, r_c=1.8762268599925587,
+          I=0.038382082210687646, k=14.346793469387473, l0=3.306537893255119,
+          g=17.814160782260938, hip_mode="p", hip_gain=7.262593096356267),
+     [1.6785632162011785, 6.077957263057423, 1.751318952363973e-232, 2.5197531762287966e-259],
+     1.1807123800937898),
+])
+def test_subnormal_pendulum_rates_are_strides_like_any_other(params, state, beta):
+    """phi_dot ~ 1e-260: rho omega^2 underflows to 0 in the flight's curvature test (the
+    former kernel: ZeroDivisionError, which also aborted whole stride_batch calls). The
+    reference decides; the batch agrees with the single stride."""
+    p = SLIPPERParams(**params)
+    model = SLIPPER(p)
+    s, _ = _agrees(p, model, state, [beta])
+    b = model.stride_batch(np.array([state, state]), np.array([[beta], [beta]]))
+    assert b.failure == [s.failure, s.failure]
+
+
+def test_an_event_at_the_touchdown_instant_has_t_stance_zero_not_below():
+    """The body on the ground at touchdown, located by the event Newton from inside the
+    first step: t_stance is 0 (the former kernel: -3.7e-17 s, a negative time)."""
+    p = SLIPPERParams(m_f=1.7784844295155595, m_b=7.670857704665182, r_c=0.31013038988568725,
+                      I=0.08169825821258125, k=1089.873739906012, l0=0.7915486957232188,
+                      g=3.0272848048872376)
+    s, ref = _agrees(p, SLIPPER(p), [1.2918548593337082, 7.213994674696378e-137, 0.0,
+                                     363.6514737285203], [3.1415926535897922])
+    assert s.failure == "fell" and s.t_stance == 0.0
+
+
 def test_apex_with_backward_speed_is_integrated_to_touchdown():
     """vx <= 0 at an apex: integrated like any other (no shortcut); with beta = 1.7 the
     foot is behind the hip, the leg loads, and the COM moves backward at touchdown:

@@ -327,10 +327,11 @@ def first_root_quad_cos(c0, c1, c2, rho, ph0, om, ta, tb):  # pragma: no cover
         return 1, ta
     if not (tb > ta):
         return 0, ta
-    if rho == 0.0 or om == 0.0:
-        kappa = -2.0  # a parabola: concave
+    curv = rho * om * om  # the cosine's curvature amplitude [m/s^2]; 0 also on underflow
+    if curv == 0.0:
+        kappa = -2.0  # a parabola (or a spin too slow to bend it): concave
     else:
-        kappa = 2.0 * c2 / (rho * om * om)
+        kappa = 2.0 * c2 / curv
     if kappa <= -1.0:  # concave on the whole interval
         if _qc(c0, c1, c2, rho, ph0, om, tb) <= 0.0:
             return 1, _qc_solve(c0, c1, c2, rho, ph0, om, ta, tb)
@@ -865,6 +866,8 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
             dh = -val / rate
         if math.isfinite(dh) and abs(dh) <= EVENT_TAYLOR * h and (
                 hi >= 0.0 or dh > 0.0):
+            if hh + dh < lo:  # (round-off near the step's start: never before it)
+                dh = lo - hh
             # Heun step over the tiny remainder (error O(dh^3))
             for i in range(NY):
                 scratch[0, i] = yo[i] + dh * fo[i]

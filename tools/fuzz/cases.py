@@ -334,8 +334,10 @@ def _slipper_build(hip: str, rate_action: bool, section: str) -> Callable[[Rng],
             if section == "held":
                 speed = _f(w_l0 * S.logu(rng, 1e-3, 10.0) if rng.random() < 0.6
                            else u.speed * S.logu(rng, 0.3, 10.0))
-            model = m.SLIPPERTouchdown(p, speed=speed)
-            src = f"SLIPPERTouchdown({p!r}, speed={speed!r})"
+            # the source's hip section (the default) or the COM's, half the blocks each
+            velocity = "hip" if rng.random() < 0.5 else "com"
+            model = m.SLIPPERTouchdown(p, speed=speed, velocity=velocity)
+            src = f"SLIPPERTouchdown({p!r}, speed={speed!r}, velocity={velocity!r})"
             units = ([u.speed] if speed is None else []) + [1.0, 1.0, u.rate]
         return Built(model, src, np.array(units), M * p.g, M * p.g * p.l0, u, bins, extra)
     return build
@@ -369,8 +371,8 @@ def _slipper_td_sample(rng: Rng, b: Built, n: int) -> Sample:
     u = b.u
     a = _slipper_actions(rng, b, n)
     cols = [S.velocity_angle()(rng, n), S.pendulum_angle()(rng, n), S.spin_rate(u.rate)(rng, n)]
-    if b.model.speed is None:
-        cols.insert(0, S.forward_speed(u.speed, b.extra["omega_l0"])(rng, n))
+    if b.model.speed is None:  # a speed is a magnitude: a negative one is bad input
+        cols.insert(0, np.abs(S.forward_speed(u.speed, b.extra["omega_l0"])(rng, n)))
     ground = S.ground_steps(u.l0, p_flat=0.85)(rng, n)
     return np.column_stack(cols), a, ground
 
@@ -383,9 +385,10 @@ def _slipper_apex_energy(b: Built, x: np.ndarray, a: np.ndarray) -> float:
 
 
 def _slipper_td_energy(b: Built, x: np.ndarray, a: np.ndarray) -> float:
-    """Full touchdown section (speed, delta, phi, phi_dot): the COM is at
-    l0 sin(beta) - rho_f cos(phi) above the ground."""
+    """Full touchdown section (speed, delta, phi, phi_dot) of the hip's or the COM's
+    velocity: the COM is at l0 sin(beta) - rho_f cos(phi) above the ground."""
     p = b.model.params
+    x = b.extra["pd"].com_touchdown(x, b.model.velocity)
     M = p.m_f + p.m_b
     i_c = p.I + p.m_f * p.m_b / M * p.r_c ** 2
     return (0.5 * M * x[0] ** 2 + 0.5 * i_c * x[3] ** 2
@@ -445,10 +448,8 @@ def _slipper_td_oracle(b, x, a, ground, row):
     p = b.model.params
     held = b.model.speed is not None
     full = np.concatenate([[b.model.speed], x]) if held else x
-    if full[0] <= 0.0:
-        want = frozenset({"reversed"})
-    else:
-        want = oracle.slipper_touchdown_start(pd, p.r_c, full, float(a[0]))
+    want = oracle.slipper_touchdown_start(pd, p.r_c, pd.com_touchdown(full, b.model.velocity),
+                                          float(a[0]))
     status, msg = _oracle_tokens(want, row, "touchdown instant")
     if status != "ok" or row["failure"] is not None:
         return status, msg
@@ -459,7 +460,8 @@ def _slipper_td_oracle(b, x, a, ground, row):
         new = np.concatenate([[speed], row["state"]])
     else:
         new = row["state"]
-    bad = oracle.slipper_fall_check(pd, new, float(a[0]), row["t_flight"], ground)
+    bad = oracle.slipper_fall_check(pd, pd.com_touchdown(new, b.model.velocity), float(a[0]),
+                                    row["t_flight"], ground)
     return ("anomaly", bad) if bad else ("ok", "")
 
 
@@ -473,7 +475,7 @@ def _slipper_bins(b: Built, x: np.ndarray, a: np.ndarray) -> dict[str, list[str]
 
 def _slipper_td_bad_ctor(b: Built) -> list[tuple[str, str]]:
     p = repr(b.model.params)
-    return [(f"speed={v}", f"SLIPPERTouchdown({p}, speed={v})")
+    return [(f"speed={v}", f"SLIPPERTouchdown({p}, speed={v}, velocity={b.model.velocity!r})")
             for v in ("float('nan')", "-1.0", "0.0", "True", "'1.0'", "float('inf')")]
 
 

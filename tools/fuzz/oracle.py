@@ -198,6 +198,17 @@ class Pendulum:
     def curvature(self, rho: float, w: float) -> float:
         return self.g + rho * w * w
 
+    def com_touchdown(self, full, velocity: str) -> np.ndarray:
+        """A touchdown state (speed, delta, phi, phi_dot) whose speed and delta are the
+        hip's (``velocity="hip"``, the source's section) as the COM's; a COM state as it
+        is. The hip moves at the COM's velocity plus rho_f phi_dot (cos phi, -sin phi)."""
+        v, delta, ph, phd = (float(x) for x in full)
+        if velocity != "hip":
+            return np.array([v, delta, ph, phd])
+        vx = v * math.cos(delta) - self.rho_f * phd * math.cos(ph)
+        vy = -v * math.sin(delta) + self.rho_f * phd * math.sin(ph)
+        return np.array([math.hypot(vx, vy), math.atan2(-vy, vx), ph, phd])
+
     def tie(self, height: float, turns: float, rel: float = ROUNDOFF) -> float:
         """Height margin [m] within which two events are a tie: ``rel`` of the lengths
         involved, more for many turns of the pendulum (the phase's round-off)."""

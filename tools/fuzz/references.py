@@ -12,12 +12,12 @@ reference the tests already trust and adds what the fuzzer needs around it:
   (the full (y, y_dot, theta, theta_dot) ODE with events). The adapter adds the section
   checks (no_flight at a liftoff with y_dot <= 0, no_touchdown below the next ground) and
   declines (``UNDECIDED``) where the reference's fixed horizons would end the run early.
-* SLIPPER: ``reference_stride`` and ``reference_touchdown_stride`` of
-  ``tests/test_slipper_eom_generated.py`` (lambdified sympy Lagrange equations). The
-  first flight is judged in closed form (``oracle``); a reference result that carries a
-  ``"failure"`` key (None or a name) is taken as a first-event reference, one that does
-  not (the current one) as a success-only reference whose exceptions mean "could not
-  decide". Reference flights that the closed-form check shows to have skipped an
+* SLIPPER: ``reference_apex_stride`` and ``reference_touchdown_stride`` of
+  ``tests/reference_slipper.py`` (lambdified sympy Lagrange equations, events located by
+  DOP853 at 1e-12). The first flight is judged in closed form (``oracle``); a reference
+  result that carries a ``"failure"`` key (None or a name) is taken as a first-event
+  reference (the current one), one that does not as a success-only reference whose
+  exceptions mean "could not decide". Reference flights that the closed-form check shows to have skipped an
   earlier event are declined, not compared.
 
 Each adapter returns a :class:`RefResult`: the set of acceptable outcome names (None
@@ -363,18 +363,20 @@ def _slipper_result(res: Any) -> tuple[bool, str | None, np.ndarray | None, floa
                                                                             math.nan))
 
 
+#: the SLIPPER reference module in tests/: an event-exact scipy DOP853 integration of the
+#: sympy Lagrange equations (reference_apex_stride, reference_touchdown_stride)
+SLIPPER_REFERENCE = "reference_slipper"
+
+
 @functools.lru_cache(maxsize=None)
 def slipper_reference_names_failures() -> bool:
-    """Does tests/test_slipper_eom_generated.reference_stride name failures (a result
-    with a "failure" key)? Probed once on the source's gait."""
-    mod = _module("test_slipper_eom_generated")
-    from slip_envs.models import SLIPPERParams
-    try:
-        res = mod.reference_stride(SLIPPERParams.source(), [1.0, 1.0, 0.1, 0.2],
-                                   [math.radians(66.0)])
-    except Exception:  # noqa: BLE001
-        return False
-    return _slipper_result(res)[0]
+    """Does tests/reference_slipper provide the first-event references (results with a
+    "failure" key)? Decided by what the module defines, not by a timed probe run (a
+    probe that paid the sympy derivation under the reference timeout would fail, and the
+    cached answer would send every later stride to the fallback)."""
+    mod = _module(SLIPPER_REFERENCE)
+    return all(callable(getattr(mod, name, None))
+               for name in ("reference_apex_stride", "reference_touchdown_stride"))
 
 
 REF_RANGE = 1e4  #: SLIPPER references are run for |lengths, speeds, rates| below this
@@ -398,9 +400,9 @@ def _slipper_stance_events(p: Any, y0: np.ndarray, c0: float, kp: float):
     event: (outcome, t, y, margin) with outcome None (liftoff), "fell" (body or hip at
     the ground, theta leaving (0, pi), or l <= LEG_COLLAPSE l0), "reversed" (COM vx <= 0),
     "no_liftoff" (none within the horizon), "undecided" (scipy failed)."""
-    mod = _module("test_slipper_eom_generated")
+    mod = _module(SLIPPER_REFERENCE)
     Mf, ff, _ = mod.lambdified()
-    pr = mod._pvec(p)
+    pr = mod.pvec(p)
     M = p.m_f + p.m_b
     rho_f = p.m_b * p.r_c / M
 
@@ -439,9 +441,9 @@ def _slipper_fallback(p: Any, action, z_td: np.ndarray, beta: float, ground_td: 
     ground at ``ground_td``): event-augmented stance, then the rise to the apex and, if
     ``next_ground`` is given (touchdown section), the fall to the next touchdown, both
     in closed form (``oracle``)."""
-    mod = _module("test_slipper_eom_generated")
+    mod = _module(SLIPPER_REFERENCE)
     pd = oracle.Pendulum.of(p)
-    c0, kp = mod._torque_law(p, action)
+    c0, kp = mod.torque_law(p, action)
     x_foot, y_td = mod.com_to_stance(p, z_td, beta, ground_td)
     out, t_st, y_lo, margin = _slipper_stance_events(p, y_td, c0, kp)
     tie = margin <= NEAR_TIE
@@ -481,7 +483,7 @@ def _slipper_fallback(p: Any, action, z_td: np.ndarray, beta: float, ground_td: 
 
 def slipper_apex(model: Any, state: np.ndarray, action: np.ndarray,
                  ground: float) -> RefResult:
-    """SLIPPER apex section: test_slipper_eom_generated.reference_stride if it names
+    """SLIPPER apex section: reference_slipper.reference_apex_stride if it names
     failures, else its Lagrange equations with the vocabulary's events
     (:func:`_slipper_fallback`); the first flight in closed form either way."""
     p = model.params
@@ -498,10 +500,10 @@ def slipper_apex(model: Any, state: np.ndarray, action: np.ndarray,
         t = verdict.t_touchdown
         z = np.array([vx * t, y_c - 0.5 * p.g * t * t, vx, -p.g * t, ph + phd * t, phd])
         return _slipper_fallback(p, action, z, beta, ground, None)
-    mod = _module("test_slipper_eom_generated")
+    mod = _module(SLIPPER_REFERENCE)
     try:
-        res = mod.reference_stride(p, [float(v) for v in state], [float(a) for a in action],
-                                   ground)
+        res = mod.reference_apex_stride(p, [float(v) for v in state],
+                                        [float(a) for a in action], ground)
     except Exception as e:  # noqa: BLE001
         return undecided(f"reference raised {type(e).__name__}: {e}"[:200])
     named, fail, ref_state, t_st, t_fl = _slipper_result(res)
@@ -514,34 +516,35 @@ def slipper_apex(model: Any, state: np.ndarray, action: np.ndarray,
 
 def slipper_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
                       ground: float) -> RefResult:
-    """SLIPPER touchdown section: reference_touchdown_stride if the module's references
-    name failures (flat ground), else :func:`_slipper_fallback`. Held speed: the state is
-    (delta, phi, phi_dot) at model.speed."""
+    """SLIPPER touchdown section (the hip's or the COM's velocity, ``model.velocity``):
+    reference_touchdown_stride if the module's references name failures, else
+    :func:`_slipper_fallback`. Held speed: the state is (delta, phi, phi_dot) at
+    model.speed."""
     p = model.params
     pd = oracle.Pendulum.of(p)
     beta = float(action[0])
     held = model.speed is not None
     full = np.concatenate([[model.speed], state]) if held else np.asarray(state, float)
-    if full[0] <= 0.0:
-        return failure("reversed", note="touchdown speed <= 0")
-    pre = _pre_stance(oracle.slipper_touchdown_start(pd, p.r_c, full, beta))
+    com = pd.com_touchdown(full, model.velocity)
+    pre = _pre_stance(oracle.slipper_touchdown_start(pd, p.r_c, com, beta))
     if pre is not None:
         return pre
     if not _in_range(p, full[:1], full[3], ground):
         return undecided("state beyond the reference's range")
-    v, delta, ph, phd = (float(x) for x in full)
+    v, delta, ph, phd = (float(x) for x in com)
     if not slipper_reference_names_failures():
+        if model.velocity == "hip":  # (the fallback reports the COM's speed and angle)
+            return undecided("the fallback reference is for the COM section only")
         M = p.m_f + p.m_b
         yc = p.l0 * math.sin(beta) - p.m_b / M * p.r_c * math.cos(ph)
         z = np.array([0.0, yc, v * math.cos(delta), -v * math.sin(delta), ph, phd])
         res = _slipper_fallback(p, action, z, beta, 0.0, ground)
     else:
-        if ground != 0.0:
-            return undecided("reference_touchdown_stride is for flat ground only")
-        mod = _module("test_slipper_eom_generated")
+        mod = _module(SLIPPER_REFERENCE)
         try:
             out = mod.reference_touchdown_stride(p, [float(x) for x in full],
-                                                 [float(a) for a in action])
+                                                 [float(a) for a in action],
+                                                 velocity=model.velocity, ground=ground)
         except Exception as e:  # noqa: BLE001
             return undecided(f"reference raised {type(e).__name__}: {e}"[:200])
         _, fail, ref_state, t_st, _ = _slipper_result(out)
