@@ -86,7 +86,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -112,6 +112,9 @@ from slip_envs.models.base import (
     real_array,
     real_scalar,
 )
+
+if TYPE_CHECKING:
+    from slip_envs.models.hybrid import HybridCycle
 
 # --- the source's configuration (docs/models.md), in its units: body mass, l0, speed ---
 SOURCE_FRAME_MASS_RATIO = 0.37  #: m_f / m_b [-]
@@ -600,6 +603,14 @@ class SLIPPER(_SLIPPERBase):
                            out["t_stance"].copy(), out["t_flight"].copy(),
                            self._batch_info(out))
 
+    def hybrid_phases(self, ground: float = 0.0) -> "HybridCycle":
+        """The apex stride as hybrid phases (fall, stance, rise) for multiple shooting and
+        collocation (``slip_envs.models.hybrid``; ``_slipper_phases`` describes them);
+        ``ground`` [m] as in :meth:`stride`."""
+        from slip_envs.models._slipper_phases import apex_cycle
+
+        return apex_cycle(self, real_scalar(ground, "ground"))
+
     def energy(self, state: Any) -> float:
         """E = 1/2 M vx_c^2 + M g y_c + 1/2 (I + mu r_c^2) phi_dot^2 [J] at an apex, from
         the state's ground."""
@@ -749,6 +760,18 @@ class SLIPPERTouchdown(_SLIPPERBase):
         if self.speed is not None:
             s = np.array([self.speed, s[0], s[1], s[2]])
         return s
+
+    def hybrid_phases(self, ground: float = 0.0) -> "HybridCycle":
+        """The touchdown stride as hybrid phases (stance, flight) for multiple shooting
+        and collocation (``slip_envs.models.hybrid``, ``_slipper_phases``); flat ground only
+        (ValueError otherwise)."""
+        from slip_envs.models._slipper_phases import touchdown_cycle
+
+        if real_scalar(ground, "ground") != 0.0:
+            raise ValueError(f"SLIPPERTouchdown.hybrid_phases: flat ground only (the "
+                             f"section's touchdown height is l0 sin(beta) above the stance "
+                             f"ground), got ground={ground!r}")
+        return touchdown_cycle(self)
 
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:

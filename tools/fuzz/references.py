@@ -17,8 +17,8 @@ reference the tests already trust and adds what the fuzzer needs around it:
   DOP853 at 1e-12). The first flight is judged in closed form (``oracle``); a reference
   result that carries a ``"failure"`` key (None or a name) is taken as a first-event
   reference (the current one), one that does not as a success-only reference whose
-  exceptions mean "could not decide". Reference flights that the closed-form check shows to have skipped an
-  earlier event are declined, not compared.
+  exceptions mean "could not decide". Reference flights that the closed-form check shows
+  to have skipped an earlier event are declined, not compared.
 
 Each adapter returns a :class:`RefResult`: the set of acceptable outcome names (None
 for a success), the reference state, and flags saying how far it can be trusted.
