@@ -1,7 +1,8 @@
 """Analytic baselines for SLIPPER-v0 (the :class:`slip_envs.agents.policy.Policy` interface).
 
 SLIPPER's apex section has state x = (y_c, vx_c, phi, phi_dot) and action u = (beta,)
-or, in "p" mode with ``pitch_rate_action``, (beta, phi_dot_des) (MODELS.md "SLIPPER").
+or, in "p" mode with ``pitch_rate_action``, (beta, phi_dot_des)
+(docs/models.md, "Hip torque modes (`hip_mode`)").
 
 * :class:`FixedAction` — the open-loop runner: the gait's action u* at every stride
   (for a one-dimensional action, the fixed touchdown angle of Seyfarth et al. 2002).

@@ -15,8 +15,9 @@
   minimisation (so a brief dip between samples is found), and the first crossing is located
   by ``brentq``. This is a different algorithm from the kernel's (which cuts the flight into
   convex and concave pieces).
-* Point-mass <-> COM conversions written out here from the definitions (MODELS.md): hip =
-  COM + (m_b r_c / M)(sin phi, cos phi), body = hip - r_c (sin phi, cos phi).
+* Point-mass <-> COM conversions written out here from the definitions
+  (docs/models.md, "Geometry and the φ offset"):
+  hip = COM + (m_b r_c / M)(sin phi, cos phi), body = hip - r_c (sin phi, cos phi).
 
 The outcome names follow the failure vocabulary (slip_envs.models.base.FAILURES): the first
 event in time decides. :func:`reference_apex_stride` and :func:`reference_touchdown_stride`
@@ -88,7 +89,8 @@ def pvec(p: SLIPPERParams) -> tuple[float, ...]:
 
 
 def torque_law(p: SLIPPERParams, action) -> tuple[float, float]:
-    """(c0, kp) with tau = c0 - kp phi_dot, from the definitions in MODELS.md."""
+    """(c0, kp) with tau = c0 - kp phi_dot, from the definitions of
+    docs/models.md, "Hip torque modes (`hip_mode`)"."""
     if p.hip_mode == "none":
         return 0.0, 0.0
     if p.hip_mode == "constant":

@@ -196,9 +196,6 @@ def test_every_cited_document_exists():
     assert not missing, "cited documents that do not exist:\n" + "\n".join(missing)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the code still cites the internal contract by its old name; the lead replaces those "
-    "citations with docs/models.md after merging (then remove this marker)"))
 def test_nothing_cites_the_internal_contract():
     hits = [_where(f, _read(f), m.start()) for f in _text_files()
             for m in re.finditer(re.escape(KNOWN_BAD_CITATION), _read(f))]

@@ -4,7 +4,7 @@ Everything here is checked against something independent of the compiled kernel:
 energy and hip work from the Lagrangian's energy, angular momentum from point-mass
 kinematics written out in this file, SLIP from the lead's SLIP model and its own scipy
 reference (tests/reference_slip.py), section invariance of the multipliers, and the
-dimensionless scaling of the source (MODELS.md "Dimensionless forms").
+dimensionless scaling of the source (docs/models.md, "Dimensionless forms").
 """
 from __future__ import annotations
 
@@ -438,8 +438,8 @@ def test_names_flags_and_pickling():
 
 
 def test_touchdown_section_needs_a_descending_hip():
-    """Touchdown is the hip reaching l0 sin(beta) while descending (MODELS.md), as for
-    SLIPTouchdown: a section state whose hip rises has no touchdown there (the hip came
+    """Touchdown is the hip reaching l0 sin(beta) while descending
+    (docs/models.md, "Flight, touchdown and liftoff"), as for SLIPTouchdown: a section state whose hip rises has no touchdown there (the hip came
     from below the touchdown height, with the foot below the ground)."""
     p = SLIPPERParams.source()
     model = SLIPPERTouchdown(p, speed=1.0, velocity="com")

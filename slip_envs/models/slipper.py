@@ -175,7 +175,8 @@ def _check_real(obj: Any, *names: str) -> None:
 
 @dataclass(frozen=True)
 class SLIPPERParams:
-    """Parameters of SLIPPER (MODELS.md "SLIPPER", notes §3.2), SI units.
+    """Parameters of SLIPPER, SI units (notes §3.2;
+    docs/models.md, "Parameters (`SLIPPERParams`)").
 
     The defaults are the source's configuration (m_f = 0.37 m_b, r_c = 0.57 l0,
     I = (m_f + m_b) 0.18^2 l0^2, g~ = 0.2, k~ = 9) scaled to a 60 kg body, l0 = 1 m and
@@ -266,7 +267,7 @@ class SLIPPERParams:
                hip_mode: str = "none", hip_gain_tilde: float = SOURCE_P_GAIN_TILDE,
                m_b: float = 1.0, l0: float = 1.0, speed: float = 1.0,
                **overrides: Any) -> SLIPPERParams:
-        """The source's configuration (MODELS.md) in SI units.
+        """The source's configuration (docs/models.md, "Parameters (`SLIPPERParams`)") in SI units.
 
         Masses scale with the body mass ``m_b`` [kg], lengths with ``l0`` [m] and time with
         ``l0 / speed`` [s] (``speed``: the touchdown speed the dimensionless system is
