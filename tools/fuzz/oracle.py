@@ -244,6 +244,10 @@ def slipper_apex_flight(pd: Pendulum, state, beta: float, ground: float) -> Flig
     tie = pd.tie(max(abs(y_c), abs(ground)), turns)
     if abs(f0) <= tie0 or abs(b0) <= tie0:
         return FlightVerdict(None, why="apex on the touchdown height or body on the ground")
+    if pd.tie(ya, 1.0) >= pd.l0 + pd.rho_f + pd.rho_b:
+        # the height's round-off exceeds the leg and the pendulum: which of hip and body
+        # reaches its height first is not decided by the inputs
+        return FlightVerdict(None, why="apex too high for the pendulum's offsets")
     if f0 < 0.0 or b0 < 0.0:
         tokens = set()
         if f0 < 0.0:
@@ -272,12 +276,17 @@ def slipper_apex_flight(pd: Pendulum, state, beta: float, ground: float) -> Flig
     if hit.margin <= tie:
         return FlightVerdict(None, why="the body grazes the ground")
     ph_td = ph + phd * t_td
+    if abs(h_td - (pd.rho_f + pd.rho_b) * math.cos(ph_td)) <= tie:
+        return FlightVerdict(None, why="the body at the ground at the touchdown instant")
     vxf = vx + pd.rho_f * phd * math.cos(ph_td)
     vyf = -pd.g * t_td - pd.rho_f * phd * math.sin(ph_td)
     tokens = _touchdown_tokens(vxf, vyf, vx, beta)
+    speeds = abs(vxf) + abs(vyf) + pd.rho_f * abs(phd)
     if tokens is not None and abs(vxf * math.cos(beta) - vyf * math.sin(beta)) <= \
-            ROUNDOFF * max(1.0, abs(turns)) * (abs(vxf) + abs(vyf) + pd.rho_f * abs(phd)):
+            ROUNDOFF * max(1.0, abs(turns)) * speeds:
         tokens = None
+    if tokens is not None and abs(vx) <= ROUNDOFF * (speeds + math.sqrt(pd.g * pd.l0)):
+        tokens = None  # COM vx ~ 0 at touchdown: reversed at once, or not, is a tie
     return FlightVerdict(tokens, t_td, "" if tokens else "l_dot or vx near 0 at touchdown")
 
 
