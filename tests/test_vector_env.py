@@ -335,3 +335,26 @@ def test_human_render_mode_is_accepted():
         nat.step(np.full((2, 1), SLIP_GAIT_BETA, np.float32))
         assert nat.render() is None
         nat.close()
+
+
+# ---------------------------------------------------------------------------------
+# the vectorized pieces against what they replace: math's functions, each Generator
+# ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "map"])
+def test_exp_each_and_sin_each_equal_math_bit_for_bit(monkeypatch, compiled):
+    """The rewards (exp) and the spoked runner's energies (sin) of the vector env must be
+    the single env's bit for bit: each element as math.exp / math.sin gives it (np.exp
+    differs in the last bit for a few percent of these arguments)."""
+    from slip_envs.envs import base
+
+    monkeypatch.setattr(base, "_COMPILED_ELEMENTWISE", compiled)
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(-745.0, 0.0, 20_000), rng.uniform(-3.0, 3.0, 20_000),
+                        rng.uniform(-1e-9, 1e-9, 2_000), [0.0, -0.0, np.nan, -1e308]])
+    for each, fn in [(base.exp_each, math.exp), (base.sin_each, math.sin)]:
+        ref = np.array([fn(v) for v in x.tolist()])
+        got = each(x[::2])  # a strided view too
+        assert got.dtype == np.float64 and got.shape == x[::2].shape
+        assert np.array_equal(got.view(np.int64), ref[::2].view(np.int64))
+        assert np.array_equal(each(x).view(np.int64), ref.view(np.int64))
+    assert base.exp_each(np.empty(0)).shape == (0,)

@@ -46,8 +46,10 @@ import math
 from typing import Any, Callable, Sequence
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from slip_envs.models.base import Model, Stride, real_array, real_scalar
 
@@ -61,14 +63,48 @@ _FAST_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 Exp = Callable[[Any], Any]
 
 
+@njit(cache=True)
+def _exp_into(values: np.ndarray, out: np.ndarray) -> None:
+    for i in range(values.shape[0]):
+        out[i] = math.exp(values[i])
+
+
+@njit(cache=True)
+def _sin_into(values: np.ndarray, out: np.ndarray) -> None:
+    for i in range(values.shape[0]):
+        out[i] = math.sin(values[i])
+
+
+#: numba's math.exp and math.sin call the C library's exp and sin, as CPython's math module
+#: does, so the compiled loops give math's results bit for bit; with Intel SVML numba may
+#: vectorize them with SVML's own functions instead, so then the plain map is used
+_COMPILED_ELEMENTWISE = not numba.config.USING_SVML
+
+
+def _each(kernel: Callable, fn: Callable[[float], float], values: Any) -> np.ndarray:
+    v = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    if not _COMPILED_ELEMENTWISE:
+        return np.fromiter(map(fn, v.tolist()), dtype=np.float64, count=v.size)
+    out = np.empty_like(v)
+    kernel(v, out)
+    return out
+
+
 def exp_each(values: np.ndarray) -> np.ndarray:
-    """``math.exp`` of each element of a 1-D float array.
+    """``math.exp`` of each element of a 1-D float array, bit for bit (one compiled loop,
+    a few ns per element; an overflow gives inf where ``math.exp`` would raise).
 
     The vector env uses it in :meth:`StrideEnv._reward` so that its rewards are
-    bit-identical to the single env's (``math.exp`` and ``np.exp`` may differ in the last
-    bit); the cost is ~0.1 µs per element.
+    bit-identical to the single env's (``math.exp`` and ``np.exp`` differ in the last
+    bit for a few percent of the arguments).
     """
-    return np.fromiter(map(math.exp, values.tolist()), dtype=np.float64, count=values.size)
+    return _each(_exp_into, math.exp, values)
+
+
+def sin_each(values: np.ndarray) -> np.ndarray:
+    """``math.sin`` of each element of a 1-D float array, bit for bit (as
+    :func:`exp_each`; inf gives NaN where ``math.sin`` would raise)."""
+    return _each(_sin_into, math.sin, values)
 
 
 def params_from(value: Any, cls: type, default: Any = None) -> Any:

@@ -12,6 +12,7 @@ from slip_envs.envs.base import (
     range_option,
     real_option,
     reject_unknown_options,
+    sin_each,
 )
 from slip_envs.models.base import CODE_OK, StrideBatch
 from slip_envs.models.spoked import KAPPA_RANGE, SpokedRunner, SpokedRunnerParams
@@ -30,8 +31,9 @@ class EnvSpokedRunner(SpokedRunner):
     """The spoked runner as the env uses it: :class:`SpokedRunner` whose ``stride_batch``
     also reports ``info["energy"]`` [J] (NaN on a failure), which every env's step info
     carries and ``SpokedRunner.stride_batch`` leaves out. Each row's energy is computed as
-    ``SpokedRunner.stride`` computes it (same operations, ``math.sin`` per row), so the
-    native vector env's infos equal the single env's bit for bit."""
+    ``SpokedRunner.stride`` computes it (same operations, ``math.sin`` per row through
+    :func:`~slip_envs.envs.base.sin_each`), so the native vector env's infos equal the
+    single env's bit for bit."""
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
         b = super().stride_batch(states, actions, grounds)
@@ -39,7 +41,7 @@ class EnvSpokedRunner(SpokedRunner):
             return b
         p = self.params
         th, ld, thd = b.state[:, 0], b.state[:, 1], b.state[:, 2]
-        sin_th = np.fromiter(map(math.sin, th.tolist()), dtype=np.float64, count=th.size)
+        sin_th = sin_each(th)
         J = p.l0 * p.l0 + p.r_g * p.r_g  # (m l0² + I)/m [m²], as SpokedRunner._J
         gl0 = p.g * p.l0
         with np.errstate(invalid="ignore"):
