@@ -358,3 +358,62 @@ def test_exp_each_and_sin_each_equal_math_bit_for_bit(monkeypatch, compiled):
         assert np.array_equal(got.view(np.int64), ref[::2].view(np.int64))
         assert np.array_equal(each(x).view(np.int64), ref.view(np.int64))
     assert base.exp_each(np.empty(0)).shape == (0,)
+
+
+def _twins(n: int, seed: int = 11):
+    """SubEnvRNGs over n sub-envs and, separately, n single Generators seeded alike."""
+    from gymnasium.utils import seeding
+
+    from slip_envs.envs.vector import SubEnvRNGs
+
+    rngs = SubEnvRNGs(n)
+    for i in range(n):
+        rngs.seed(i, seed + i)
+    return rngs, [seeding.np_random(seed + i)[0] for i in range(n)]
+
+
+def _bits(values) -> list[int]:
+    return np.asarray(values, dtype=np.float64).view(np.int64).tolist()
+
+
+def test_sub_env_draws_equal_each_generators_own_calls():
+    """Draws over rows (any subset, any order), interleaved uniform and normal, equal the
+    same calls on each row's own Generator bit for bit, and leave every generator where
+    those calls leave it (the next raw outputs agree)."""
+    n = 40
+    rngs, single = _twins(n)
+    order = np.random.default_rng(0)
+    for t in range(30):
+        rows = order.permutation(n)[: order.integers(1, n + 1)]
+        low, high = sorted(order.uniform(-1.0, 1.0, 2).tolist())
+        draws = rngs.draws(rows)
+        if t % 3 == 2:
+            scale = float(order.uniform(0.01, 2.0))
+            got = draws.normal(0.0, scale)
+            ref = [single[i].normal(0.0, scale) for i in rows.tolist()]
+        else:
+            got = draws.uniform(low, high)
+            ref = [single[i].uniform(low, high) for i in rows.tolist()]
+        assert got.shape == (rows.size,) and _bits(got) == _bits(ref)
+    for i in range(n):
+        assert rngs[i].bit_generator.random_raw(3).tolist() == \
+            single[i].bit_generator.random_raw(3).tolist()
+
+
+def test_sub_env_draws_seed_unseeded_generators_and_serve_other_bit_generators():
+    """A sub-env without a generator gets one from entropy on its first draw (as
+    gym.Env.np_random); a generator of another bit generator (no shared C next_double)
+    is drawn through its own methods, with the same results."""
+    from slip_envs.envs.vector import SubEnvRNGs
+
+    fresh = SubEnvRNGs(3)
+    fresh.draws(np.array([2])).uniform(0.0, 1.0)
+    assert fresh._gens[2] is not None and fresh._gens[0] is None
+    rngs, single = _twins(4)
+    rngs._set(1, np.random.Generator(np.random.MT19937(3)))
+    single[1] = np.random.Generator(np.random.MT19937(3))
+    assert not rngs._one_kind
+    rows = np.array([3, 1, 0, 2])
+    for _ in range(3):
+        got = rngs.draws(rows).uniform(-0.2, 0.3)
+        assert _bits(got) == _bits([single[i].uniform(-0.2, 0.3) for i in rows.tolist()])

@@ -272,12 +272,21 @@ class StrideEnv(gym.Env):
         raise NotImplementedError
 
     # ---- shared rules ------------------------------------------------------------
-    def _next_ground(self, rng: np.random.Generator) -> float:
+    def _next_ground(self, rng: Any) -> Any:
         """Absolute height [m] of the next stance's ground: U(-roughness, roughness),
-        independent per stance, drawn with ``rng``; exactly 0 (no draw) on flat ground."""
+        independent per stance, drawn with ``rng``; exactly 0 (no draw) on flat ground.
+
+        ``rng`` is the env's ``np_random`` (a float back), or in the vector env the
+        draws of many sub-envs at once (:class:`slip_envs.envs.vector.SubEnvDraws`, an
+        (R,) array back, each row drawn from its own sub-env's generator as here)."""
         if self.roughness == 0.0:
             return 0.0
-        return float(rng.uniform(-self.roughness, self.roughness))
+        return rng.uniform(-self.roughness, self.roughness)
+
+    def _kick(self, rng: Any) -> Any:
+        """The kick added to state coordinate ``KICK_INDEX`` at the start of a stride:
+        N(0, kick_std) drawn with ``rng`` (as :meth:`_next_ground`)."""
+        return rng.normal(0.0, self.kick_std)
 
     def _absolute_energy(self, model_energy: Any, ground: Any) -> Any:
         """The model's energy [J] (heights from the new stance's ground, at absolute
@@ -369,7 +378,7 @@ class StrideEnv(gym.Env):
         a, u, was_clipped = self._check_action(action)
         kick = 0.0
         if self.kick_std > 0.0:
-            kick = float(self.np_random.normal(0.0, self.kick_std))
+            kick = float(self._kick(self.np_random))
             self.state = self.state.copy()
             self.state[self.KICK_INDEX] += kick
         next_ground = self._next_ground(self.np_random) if self.roughness > 0.0 else 0.0

@@ -15,8 +15,16 @@ Equivalence: sub-env i behaves exactly as ``gym.make(id, **kwargs)`` reset with 
 truncations (after ``max_episode_steps`` strides, as Gymnasium's TimeLimit) and infos,
 bit for bit. Each sub-env owns its RNG (``seeding.np_random``, as ``gym.Env``); its reset
 noise, kick and terrain draws call the single env's own rules (``_initial_state``,
-``_next_ground``) with that RNG, so they consume it exactly as the single env does. The
-reward and termination rules are the single env's, evaluated on (N,) columns.
+``_kick``, ``_next_ground``) with that RNG, so they consume it exactly as the single env
+does. The kick and terrain rules get all stepping sub-envs at once (:class:`SubEnvDraws`:
+one draw per sub-env from its own generator, one compiled loop for uniform draws); the
+reset rule runs once per sub-env that resets. The reward and termination rules are the
+single env's, evaluated on (N,) columns.
+
+Per step the work outside the strides is a fixed number of numpy (and small compiled)
+calls, not a Python loop over the N sub-envs, except for the sub-envs that reset
+(``_initial_state`` each) and, with ``kick_std`` > 0, a C-level map over the generators
+for the normal draws (numpy's ziggurat is not reachable through ctypes).
 
 The strides: ``model.stride_batch(states, actions, grounds)`` when
 ``isinstance(model, HasStrideBatch)``, else a plain loop over ``model.stride`` (the
@@ -41,6 +49,7 @@ Gymnasium's ``options["reset_mask"]`` (a bool (N,) array: reset only those sub-e
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 import importlib
 import warnings
@@ -51,6 +60,7 @@ from gymnasium import error as gym_error
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit
 
 from slip_envs.envs.base import OUT_OF_BOUNDS, RENDER_MODES, StrideEnv, exp_each
 from slip_envs.models.base import (
@@ -140,6 +150,105 @@ def _seeds(seed: Any, n: int) -> list[int | None]:
     return seeds
 
 
+@njit(cache=True)
+def _uniform_rows(next_double, states, rows, low, span, out):
+    """``out[j] = low + span * next_double(states[rows[j]])``: one uniform draw from each
+    row's bit generator, by numpy's own formula for ``Generator.uniform(low, high)`` with
+    ``span = high - low`` (the bit generator's C ``next_double`` through its ctypes
+    interface, so each generator's stream advances exactly as that call advances it)."""
+    for j in range(rows.shape[0]):
+        out[j] = low + span * next_double(states[rows[j]])
+
+
+def _next_double_address(rng: np.random.Generator) -> int:
+    return ctypes.cast(rng.bit_generator.ctypes.next_double, ctypes.c_void_p).value or 0
+
+
+class SubEnvRNGs:
+    """The N sub-envs' own random generators (``seeding.np_random``, as ``gym.Env``'s
+    ``np_random``), and draws from many of them in one call.
+
+    ``rngs[i]`` is sub-env i's generator (seeded from entropy on first use, as
+    ``gym.Env.np_random``); ``rngs.seed(i, seed)`` reseeds it; ``rngs.draws(rows)`` is a
+    :class:`SubEnvDraws` over those sub-envs, which the env's hooks use as they use one
+    generator. Uniform draws go through one compiled loop over the generators' C state
+    (their ctypes interface: :func:`_uniform_rows`); the draw of each row equals the
+    generator's own ``uniform`` call bit for bit and advances it the same way.
+    """
+
+    def __init__(self, n: int) -> None:
+        self._gens = np.full(n, None, dtype=object)  # the Generators (None: not made yet)
+        self._made = np.zeros(n, dtype=bool)  # which sub-envs have a generator yet
+        self._states = np.zeros(n, dtype=np.uintp)  # each generator's C state address
+        self._next_double = None  # the ctypes next_double of the first generator made
+        self._first_double = 0  # ... its address
+        self._one_kind = True  # every generator made has that next_double (PCG64 all)
+
+    def __len__(self) -> int:
+        return len(self._gens)
+
+    def __getitem__(self, i: int) -> np.random.Generator:
+        rng = self._gens[i]
+        if rng is None:
+            rng = self._set(i, seeding.np_random()[0])
+        return rng
+
+    def seed(self, i: int, seed: int | None) -> np.random.Generator:
+        """Sub-env i's generator, reseeded as ``gym.Env.reset(seed=seed)`` does."""
+        return self._set(i, seeding.np_random(seed)[0])
+
+    def _set(self, i: int, rng: np.random.Generator) -> np.random.Generator:
+        interface = rng.bit_generator.ctypes
+        address = _next_double_address(rng)
+        if self._next_double is None:
+            self._next_double, self._first_double = interface.next_double, address
+        elif address != self._first_double:
+            self._one_kind = False  # another bit generator: draw through its methods
+        self._gens[i] = rng
+        self._states[i] = interface.state_address
+        self._made[i] = True
+        return rng
+
+    def draws(self, rows: np.ndarray) -> "SubEnvDraws":
+        """The draws of the sub-envs ``rows`` (an int array), in that order."""
+        rows = np.ascontiguousarray(rows, dtype=np.intp)
+        for i in rows[~self._made[rows]].tolist():
+            self[i]  # as gym.Env.np_random: seeded from entropy on first use
+        return SubEnvDraws(self, rows)
+
+
+class SubEnvDraws:
+    """Random draws for the sub-envs ``rows``: each method returns an (R,) array whose
+    row j is the same method's scalar draw on sub-env ``rows[j]``'s own generator
+    (bit for bit, the generator advanced as by that call). What the env hooks
+    (:meth:`StrideEnv._next_ground`, :meth:`StrideEnv._kick`) call on a generator."""
+
+    def __init__(self, rngs: SubEnvRNGs, rows: np.ndarray) -> None:
+        self._rngs = rngs
+        self.rows = rows
+
+    def uniform(self, low: float, high: float) -> np.ndarray:
+        """One U(low, high) draw per row, as ``Generator.uniform(low, high)``."""
+        low, high = float(low), float(high)
+        out = np.empty(self.rows.shape[0])
+        rngs = self._rngs
+        if rngs._one_kind:
+            _uniform_rows(rngs._next_double, rngs._states, self.rows, low, high - low, out)
+        else:
+            for j, i in enumerate(self.rows.tolist()):
+                out[j] = rngs[i].uniform(low, high)
+        return out
+
+    def normal(self, loc: float, scale: float) -> np.ndarray:
+        """One N(loc, scale) draw per row, as ``Generator.normal(loc, scale)``, which
+        is ``loc + scale * standard_normal()`` in numpy's C code (the ziggurat method,
+        not exposed through ctypes: a C-level map over the generators)."""
+        gens = self._rngs._gens[self.rows]
+        z = np.fromiter(map(np.random.Generator.standard_normal, gens), dtype=np.float64,
+                        count=gens.size)
+        return float(loc) + float(scale) * z
+
+
 class StrideVectorEnv(VectorEnv):
     """N sub-envs of one StrideEnv class stepped together; see the module docstring.
 
@@ -191,15 +300,9 @@ class StrideVectorEnv(VectorEnv):
         self.grounds = np.zeros(N)
         self.elapsed_steps = np.zeros(N, dtype=np.int64)
         self._autoreset = np.zeros(N, dtype=bool)
-        self._rngs: list[np.random.Generator | None] = [None] * N
+        self._rngs = SubEnvRNGs(N)
         self._needs_reset = True
         self._batch_warned = False
-
-    # ---- per-env RNGs ------------------------------------------------------------
-    def _rng(self, i: int) -> np.random.Generator:
-        if self._rngs[i] is None:  # as gym.Env.np_random: seeded from entropy on first use
-            self._rngs[i], _ = seeding.np_random()
-        return self._rngs[i]
 
     # ---- reset -------------------------------------------------------------------
     def _option_states(self, options: dict[str, Any] | None) -> np.ndarray | list | None:
@@ -227,9 +330,9 @@ class StrideVectorEnv(VectorEnv):
         given = self._option_states(options)
         for i in np.flatnonzero(mask).tolist():
             if seeds[i] is not None:
-                self._rngs[i], _ = seeding.np_random(seeds[i])
+                self._rngs.seed(i, seeds[i])
             if given is None:
-                start = np.asarray(self.env._initial_state(self._rng(i)), dtype=np.float64)
+                start = np.asarray(self.env._initial_state(self._rngs[i]), dtype=np.float64)
             else:
                 start = given[i] if isinstance(given, list) else given
             self.states[i] = start
@@ -291,15 +394,13 @@ class StrideVectorEnv(VectorEnv):
         # per sub-env random draws, each with its own RNG in the single env's order:
         # the kick, then the next ground
         kicks = np.zeros(N)
+        draws = self._rngs.draws(act) if env.kick_std > 0.0 or env.roughness > 0.0 else None
         if env.kick_std > 0.0:
-            k_idx = env.KICK_INDEX
-            for i in act.tolist():
-                kicks[i] = float(self._rng(i).normal(0.0, env.kick_std))
-            self.states[act, k_idx] += kicks[act]
+            kicks[act] = env._kick(draws)
+            self.states[act, env.KICK_INDEX] += kicks[act]
         next_ground = self.grounds.copy()
         if env.roughness > 0.0:
-            for i in act.tolist():
-                next_ground[i] = env._next_ground(self._rng(i))
+            next_ground[act] = env._next_ground(draws)
         else:
             next_ground[act] = 0.0
         starts = self.states[act]
@@ -349,7 +450,7 @@ class StrideVectorEnv(VectorEnv):
             reset_rows = ended
         if reset_rows.any():
             for i in np.flatnonzero(reset_rows).tolist():
-                self.states[i] = self.env._initial_state(self._rng(i))
+                self.states[i] = self.env._initial_state(self._rngs[i])
             self.grounds[reset_rows] = 0.0
             self.elapsed_steps[reset_rows] = 0
             r_info = self._reset_info(reset_rows)
