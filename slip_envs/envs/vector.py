@@ -160,6 +160,19 @@ def _uniform_rows(next_double, states, rows, low, span, out):
         out[j] = low + span * next_double(states[rows[j]])
 
 
+@njit(cache=True)
+def _outside_box(x, low, high):
+    """(N,) bool: rows of ``x`` (N, n) with a coordinate below ``low`` or above ``high``
+    (n,) (NaN is neither, as with numpy's comparisons)."""
+    out = np.zeros(x.shape[0], dtype=np.bool_)
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            if x[i, j] < low[j] or x[i, j] > high[j]:
+                out[i] = True
+                break
+    return out
+
+
 def _next_double_address(rng: np.random.Generator) -> int:
     return ctypes.cast(rng.bit_generator.ctypes.next_double, ctypes.c_void_p).value or 0
 
@@ -303,6 +316,7 @@ class StrideVectorEnv(VectorEnv):
         self._rngs = SubEnvRNGs(N)
         self._needs_reset = True
         self._batch_warned = False
+        self._batch_model: tuple[Model, bool] | None = None  # (model, has stride_batch)
 
     # ---- reset -------------------------------------------------------------------
     def _option_states(self, options: dict[str, Any] | None) -> np.ndarray | list | None:
@@ -365,7 +379,10 @@ class StrideVectorEnv(VectorEnv):
         model = self.model
         if len(states) == 0:
             return loop_stride_batch(model, states, actions, grounds, self._info_keys)
-        if isinstance(model, HasStrideBatch) and not self._batch_warned:
+        if self._batch_model is None or self._batch_model[0] is not model:
+            # (a runtime Protocol check costs ~10 µs: once per model, not per step)
+            self._batch_model = (model, isinstance(model, HasStrideBatch))
+        if self._batch_model[1] and not self._batch_warned:
             batch = model.stride_batch(states, actions, grounds)
             missing = [k for k in self._info_keys if k not in batch.info]
             if not missing:
@@ -409,7 +426,7 @@ class StrideVectorEnv(VectorEnv):
         ok = batch.code == CODE_OK
         new = batch.state
         x = new.T
-        oob = ok & ((new < self._o_low) | (new > self._o_high)).any(axis=1)
+        oob = ok & _outside_box(new, self._o_low, self._o_high)
         failure = _FAILURE_NAMES[batch.code]
         failure[oob] = OUT_OF_BOUNDS
         rule = env._extra_failure(x)
@@ -485,13 +502,20 @@ class StrideVectorEnv(VectorEnv):
                 "energy": np.where(ok, env._absolute_energy(batch.info["energy"],
                                                              self.grounds[act]), np.nan),
             }
+        every = act.size == N  # no sub-env was reset instead: the rows are the columns
         infos: dict[str, Any] = {}
         for key in _FLOAT_KEYS:
-            col = np.full(N, np.nan)
-            col[act] = rows[key]
+            if every:
+                col = np.array(rows[key], dtype=np.float64)
+            else:
+                col = np.full(N, np.nan)
+                col[act] = rows[key]
             infos[key] = col
-        fail = np.full(N, None, dtype=object)
-        fail[act] = failure
+        if every:
+            fail = failure.copy()
+        else:
+            fail = np.full(N, None, dtype=object)
+            fail[act] = failure
         infos["failure"] = fail
         infos["ground"] = np.where(stepped, self.grounds, np.nan)
         infos["action_clipped"] = clipped & stepped
