@@ -6,7 +6,7 @@
 
 In one run, for each env id, on actions at the env's nominal action (the same for every
 sub-env and step; episodes that end are reset, as training does; ``--roughness`` [m]
-is passed to every env, so each stride also draws its ground height):
+is passed to every env that takes it, so each stride also draws its ground height):
 
 - ``gym.make(id)`` stepped in a Python loop (wrappers included), the reference;
 - ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")``, the native
@@ -127,6 +127,11 @@ def main() -> None:
     print(f"{'':26s} {'cpu':>9s} {'1 thr cpu':>9s} {'':>6s} {f'{threads} thr wall':>9s} "
           f"{'':>6s} {'cpu':>8s}")
     for env_id in ids:
+        try:
+            gym.make(env_id, **options)
+        except ValueError as exc:  # e.g. the impulse hopper is flat by construction
+            print(f"{env_id:26s} skipped: {exc}")
+            continue
         one_cpu, one_wall = single_rates(env_id, options)
         native1, _, path = vector_rates(env_id, n, args.steps, "vector_entry_point", 1,
                                         options)
