@@ -417,3 +417,31 @@ def test_sub_env_draws_seed_unseeded_generators_and_serve_other_bit_generators()
     for _ in range(3):
         got = rngs.draws(rows).uniform(-0.2, 0.3)
         assert _bits(got) == _bits([single[i].uniform(-0.2, 0.3) for i in rows.tolist()])
+
+
+def test_sub_env_rngs_copies_draw_from_their_own_generators():
+    """A deepcopy or pickle of the generators (as of a whole vector env) draws what the
+    original would, from its own copies: the original's generators stay untouched."""
+    import copy
+    import pickle
+
+    rngs, single = _twins(6)
+    rows = np.arange(6)
+    rngs.draws(rows).uniform(0.0, 1.0)
+    for s in single:
+        s.uniform(0.0, 1.0)
+    for twin in (copy.deepcopy(rngs), pickle.loads(pickle.dumps(rngs))):
+        before = [g.bit_generator.state for g in rngs._gens]
+        got = twin.draws(rows).uniform(-1.0, 1.0)
+        assert [g.bit_generator.state for g in rngs._gens] == before
+        ref = [copy.deepcopy(s).uniform(-1.0, 1.0) for s in single]
+        assert _bits(got) == _bits(ref)
+    nat = gym.make_vec("slip_envs/SLIP-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                       roughness=0.01)
+    nat.reset(seed=1)
+    twin = copy.deepcopy(nat)
+    a = np.full((3, 1), SLIP_GAIT_BETA, np.float32)
+    for _ in range(3):
+        mine, theirs = nat.step(a), twin.step(a)
+        assert np.array_equal(mine[0], theirs[0])
+        assert np.array_equal(mine[4]["ground"], theirs[4]["ground"])

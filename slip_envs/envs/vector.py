@@ -200,6 +200,18 @@ class SubEnvRNGs:
     def __len__(self) -> int:
         return len(self._gens)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the C addresses belong to these generators in this process: a copy (pickle,
+        # deepcopy) keeps the generators only and finds its own copies' addresses
+        return {"gens": list(self._gens)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        gens = state["gens"]
+        self.__init__(len(gens))
+        for i, rng in enumerate(gens):
+            if rng is not None:
+                self._set(i, rng)
+
     def __getitem__(self, i: int) -> np.random.Generator:
         rng = self._gens[i]
         if rng is None:
