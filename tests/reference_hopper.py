@@ -87,7 +87,9 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
         return fun
 
     def ev_touch(t, q):
-        return q[0] - y_td
+        # only a descending hip touches down: the flight starts at the touchdown height
+        # on flat ground, and a zero at t = 0 must not count as the touchdown
+        return q[0] - y_td if q[1] < 0.0 else 1.0
     ev_touch.terminal, ev_touch.direction = True, -1
 
     def ev_maxc(t, q):

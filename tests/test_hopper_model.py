@@ -133,6 +133,22 @@ def test_spring_stride_matches_scipy_reference(f, state, u, ground):
     assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
 
 
+def test_spring_short_flight_on_flat_ground_matches_scipy_reference():
+    """A slow liftoff and a strong actuator (fuzz, seed 0): the flight (7.7 ms) is shorter
+    than the reference's first solver step, which once found the touchdown at t = 0 (its
+    event function starts at 0 on flat ground) and began the stance rising."""
+    p = HopperParams(m=8.170638462567384, I=2.883010042507936, g=19.98899305758716,
+                     f=11459.879430936313, vertical="spring", omega_n=8.307659352731227,
+                     zeta=0.09127077469125999, l0=2.9037686320945273)
+    state = (0.0, -6.622291094904735, 0.07726920551526634)
+    s = Hopper(p).stride(np.array(state), [0.0])
+    ref = reference_spring(p, state, 0.0)
+    assert s.failure is None and ref.failure is None
+    assert ref.t_flight == pytest.approx(2.0 * state[2] / p.g, rel=1e-12)  # the parabola
+    np.testing.assert_allclose(s.state, ref.state, rtol=1e-9, atol=1e-10)
+    assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
+
+
 def test_spring_continuous_stride_matches_scipy_reference():
     p = HopperParams(vertical="spring", f=20.0, pitch_control="continuous", kp=0.4, kd=0.05)
     state = (0.1, -0.3, 1.4)

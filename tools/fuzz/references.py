@@ -8,10 +8,11 @@ reference the tests already trust and adds what the fuzzer needs around it:
   integrating the same polar right-hand side (``reference_slip._stance_polar``) with one
   terminal event per failure of the vocabulary and taking the first in time, and checks
   the touchdown instant in closed form (``oracle.slip_apex_flight``).
-* Hopper: ``reference_impulse`` and ``reference_spring`` of ``tests/test_hopper_model.py``
-  (the full (y, y_dot, theta, theta_dot) ODE with events). The adapter adds the section
-  checks (no_flight at a liftoff with y_dot <= 0, no_touchdown below the next ground) and
-  declines (``UNDECIDED``) where the reference's fixed horizons would end the run early.
+* Hopper: ``reference_impulse`` and ``reference_spring`` of ``tests/reference_hopper.py``
+  (the full (y, y_dot, theta, theta_dot) ODE with events; each returns a ``RefStride``).
+  The adapter adds the section checks (no_flight at a liftoff with y_dot <= 0,
+  no_touchdown below the next ground) with near-tie margins, and declines
+  (``UNDECIDED``) states beyond its range and very long flights or stances.
 * SLIPPER: ``reference_stride`` and ``reference_touchdown_stride`` of
   ``tests/test_slipper_eom_generated.py`` (lambdified sympy Lagrange equations). The
   first flight is judged in closed form (``oracle``); a reference result that carries a
@@ -44,8 +45,8 @@ RTOL = ATOL = 1e-12  #: reference tolerances (the tests' own)
 LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
 SLIP_HORIZON_HALF_PERIODS = 100.0  #: stance horizon of the SLIP adapter [half periods]
 NEAR_TIE = 1e-8  #: a stance margin below this (natural units) makes a disagreement a near tie
-HOPPER_FLIGHT_HORIZON = 90.0  #: reference_spring stops flights at 100 s [s]
-HOPPER_STANCE_HORIZON = 9.0  #: ... and each stance phase at 10 s [s]
+HOPPER_FLIGHT_HORIZON = 90.0  #: the adapter declines longer flights (reference cost) [s]
+HOPPER_STANCE_HORIZON = 9.0  #: ... and stances of 1.5 damped periods beyond this [s]
 UNDECIDED = "undecided"
 
 
@@ -303,21 +304,24 @@ def _finite_or_failed(state: np.ndarray, res: RefResult) -> RefResult:
 
 def hopper_impulse(model: Any, state: np.ndarray, action: np.ndarray,
                    ground: float) -> RefResult:
-    """Impulse hopper (theta, theta_dot) by tests/test_hopper_model.reference_impulse."""
+    """Impulse hopper (theta, theta_dot) by tests/reference_hopper.reference_impulse."""
     if not np.all(np.abs(state) < 1e150) or abs(float(action[0])) > 1e150:
         return undecided("state beyond the reference's range")
-    ref = _call(_module("test_hopper_model").reference_impulse,
+    ref = _call(_module("reference_hopper").reference_impulse,
                 model.params, [float(v) for v in state], float(action[0]))
     if isinstance(ref, RefResult):
         return ref
-    ref = np.asarray(ref, float)
-    return _finite_or_failed(ref, RefResult(frozenset({None}), ref,
+    if ref.failure is not None:
+        return failure(ref.failure, t_event=float(ref.t_stance))
+    out = np.asarray(ref.state, float)
+    return _finite_or_failed(out, RefResult(frozenset({None}), out,
                                             t_event=model.params.contact_time))
 
 
 def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
                   ground: float) -> RefResult:
-    """Spring hopper (theta, theta_dot, y_dot) by tests/test_hopper_model.reference_spring."""
+    """Spring hopper (theta, theta_dot, y_dot) by tests/reference_hopper.reference_spring
+    (its stance cap is the model's: STANCE_CAP_DAMPED_PERIODS damped leg periods)."""
     p = model.params
     th, om, v0 = (float(v) for v in state)
     v_unit = math.sqrt(p.g * p.l0)
@@ -331,22 +335,22 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
     if disc < 0.0:
         return failure("no_touchdown", note="the next ground is above the apex")
     if (v0 + math.sqrt(disc)) / p.g > HOPPER_FLIGHT_HORIZON:
-        return undecided("flight longer than reference_spring's horizon")
+        return undecided("flight longer than the adapter's horizon")
     if 1.5 * p.damped_period > HOPPER_STANCE_HORIZON:
-        return undecided("stance longer than reference_spring's horizon")
+        return undecided("stance longer than the adapter's horizon")
     if not (abs(th) < 1e150 and abs(om) < 1e150 and abs(float(action[0])) < 1e150):
         return undecided("state beyond the reference's range")
-    out = _call(_module("test_hopper_model").reference_spring, p, [th, om, v0],
+    ref = _call(_module("reference_hopper").reference_spring, p, [th, om, v0],
                 float(action[0]), ground)
-    if isinstance(out, RefResult):
-        return out
-    if isinstance(out[0], str):
-        if out[0] == "no_touchdown":  # the closed form above found the touchdown: a big
-            # step of the (polynomial, error-free) flight skipped the event
-            return undecided("reference_spring's flight step skipped the touchdown")
-        return failure(out[0])
-    ref = np.asarray(out[0], float)
-    return _finite_or_failed(ref, RefResult(frozenset({None}), ref, t_event=float(out[2])))
+    if isinstance(ref, RefResult):
+        return ref
+    if ref.failure is not None:
+        if ref.failure == "no_touchdown":  # the closed form above found the touchdown
+            return undecided("reference_spring found no touchdown the closed form finds")
+        return failure(ref.failure, t_event=float(ref.t_stance))
+    out = np.asarray(ref.state, float)
+    return _finite_or_failed(out, RefResult(frozenset({None}), out,
+                                            t_event=float(ref.t_stance)))
 
 
 # --- SLIPPER -----------------------------------------------------------------------------
