@@ -10,6 +10,7 @@ process.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -295,7 +296,7 @@ def _spoked_stand_ins():
             check_nonnegative(self, "r_g")
 
     class StandIn:
-        """Keeps its state (energy unchanged: passes the dissipation check)."""
+        """Keeps its state on flat ground (energy unchanged: passes the dissipation check)."""
 
         conserves_energy = False
 
@@ -307,10 +308,14 @@ def _spoked_stand_ins():
             u = as_vector(action, 1, "action", self.action_names)
             if self.action_names == ("beta",) and not 0.0 < u[0] < math.pi:
                 raise ValueError("beta must be in (0, pi)")
-            if self.action_names == ("kappa",) and not u[0] > 0.0:
-                raise ValueError("kappa must be > 0")
-            if not (isinstance(ground, float) and ground == 0.0):
-                raise ValueError("flat ground only")
+            if self.action_names == ("kappa",) and not 0.1 <= u[0] <= 10.0:
+                raise ValueError("kappa must be in [0.1, 10]")
+            if self.state_names[0] == "theta" and not (0.0 < x[0] < math.pi and x[1] > 0.0):
+                raise ValueError("theta must be in (0, pi) and l_dot > 0")
+            if not (isinstance(ground, float) and math.isfinite(ground)):
+                raise ValueError("ground must be a finite float")
+            if ground != 0.0:  # (a kept state would gain m g ground): a named failure
+                return Stride(np.full(x.size, np.nan), "no_touchdown", math.nan, math.nan, {})
             return Stride(x.copy(), None, 0.1, 0.2, {})
 
         def energy(self, state):
@@ -329,13 +334,17 @@ def _spoked_stand_ins():
 
 def test_spoked_entries_run_when_the_models_exist(monkeypatch):
     import slip_envs.models as models
-    cases = [FC.CASES_BY_NAME["FlywheelSLIP"], FC.CASES_BY_NAME["SpokedRunner"]]
+    # (the out-of-range stride calls of the real SpokedRunner entry are source text that
+    # names the real classes: not for the stand-ins)
+    cases = [FC.CASES_BY_NAME["FlywheelSLIP"],
+             dataclasses.replace(FC.CASES_BY_NAME["SpokedRunner"], bad_ctor=None)]
     fly, spoked = _spoked_stand_ins()
     monkeypatch.setattr(models, "FlywheelSLIP", fly, raising=False)
     monkeypatch.setattr(models, "SpokedRunner", spoked, raising=False)
     rep = run(Options(**{**QUICK, "reference_sample": 0}), cases=cases, progress=False)
     assert not rep.unavailable and not rep.errors
-    for name in ("FlywheelSLIP", "SpokedRunner"):
-        assert rep.acc[name].outcomes["ok"] == 120
-        assert rep.acc[name].counts[("energy", "checked")] > 100
+    for name in ("FlywheelSLIP", "SpokedRunner"):  # flat ground: ok; a ground step: no_touchdown
+        out = rep.acc[name].outcomes
+        assert out["ok"] + out["no_touchdown"] == 120 and out["ok"] >= 60
+        assert rep.acc[name].counts[("energy", "checked")] > 50  # (finite energies)
     assert rep.anomaly_count() == 0, format_report(rep)

@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import oracle, references
+from . import oracle, references, references_spoked
 from . import sampling as S
 from .checks import TOKEN_TEXT, kernel_tokens
 
@@ -79,8 +79,9 @@ class Case:
         requires: names that ``slip_envs.models`` must export for the case to run.
         starts_in_stance: a touchdown section (a no_touchdown then follows a stance).
         keep_info: info keys the oracle reads (kept per stride).
-        bad_ctor: extra constructor calls that must raise ValueError, as (label,
-            source) pairs evaluated with the models' names in scope.
+        bad_ctor: extra calls (constructors, out-of-range strides) that must raise
+            ValueError, as (label, source) pairs evaluated with the models' names in
+            scope.
         bins: (built, states, actions) -> {bin name: labels per row}, diagnostics.
     """
 
@@ -505,11 +506,35 @@ def _spoked_build(cls_name: str) -> Callable[[Rng], Built]:
     return build
 
 
+def _positive_speed(unit: float) -> S.Draw:
+    """Speeds > 0 [unit = sqrt(g l0)]: ordinary, slow, subnormal-small, fast, absurd."""
+    return lambda rng, k: unit * S.mixture(rng, k, [
+        (0.55, S.log_range(1e-2, 3.0)),
+        (0.15, S.log_range(1e-6, 1e-2)),
+        (0.05, S.log_range(1e-300, 1e-6)),
+        (0.15, S.log_range(3.0, 1e3)),
+        (0.10, S.log_range(1e3, 1e200)),
+    ])
+
+
+def _kappas() -> S.Draw:
+    """Stiffness scales inside the model's KAPPA_RANGE (its edges included): a kappa
+    outside it is invalid input, checked by the bad-input phase (``_spoked_bad``)."""
+    from slip_envs.models.spoked import KAPPA_RANGE
+    lo, hi = KAPPA_RANGE
+    return lambda rng, k: S.mixture(rng, k, [
+        (0.5, S.log_range(max(lo, 0.3), min(hi, 3.0))), (0.1, S.const(1.0)),
+        (0.3, S.log_range(lo, hi)), (0.1, S.choice([lo, hi]))])
+
+
 def _spoked_sample(rng: Rng, b: Built, n: int) -> Sample:
+    """Valid inputs only (valid input must never raise): theta in (0, pi) and
+    l_dot > 0 at the spoked runner's liftoff section, kappa in KAPPA_RANGE; both
+    models take a next-ground height."""
     u = b.u
     draws = {"y": None, "vx": S.forward_speed(u.speed, b.extra["omega_l0"]),
              "omega": S.spin_rate(u.rate), "theta": S.touchdown_angles(),
-             "l_dot": S.generic_value(3 * u.speed), "theta_dot": S.spin_rate(u.rate)}
+             "l_dot": _positive_speed(u.speed), "theta_dot": S.spin_rate(u.rate)}
     names = b.model.state_names
     cols = {}
     for name in names:
@@ -520,12 +545,26 @@ def _spoked_sample(rng: Rng, b: Built, n: int) -> Sample:
     action_names = b.model.action_names
     if action_names == ("beta",):
         a = S.touchdown_angles()(rng, n)
-    else:  # a stiffness scale kappa > 0
-        a = S.mixture(rng, n, [(0.5, S.log_range(0.3, 3.0)), (0.1, S.const(1.0)),
-                               (0.4, S.log_range(1e-3, 1e3))])
+    else:  # a stiffness scale kappa
+        a = _kappas()(rng, n)
+    ground = S.ground_steps(u.l0)(rng, n)
     if "y" in names:
-        cols["y"] = u.l0 * np.sin(a) + S.clearance(u.l0)(rng, n)
-    return np.column_stack([cols[nm] for nm in names]), a[:, None], None
+        cols["y"] = ground + u.l0 * np.sin(a) + S.clearance(u.l0)(rng, n)
+    return np.column_stack([cols[nm] for nm in names]), a[:, None], ground
+
+
+def _spoked_bad(b: Built) -> list[tuple[str, str]]:
+    """Out-of-range liftoff states and stiffness scales of the spoked runner (ValueError)."""
+    from slip_envs.models.spoked import KAPPA_RANGE
+    src = b.src
+    lo, hi = KAPPA_RANGE
+    good = "[1.2, 1.0, 1.0]"
+    calls = [(f"state {x}", f"{src}.stride({x}, [1.0])")
+             for x in ("[1.2, 0.0, 1.0]", "[1.2, -1.0, 1.0]", "[0.0, 1.0, 1.0]",
+                       "[3.141592653589793, 1.0, 1.0]", "[-0.5, 1.0, 1.0]", "[4.0, 1.0, 1.0]")]
+    calls += [(f"kappa = {k!r}", f"{src}.stride({good}, [{k!r}])")
+              for k in (0.0, -1.0, math.nextafter(lo, 0.0), math.nextafter(hi, math.inf), 1e3)]
+    return calls
 
 
 def _spoked_energy(b: Built, x: np.ndarray, a: np.ndarray) -> float:
@@ -580,8 +619,10 @@ CASES: list[Case] = [
       for v in ("impulse", "spring") for c in ("discrete", "continuous")],
     *_slipper_cases(),
     Case("FlywheelSLIP", _spoked_build("FlywheelSLIP"), _spoked_sample, energy=_spoked_energy,
-         dissipative=True, requires=("FlywheelSLIP",)),
+         dissipative=True, reference=references_spoked.flywheel_apex,
+         requires=("FlywheelSLIP",)),
     Case("SpokedRunner", _spoked_build("SpokedRunner"), _spoked_sample, angles=(0,),
-         energy=_spoked_energy, dissipative=True, requires=("SpokedRunner",)),
+         energy=_spoked_energy, dissipative=True, reference=references_spoked.spoked_liftoff,
+         requires=("SpokedRunner",), bad_ctor=_spoked_bad),
 ]
 CASES_BY_NAME = {c.name: c for c in CASES}
