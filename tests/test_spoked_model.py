@@ -115,6 +115,39 @@ def test_touchdown_time_is_the_first_root_of_the_tip_height():
             assert s.t_flight == pytest.approx(first[0], rel=1e-12, abs=1e-14)
 
 
+def test_lifted_spoke_with_a_tiny_length_rate_lifts_off():
+    """Fuzz, seed 0: l_dot = 3e-184 m/s at the liftoff. The lifted spoke's tip starts at the
+    ground and rises at l_dot sin θ > 0 (then as t² with l0 sin θ ω² − g > 0); its height
+    rate written as vy − l0 ω cos θ was round-off of either sign, and a negative one made
+    the stride no_flight at t = 0. The reference: spoke 1 lands, then double_support."""
+    p = dict(m=290.84026313056074, k=362550.48420279886, l0=1.707010335487874,
+             g=14.124284589960142, r_g=0.0, d=6)
+    x, kappa = (1.3704878414063542, 2.980093422243919e-184, 23.044942092750567), 1.2725178032515427
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride(x, [kappa])
+    out, _, t_st, _, spoke, _ = ref.spoked_stride(x, kappa, ref.Phys(**p))
+    assert (s.failure, s.info["spoke"]) == (out, spoke) == ("double_support", 1)
+    assert s.t_stance == pytest.approx(t_st, rel=1e-9)
+
+
+def test_touchdown_of_a_body_spinning_backwards_absurdly_fast():
+    """Fuzz, seed 0: θ̇ = −5.5e76 rad/s. The hub's and the tips' first-reach times were
+    (b + sqrt(b² + 2 a f))/a with b < 0 (0 by cancellation): the flight stalled and the
+    stride was integration_failed. Spoke 3 lands when the body has turned back ~0.05 rad;
+    the spin's impulse then makes θ̇ < 0 at once: reversed at the touchdown instant."""
+    p = SpokedRunnerParams(m=638.3522440304754, k=109540.25540835565, l0=0.10369537065592076,
+                           g=2.7132396367043614, r_g=0.0002061942028271951, d=4)
+    th, ld, w = 0.9209862792658519, 0.005929359957060475, -5.509779221448634e+76
+    s = SpokedRunner(p).stride([th, ld, w], [2.0723634990100455])
+    assert (s.failure, s.t_stance, s.info["spoke"]) == ("reversed", 0.0, 3)
+    r = s.info["result"]
+    # the landing tip is at the ground (closed-form flight) and the impact reverses the body
+    t = (r.psi_td - (th - 3 * 2 * math.pi / p.d)) / w  # the spoke's turn: the flight time
+    assert 0.0 < t < 1e-77
+    y = p.l0 * math.sin(th) + (ld * math.sin(th) + p.l0 * w * math.cos(th)) * t - 0.5 * p.g * t * t
+    assert abs(y - p.l0 * math.sin(r.psi_td)) <= 1e-12 * p.l0
+    assert r.theta_dot_td < 0.0
+
+
 # --- energy and momentum ------------------------------------------------------------------
 def test_energy_and_angular_momentum_through_touchdown():
     p = SpokedRunnerParams(d=5, r_g=0.3)

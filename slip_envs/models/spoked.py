@@ -108,6 +108,7 @@ KAPPA_RANGE = (0.1, 10.0)  #: allowed stiffness scales κ of the next spoke [-]
 D_MAX = 64  #: most spokes allowed
 FLIGHT_MAX_ITER = 4000  #: safe steps allowed in one touchdown search
 TOUCH_RTOL = 4e-15  #: a tip within this fraction of l0 of the ground touches it [-]
+SERIES_TURN = 0.5  #: a − sin a by its series below this turn [rad]
 
 #: what landed (or failed) at the end of a flight
 Touchdown = namedtuple("Touchdown", ["code", "t", "spoke", "psi", "vx", "vy", "x_hub",
@@ -144,6 +145,46 @@ class SpokedRunnerParams(FlywheelSLIPParams):
 
 # --- compiled kernels ------------------------------------------------------------------
 @njit(cache=True)
+def _a_minus_sin(a):
+    """a − sin a [rad] without cancellation for small |a| (its Taylor series, error below
+    1e-16 relative for |a| <= SERIES_TURN)."""
+    if abs(a) > SERIES_TURN:
+        return a - math.sin(a)
+    a2 = a * a
+    # a³/3! − a⁵/5! + … − a¹⁵/15!, nested
+    r = 1.0
+    for n in (15, 13, 11, 9, 7, 5):
+        r = 1.0 - a2 / (n * (n - 1)) * r
+    return a * a2 / 6.0 * r
+
+
+@njit(cache=True)
+def _lifted_tip(t, l_dot, s, c, om, l0, g):
+    """Height above the ground it left [m] and its rate [m/s] of the tip of the spoke that
+    lifted off t [s] ago at leg angle θ (sin θ = s, cos θ = −x/l0 = c) with length rate
+    l̇ and spin ω: y(t) − l0 sin(θ + ωt) with y(t) = l0 s + (l̇ s + l0 ω c) t − g t²/2,
+    written as l̇ s t − g t²/2 + l0 (s (1 − cos ωt) + c (ωt − sin ωt)) so that the
+    tip's height and rate just after the liftoff (0 and l̇ sin θ > 0) keep their sign
+    instead of the round-off of l0 ω cos θ."""
+    a = om * t
+    half = math.sin(0.5 * a)
+    one_minus_cos = 2.0 * half * half
+    f = l_dot * s * t - 0.5 * g * t * t + l0 * (s * one_minus_cos + c * _a_minus_sin(a))
+    df = l_dot * s - g * t + l0 * om * (c * one_minus_cos + s * math.sin(a))
+    return f, df
+
+
+@njit(cache=True)
+def _first_reach(f, df, curvature):
+    """The first τ >= 0 [s] where f + df τ − curvature τ²/2 = 0 (f >= 0 [m], curvature
+    > 0 [m/s²]), in the form without cancellation for either sign of df [m/s]."""
+    root = math.sqrt(df * df + 2.0 * curvature * f)
+    if df >= 0.0:
+        return (df + root) / curvature
+    return 2.0 * f / (root - df)
+
+
+@njit(cache=True)
 def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
     """Flight from the liftoff (θ, l̇, θ̇) of spoke 0 to the first touchdown (module
     docstring). Positions relative to the foot of spoke 0. Returns a Touchdown: the
@@ -175,21 +216,25 @@ def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
             return Touchdown(CODE_FELL, t, -1, nan, vx, vyt, x0 + vx * t, it)
         step = math.inf
         if fh > 0.0:
-            step = (vyt + math.sqrt(vyt * vyt + 2.0 * g * fh)) / g  # exact: f'' = -g
+            step = _first_reach(fh, vyt, g)  # exact: f'' = -g
         hit = -1
         # spoke 0 falls back onto the ground it left until the body has turned half a
         # revolution; after that it can only come down ahead, on the next ground
         back = abs(om * t) < math.pi
         for i in range(d):
-            psi = theta - i * spacing + om * t
-            f = y - l0 * math.sin(psi) - (0.0 if (i == 0 and back) else ground)
-            df = vyt - l0 * om * math.cos(psi)
+            if i == 0:  # lifted off at height 0, rising: a form without cancellation
+                f, df = _lifted_tip(t, l_dot, s, c, om, l0, g)
+                if not back:
+                    f -= ground
+            else:
+                psi = theta - i * spacing + om * t
+                f = y - l0 * math.sin(psi) - ground
+                df = vyt - l0 * om * math.cos(psi)
             if f <= tol and df <= 0.0:
                 if hit < 0:
                     hit = i
                 continue
-            fp = max(f, 0.0)
-            tau = (df + math.sqrt(df * df + 2.0 * bound * fp)) / bound
+            tau = _first_reach(max(f, 0.0), df, bound)
             if tau < step:
                 step = tau
         if hit >= 0:
