@@ -90,6 +90,65 @@ def test_refined_steps_still_match_reference(x, beta_deg):
     assert out is None and rel_error(s.state, nxt) <= 1e-9
 
 
+def _reference_stance(p, x, beta, ground=0.0):
+    """reference_spoked's stance from the apex x: exact fall, then the scipy stance."""
+    vy = -math.sqrt(2.0 * p.g * (x[0] - ground - p.l0 * math.sin(beta)))
+    phys = ref.Phys(m=p.m, k=p.k, l0=p.l0, g=p.g, r_g=p.r_g)
+    return ref.stance(beta, np.array([x[1], vy]), x[2], phys, 1.0, "flywheel")
+
+
+def test_first_event_in_time_wins_within_one_step():
+    """Fuzz, seed 0: a hard landing on a soft leg; the hub's forward speed reaches 0
+    (reversed) 6 ms before it reaches the ground (fell), both inside one step. An event
+    located later in the step order used to skip the others whose bracket ended after it."""
+    p = FlywheelSLIPParams(m=27.315099229438392, k=112.433682070131, l0=5.210145265677957,
+                           g=1.2827611636719731, r_g=0.0950194321423295)
+    x, beta, ground = (375.75598157976367, 0.8396225299566498, -8.474568204594533), \
+        1.325343104051922, -0.15693205186465262
+    s = FlywheelSLIP(p).stride(x, [beta], ground=ground)
+    out, t_st, _, _ = _reference_stance(p, x, beta, ground)
+    assert s.failure == out == "reversed"
+    assert s.t_stance == pytest.approx(t_st, rel=1e-9)
+
+
+def test_stance_shorter_than_its_first_step():
+    """Fuzz, seed 0: a flat leg (beta = 176 deg) landing almost tangentially on a body
+    spinning at 1200 rad/s: the impact sets the leg turning at 185 rad/s and the
+    centrifugal term ends the stance after 1.44 us, well inside the first 1.8 ms step,
+    whose end the hub reaches below the ground (it was reported fell): no_flight (the hub
+    leaves downward)."""
+    p = FlywheelSLIPParams(m=1.299853979094567, k=15086.767265732566, l0=0.1843781106509814,
+                           g=4.077732805112471, r_g=0.07846320298972007)
+    x, beta = (0.012405389301904466, 0.0, 1203.6430352188984), 3.077617574410354
+    s = FlywheelSLIP(p).stride(x, [beta])
+    out, t_st, end, _ = _reference_stance(p, x, beta)
+    assert out is None and end[3] < 0.0  # a liftoff, moving down
+    assert s.failure == "no_flight"
+    assert s.t_stance == pytest.approx(t_st, rel=1e-8)
+
+
+def test_grazing_stance_below_round_off_of_the_leg_length():
+    """Fuzz, seed 0: beta = 1.1e-10 (a flat leg) and vx = 0 at the apex: l_dot = -1.8e-11
+    m/s at touchdown, and the whole compression (~1e-19 m) is far below the round-off of
+    l. The stance ends when the centrifugal term l theta_dot^2 has reversed l_dot, after
+    t = 2 |l_dot| / (l0 theta_dot^2 - g sin beta) (its Taylor expansion, exact to
+    O(t * rate)); over it theta_dot changes by theta_ddot t. Locating the root of
+    l0^2 - l^2 on round-off gave a 13x longer stance and the spin 1.7e-5 off."""
+    p = FlywheelSLIPParams(m=0.0160275676879514, k=0.03274351245357677, l0=1.878985266149949,
+                           g=1.731982229945901, r_g=1.0284663967211745)
+    x, beta = (0.007082567117012864, 0.0, 0.3708141017439545), 1.135335395101324e-10
+    s = FlywheelSLIP(p).stride(x, [beta])
+    assert s.ok
+    l0, g, rg2 = p.l0, p.g, p.r_g ** 2
+    vy = -math.sqrt(2.0 * g * (x[0] - l0 * math.sin(beta)))
+    l_dot = -x[1] * math.cos(beta) + vy * math.sin(beta)
+    th_dot = (l0 * (x[1] * math.sin(beta) + vy * math.cos(beta)) + rg2 * x[2]) / (l0 ** 2 + rg2)
+    t = -2.0 * l_dot / (l0 * th_dot ** 2 - g * math.sin(beta))
+    th_ddot = (-2.0 * l0 * l_dot * th_dot - g * l0 * math.cos(beta)) / (l0 ** 2 + rg2)
+    assert s.t_stance == pytest.approx(t, rel=1e-6)
+    assert s.state[2] == pytest.approx(th_dot + th_ddot * t, rel=1e-10)
+
+
 def test_no_liftoff_at_the_stance_cap():
     model = FlywheelSLIP(stance_time_cap=0.05)
     s = model.stride([1.0, 5.0, 4.4], [68 * DEG])

@@ -41,14 +41,17 @@ stances), and 1/GRAVITY_STEPS of √(l0/g). Each step's error is estimated from 
 two diagonal entries of the extrapolation tableau; above :data:`ERR_TOL` (in units of
 l0 and of the touchdown speed) the step is halved, at most :data:`MAX_REFINE` times,
 after which the stride is ``integration_failed``. The step that holds the liftoff
-predicted by a Taylor model is aimed at it, and steps (and event corrections) shorter
-than RK4_MAX_SUB·RK4_LIMIT over the fastest rate are taken by RK4 sub-steps. Events
-(liftoff, the hub reaching the ground, leg collapse, the hub moving backward, and for
-the spoked runner another spoke's tip reaching the ground) are detected on each step
-from the end values and from the cubic Hermite interpolant of each event function
-(which also catches a dip below zero inside a step), and located by safeguarded
-Newton on the integrator itself; the first event in time wins, exact ties go fell,
-reversed, double_support, liftoff. At liftoff the velocity is scaled onto the stance's
+predicted by a Taylor model is aimed at it (the first step too: a grazing touchdown's
+stance can be far shorter than a step), and steps (and event corrections) shorter than
+RK4_MAX_SUB·RK4_LIMIT over the fastest rate are taken by RK4 sub-steps; a stance so
+short that l0² − l² never rises above its own round-off (:data:`GRAZE_PEAK`) ends at
+the Taylor model's liftoff time. Events (liftoff, the hub reaching the ground, leg
+collapse, the hub moving backward, and for the spoked runner another spoke's tip
+reaching the ground) are detected on each step from the end values and from the cubic
+Hermite interpolant of each event function (which also catches a dip below zero inside
+a step), and located by safeguarded Newton on the integrator itself; the first event in
+time wins (every event that has crossed by then is located), exact ties (to within
+:data:`TIE_RTOL`) go fell, reversed, double_support, liftoff. At liftoff the velocity is scaled onto the stance's
 energy level (:func:`project_energy`); a correction above :data:`ENERGY_CHECK` is
 ``integration_failed``.
 
@@ -97,10 +100,14 @@ ERR_TOL = 1e-10  #: per-step error estimate bound, in units of l0 and of the tou
 MAX_REFINE = 8  #: step halvings allowed before a stance is integration_failed
 EVENT_MAX_ITER = 60  #: iterations locating one event (safeguarded Newton + bisection)
 EVENT_RTOL = 4e-16  #: an event function within this fraction of its scale counts as zero [-]
+TIE_RTOL = 4.0 * EVENT_RTOL  #: at an event, another within this fraction of its scale of zero
+# ties with it (exact ties go fell, reversed, double_support, liftoff) [-]
 RK4_LIMIT = 2.5e-3  #: RK4 sub-steps are at most this long times the fastest rate [-]
 # (local error ~ (rate·Δt)⁵/120 < 1e-15 of the motion's scale)
 RK4_MAX_SUB = 4  #: steps of up to this many RK4 sub-steps replace a GBS step (16 vs 37 evaluations)
 AIM_MIN = 1e-3  #: a step aimed at the predicted liftoff is at least this fraction of a macro step
+GRAZE_PEAK = 1e-14  #: a stance whose liftoff function l0² − l² peaks below this fraction of
+# l0² (a few hundred ulps) ends at the Taylor model's liftoff time (the function is round-off)
 COLLAPSE_FRACTION = 0.05  #: the leg has collapsed at l <= this fraction of l0 [-]
 RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
 ENERGY_CHECK = 1e-8  #: a liftoff velocity off the stance energy level by more than this
@@ -435,11 +442,15 @@ def _locate(k, hi, guess, hx, hy, hvx, hvy, x, y, vx, vy, w2, l0, g, rg2, inv_l0
 
 
 @njit(cache=True)
-def _liftoff_time(x, y, vx, vy, w2, l0, g, rg2):
+def _liftoff_time(x, y, vx, vy, w2, l0, g, rg2, at_touchdown):
     """Predicted time [s] to liftoff from a stance state (l < l0): the first positive root
-    of the quadratic Taylor model of l0² − l²(t); inf if it has none."""
-    ax, ay = _accel(x, y, vx, vy, w2, l0, g, rg2)
-    g0 = l0 * l0 - (x * x + y * y)
+    of the quadratic Taylor model of l0² − l²(t); inf if it has none. At the touchdown
+    (``at_touchdown``) the leg is at rest length by construction, so the model's constant
+    term is 0 exactly (not the round-off of l0² − x² − y²): the root is then the length of
+    a grazing stance that the centrifugal term ends within its first step (and the spring
+    force, 0 at rest length, is left out rather than taken from that round-off)."""
+    ax, ay = _accel(x, y, vx, vy, 0.0 if at_touchdown else w2, l0, g, rg2)
+    g0 = 0.0 if at_touchdown else l0 * l0 - (x * x + y * y)
     g1 = -2.0 * (x * vx + y * vy)
     g2 = -2.0 * (vx * vx + vy * vy + x * ax + y * ay)
     # g0 + g1 t + g2 t²/2 = 0, g0 > 0
@@ -497,10 +508,15 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
         if t >= t_cap:
             return StanceResult(CODE_NO_LIFTOFF, t_cap, x, y, vx, vy, refinements)
         hh = h
-        if t > 0.0:
-            tp = _liftoff_time(x, y, vx, vy, w2, l0, g, rg2)
-            if tp < hh:
-                hh = max(tp, AIM_MIN * h_macro)
+        tp = _liftoff_time(x, y, vx, vy, w2, l0, g, rg2, t == 0.0)
+        # a grazing stance whose whole compression is below the round-off of the liftoff
+        # function l0² − l² (its peak ~ g'(0) tp/4): the root cannot be located on it, so
+        # the liftoff is the Taylor model's tp (accurate to O(rate·tp) relative)
+        graze = t == 0.0 and tp < hh and d0[lo_slot] * tp <= 4.0 * GRAZE_PEAK * l0 * l0
+        if graze:
+            hh = tp
+        elif tp < hh:
+            hh = max(tp, AIM_MIN * h_macro)
         capped = False
         if t + hh >= t_cap:
             hh = t_cap - t
@@ -524,6 +540,11 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
         best_tau = math.inf
         bx, by, bvx, bvy = nx, ny, nvx, nvy
         for k in range(n_ev):
+            if k == lo_slot and graze:  # the liftoff at the step's end (see graze)
+                if hh < best_tau:
+                    best_tau, best_k = hh, k
+                    bx, by, bvx, bvy = nx, ny, nvx, nvy
+                continue
             ga, gb = g0[k], g1[k]
             da, db = d0[k] * hh, d1[k] * hh
             if k == lo_slot and 0.0 < gb <= EVENT_RTOL * scale[k] and db < 0.0:
@@ -551,7 +572,14 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
             else:
                 continue
             if hi > best_tau:
-                continue  # cannot come first
+                # an earlier event was located at best_tau: this one comes first only if
+                # it has crossed by then (its bracket then shrinks to (0, best_tau])
+                _events(bx, by, bvx, bvy, w2, l0, g, rg2, w_vx, w_spin, sp_cos, sp_sin, gt, dt)
+                if gt[k] > 0.0:
+                    continue
+                hi = best_tau
+                guess = 0.5 * best_tau
+                hx, hy, hvx, hvy = bx, by, bvx, bvy
             tau, ex, ey, evx, evy = _locate(k, hi, guess, hx, hy, hvx, hvy, x, y, vx, vy, w2,
                                             l0, g, rg2, inv_l0, inv_v, rate, w_vx, w_spin,
                                             sp_cos, sp_sin, scale[k], table, gt, dt)
@@ -562,11 +590,11 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
                 bx, by, bvx, bvy = ex, ey, evx, evy
         if best_k >= 0:
             # at the event instant, an event of higher priority that is also at (or past)
-            # zero wins the tie
+            # zero, to within the round-off its root is located to, wins the tie
             _events(bx, by, bvx, bvy, w2, l0, g, rg2, w_vx, w_spin, sp_cos, sp_sin, gt, dt)
             code = CODE_OK
             for k in range(n_ev):
-                if k == best_k or gt[k] <= 0.0:
+                if k == best_k or gt[k] <= TIE_RTOL * scale[k]:
                     if k == EV_FELL or k == EV_COLLAPSE:
                         code = CODE_FELL
                     elif k == EV_REVERSED:
