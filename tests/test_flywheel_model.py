@@ -383,6 +383,39 @@ def test_bad_parameters_raise(kwargs):
 def test_bad_inputs_raise(state, action):
     with pytest.raises(ValueError):
         FlywheelSLIP().stride(state, action)
+    with pytest.raises(ValueError):  # the same as arrays (the fast path, where they are float)
+        FlywheelSLIP().stride(np.array(state), np.array(action))
+
+
+def test_fast_path_equals_converted_inputs_and_names_the_fields():
+    """float64 arrays (the compiled fast path, fields unpacked by position) and lists
+    (converted and checked first) give the same stride, and ``info`` agrees with the
+    named ``result`` field by field."""
+    model = FlywheelSLIP()
+    rng = np.random.default_rng(3)
+    outcomes = set()
+    for _ in range(60):
+        x = [rng.uniform(0.85, 1.1), rng.uniform(-0.5, 7), rng.uniform(0, 6)]
+        beta = rng.uniform(55, 80) * DEG
+        fast = model.stride(np.array(x), np.array([beta]))
+        slow = model.stride(x, [beta])
+        outcomes.add(fast.failure)
+        assert fast.failure == slow.failure
+        np.testing.assert_array_equal(fast.state, slow.state)
+        assert tuple(fast.info["result"]) == pytest.approx(tuple(slow.info["result"]),
+                                                           rel=0, abs=0, nan_ok=True)
+        r = fast.info["result"]
+        m = model.params.m
+        assert fast.info["liftoff"] == (r.x_lo, r.y_lo, r.vx_lo, r.vy_lo)
+        assert fast.info["stride_length"] == r.stride_length or math.isnan(r.stride_length)
+        assert fast.info["t_fall"] == r.t_fall or math.isnan(r.t_fall)
+        assert fast.info["impact_loss"] == m * r.loss or math.isnan(r.loss)
+        assert fast.info["energy"] == m * r.energy or math.isnan(r.energy)
+        assert fast.t_stance == r.t_stance or math.isnan(r.t_stance)
+        if fast.ok:
+            assert fast.t_flight == r.t_flight
+            np.testing.assert_array_equal(fast.state, [r.y, r.vx, r.omega])
+    assert None in outcomes and len(outcomes) > 1
 
 
 def test_bad_ground_raises():

@@ -67,7 +67,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
 
 from slip_envs.models._integrators import N_STAGES, NEVILLE, STEP_SEQUENCE
 from slip_envs.models.base import (
@@ -120,6 +120,7 @@ PARALLEL_MIN_ROWS = 1024  #: stride_batch runs rows in parallel threads from thi
 BAD_STATE = -1
 BAD_ACTION = -2
 BAD_GROUND = -3
+BAD_SHAPE = -4  #: state or action of the wrong length (array entry point)
 
 # event slots of the stance kernel, in tie priority order (docs/models.md, "Failures")
 EV_FELL = 0  #: hub height y above the foot (> 0 while standing)
@@ -744,6 +745,35 @@ def apex_stride(y_apex, vx_apex, omega, beta, ground, w2, l0, g, rg2, t_cap):
                       st.vy, st.refinements, e_next)
 
 
+_REAL = types.float64
+_VECTOR = types.float64[::1]  # C-contiguous: an exact match is the dispatcher's fast path
+
+
+@njit((_VECTOR, _VECTOR, _REAL, _REAL, _REAL, _REAL, _REAL, _REAL, _VECTOR), cache=True)
+def apex_stride_arrays(state, action, ground, w2, l0, g, rg2, t_cap, out):
+    """:func:`apex_stride` for a float64 state (y, vx, ω) and action (β,) array, writing
+    the next state (y, vx, ω) into ``out`` (3,) (NaN on failure) and handing back the
+    plain tuple of the ApexStride fields (boxing the namedtuple costs more): the fast
+    path of ``FlywheelSLIP.stride``. The explicit signature compiles no other versions:
+    any other argument type is a TypeError (the caller then converts and checks)."""
+    if state.size != 3 or action.size != 1 or out.size != 3:
+        nan = math.nan
+        return ApexStride(BAD_SHAPE, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan,
+                          nan, nan, nan, nan, nan, 0, nan)[:]
+    r = apex_stride(state[0], state[1], state[2], action[0], ground, w2, l0, g, rg2, t_cap)
+    out[0] = r.y
+    out[1] = r.vx
+    out[2] = r.omega
+    return r[:]
+
+
+@njit(cache=True)
+def apex_stride_values(y_apex, vx_apex, omega, beta, ground, w2, l0, g, rg2, t_cap):
+    """:func:`apex_stride` handing back the plain tuple of its fields (rebuilt as the
+    ApexStride by the caller): the path of converted (non-float64-array) inputs."""
+    return apex_stride(y_apex, vx_apex, omega, beta, ground, w2, l0, g, rg2, t_cap)[:]
+
+
 @njit(cache=True)
 def _apex_row(i, states, betas, grounds, w2, l0, g, rg2, t_cap, out_state, out_code,
               out_t_stance, out_t_flight, out_length, out_loss, out_energy):
@@ -798,6 +828,8 @@ REC_NAMES = ("x", "y", "vx", "vy", "phi", "omega")  #: record=True columns (hub,
 _F64 = np.dtype(np.float64)
 _SHAPE_1 = (1,)
 _SHAPE_3 = (3,)
+_new_tuple = tuple.__new__  # a kernel result namedtuple from its plain tuple, no copy
+_empty = np.empty
 
 
 def ground_height(ground: Any) -> float:
@@ -919,35 +951,61 @@ class FlywheelSLIP:
         if code == BAD_ACTION:
             raise ValueError(f"beta (touchdown angle from the ground) must be finite and in "
                              f"(0, pi) rad, got {beta!r}")
-        raise ValueError(f"ground must be a finite height [m], got {ground!r}")
+        if code == BAD_GROUND:
+            raise ValueError(f"ground must be a finite height [m], got {ground!r}")
+        raise AssertionError(f"kernel input code {code} without a bad input")
 
     # --- the stride -----------------------------------------------------------------------
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
-        """One apex-to-apex stride. Failures are data (``Stride.failure``)."""
-        s = state
-        if not (type(s) is np.ndarray and s.shape == _SHAPE_3 and s.dtype is _F64):
-            s = real_array(state, "state", (3,), self.state_names)
-        if type(action) is np.ndarray and action.shape == _SHAPE_1 and action.dtype is _F64:
-            beta = action.item()
-        else:
-            beta = self._beta(action)
+        """One apex-to-apex stride. Failures are data (``Stride.failure``).
+
+        Fast path: float64 arrays and a float ground go straight to the compiled kernel
+        (which checks finiteness, shapes and the range of beta); anything else is
+        converted and checked first (:func:`~slip_envs.models.base.real_array`), as in
+        ``SLIP.stride``."""
         if type(ground) is not float:
             ground = ground_height(ground)
-        y, vx, om = s.tolist()
-        r = apex_stride(y, vx, om, beta, ground, self._w2, self._l0, self._g, self._rg2,
-                        self._t_cap)
+        new_state = _empty(3)
+        try:
+            fields = apex_stride_arrays(state, action, ground, self._w2, self._l0, self._g,
+                                        self._rg2, self._t_cap, new_state)
+        except TypeError:  # not float64 arrays: convert (ints) or reject (bool, str, ...)
+            fields = self._converted(state, action, ground)
+            new_state[0] = fields[1]
+            new_state[1] = fields[2]
+            new_state[2] = fields[3]
+        # the ApexStride fields by name, unpacked in the namedtuple's order (cheaper than
+        # reading the attributes of the rebuilt namedtuple)
+        (code, _y, _vx, _om, t_stance, t_flight, t_fall, stride_length, _vy_td, _om_td,
+         _l_dot_td, _th_dot_td, loss, x_lo, y_lo, vx_lo, vy_lo, _refinements,
+         energy) = fields
+        r = _new_tuple(ApexStride, fields)
         m = self._m
-        info = {"stride_length": r.stride_length, "energy": m * r.energy,
-                "impact_loss": m * r.loss, "t_fall": r.t_fall,
-                "liftoff": (r.x_lo, r.y_lo, r.vx_lo, r.vy_lo), "result": r}
-        if r.code:
-            if r.code < 0:
-                self._raise(r.code, s, beta, ground)
-            return Stride(np.full(3, math.nan), FAILURE_CODES[r.code], r.t_stance, math.nan,
+        info = {"stride_length": stride_length, "energy": m * energy,
+                "impact_loss": m * loss, "t_fall": t_fall,
+                "liftoff": (x_lo, y_lo, vx_lo, vy_lo), "result": r}
+        if code:
+            if code < 0:
+                self._bad_input(code, state, action, ground)
+            return Stride(np.full(3, math.nan), FAILURE_CODES[code], t_stance, math.nan,
                           info)
-        traj = self._trajectory(s, beta, ground, r) if record else None
-        return Stride(np.array((r.y, r.vx, r.omega)), None, r.t_stance, r.t_flight, info, traj)
+        traj = None
+        if record:
+            traj = self._trajectory(self._state(state), self._beta(action), ground, r)
+        return Stride(new_state, None, t_stance, t_flight, info, traj)
+
+    def _converted(self, state: Any, action: Any, ground: float) -> tuple:
+        y, vx, om = real_array(state, "state", _SHAPE_3, self.state_names).tolist()
+        beta = self._beta(action)
+        return apex_stride_values(y, vx, om, beta, ground, self._w2, self._l0, self._g,
+                                  self._rg2, self._t_cap)
+
+    def _bad_input(self, code: int, state: Any, action: Any, ground: float) -> None:
+        """Raise the ValueError that names the bad input of a kernel code < 0."""
+        s = self._state(state)  # wrong shapes, dtypes and non-finite entries raise here
+        beta = self._beta(action)
+        self._raise(code, s, beta, ground)
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
         """N strides in one compiled call (numba prange threads from PARALLEL_MIN_ROWS rows
