@@ -268,6 +268,40 @@ def test_bad_parameters_raise(kwargs):
 def test_bad_inputs_raise(state, action):
     with pytest.raises(ValueError):
         SpokedRunner().stride(state, action)
+    with pytest.raises(ValueError):  # the same as arrays (the fast path, where they are float)
+        SpokedRunner().stride(np.array(state), np.array(action))
+
+
+def test_fast_path_equals_converted_inputs_and_names_the_fields():
+    """float64 arrays (the compiled fast path, fields unpacked by position) and lists
+    (converted and checked first) give the same stride, and ``info`` agrees with the
+    named ``result`` field by field."""
+    model = SpokedRunner()
+    x0, _ = model.nominal_state()
+    rng = np.random.default_rng(5)
+    outcomes = set()
+    for i in range(40):
+        x = (x0 * (1.0 + rng.uniform(-0.3, 0.3, 3))).tolist()
+        kappa = rng.uniform(0.5, 1.5)
+        fast = model.stride(np.array(x), np.array([kappa]))
+        slow = model.stride(x, [kappa])
+        outcomes.add(fast.failure)
+        assert fast.failure == slow.failure
+        np.testing.assert_array_equal(fast.state, slow.state)
+        assert tuple(fast.info["result"]) == pytest.approx(tuple(slow.info["result"]),
+                                                           rel=0, abs=0, nan_ok=True)
+        r = fast.info["result"]
+        m = model.params.m
+        assert fast.info["liftoff"] == (r.x_lo, r.y_lo, r.vx_lo, r.vy_lo)
+        assert fast.info["spoke"] == r.spoke
+        assert fast.info["stride_length"] == r.stride_length or math.isnan(r.stride_length)
+        assert fast.info["impact_loss"] == m * r.loss or math.isnan(r.loss)
+        assert fast.t_stance == r.t_stance or math.isnan(r.t_stance)
+        if fast.ok:
+            assert fast.t_flight == r.t_flight
+            np.testing.assert_array_equal(fast.state, [r.theta, r.l_dot, r.theta_dot])
+            assert fast.info["energy"] == model.energy(fast.state)
+    assert None in outcomes and len(outcomes) > 1
 
 
 def test_batch_rows_equal_single_strides_bit_for_bit():

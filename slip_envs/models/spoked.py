@@ -65,7 +65,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
 
 from slip_envs.models.base import (
     CODE_DOUBLE_SUPPORT,
@@ -85,6 +85,7 @@ from slip_envs.models.base import (
 from slip_envs.models.flywheel import (
     BAD_ACTION,
     BAD_GROUND,
+    BAD_SHAPE,
     BAD_STATE,
     ENERGY_CHECK,
     PARALLEL_MIN_ROWS,
@@ -337,6 +338,32 @@ def liftoff_stride(theta, l_dot, theta_dot, kappa, ground, m_k, l0, g, rg2, d, c
                         x_foot, length, st.refinements)
 
 
+_REAL = types.float64
+_INT = types.int64
+_VECTOR = types.float64[::1]  # C-contiguous: an exact match is the dispatcher's fast path
+
+
+@njit((_VECTOR, _VECTOR, _REAL, _REAL, _REAL, _REAL, _REAL, _INT, _REAL, _REAL, _REAL, _REAL,
+       _VECTOR), cache=True)
+def liftoff_stride_arrays(state, action, ground, m_k, l0, g, rg2, d, cap_factor, t_cap_fixed,
+                          kappa_lo, kappa_hi, out):
+    """:func:`liftoff_stride` for a float64 state (θ, l̇, θ̇) and action (κ,) array,
+    writing the next state into ``out`` (3,) (NaN on failure) and handing back the plain
+    tuple of the SpokedStride fields: the fast path of ``SpokedRunner.stride``. The
+    explicit signature compiles no other versions: any other argument type is a
+    TypeError (the caller then converts and checks)."""
+    if state.size != 3 or action.size != 1 or out.size != 3:
+        nan = math.nan
+        return SpokedStride(BAD_SHAPE, nan, nan, nan, nan, nan, -1, nan, nan, nan, nan, nan,
+                            nan, nan, nan, nan, nan, nan, nan, 0)[:]
+    r = liftoff_stride(state[0], state[1], state[2], action[0], ground, m_k, l0, g, rg2, d,
+                       cap_factor, t_cap_fixed, kappa_lo, kappa_hi)
+    out[0] = r.theta
+    out[1] = r.l_dot
+    out[2] = r.theta_dot
+    return r[:]
+
+
 @njit(cache=True)
 def _liftoff_row(i, states, kappas, grounds, m_k, l0, g, rg2, d, cap_factor, t_cap_fixed,
                  kappa_lo, kappa_hi, out_state, out_code, out_t_stance, out_t_flight,
@@ -378,6 +405,10 @@ def liftoff_stride_rows(states, kappas, grounds, m_k, l0, g, rg2, d, cap_factor,
 
 
 # --- Python side -------------------------------------------------------------------------
+_new_tuple = tuple.__new__  # a kernel result namedtuple from its plain tuple, no copy
+_empty = np.empty
+
+
 class SpokedRunner:
     """The d-spoke runner on the liftoff section (module docstring; docs/models.md,
     "Spoked runner").
@@ -426,6 +457,9 @@ class SpokedRunner:
                 raise ValueError(f"stance_time_cap must be a finite time > 0 s, got {cap!r}")
             self._t_cap = cap
         _check_ratio(params, "k κ_max/m", self._mk * KAPPA_RANGE[1])
+        self._kernel_params = (self._mk, params.l0, params.g, self._rg2, params.d,
+                               STANCE_CAP_HALF_PERIODS, self._t_cap, KAPPA_RANGE[0],
+                               KAPPA_RANGE[1])
 
     def __getstate__(self) -> dict[str, Any]:
         return {"params": self.params, "stance_time_cap": self._t_cap or None}
@@ -455,7 +489,9 @@ class SpokedRunner:
         if code == BAD_ACTION:
             raise ValueError(f"kappa (stiffness scale of the next spoke) must be finite and in "
                              f"[{KAPPA_RANGE[0]}, {KAPPA_RANGE[1]}], got {kappa!r}")
-        raise ValueError(f"ground must be a finite height [m], got {ground!r}")
+        if code == BAD_GROUND:
+            raise ValueError(f"ground must be a finite height [m], got {ground!r}")
+        raise AssertionError(f"kernel input code {code} without a bad input")
 
     def _kernel(self, s: np.ndarray, kappa: float, ground: float) -> Any:
         p = self.params
@@ -466,26 +502,43 @@ class SpokedRunner:
     # --- the stride -----------------------------------------------------------------------
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
-        """One liftoff-to-liftoff stride. Failures are data (``Stride.failure``)."""
-        s = self._state(state)
-        kappa = self._kappa(action)
+        """One liftoff-to-liftoff stride. Failures are data (``Stride.failure``).
+
+        Fast path: float64 arrays and a float ground go straight to the compiled kernel
+        (which checks finiteness, shapes and the ranges of θ, l̇ and κ); anything else is
+        converted and checked first (:func:`~slip_envs.models.base.real_array`)."""
         if type(ground) is not float:
             ground = ground_height(ground)
-        r = self._kernel(s, kappa, ground)
-        code = r.code
+        new_state = _empty(3)
+        try:
+            fields = liftoff_stride_arrays(state, action, ground, *self._kernel_params,
+                                           new_state)
+        except TypeError:  # not float64 arrays: convert (ints) or reject (bool, str, ...)
+            fields = self._kernel(self._state(state), self._kappa(action), ground)[:]
+            new_state[0] = fields[1]
+            new_state[1] = fields[2]
+            new_state[2] = fields[3]
+        # the SpokedStride fields by name, unpacked in the namedtuple's order (cheaper than
+        # reading the attributes of the rebuilt namedtuple)
+        (code, theta, l_dot, theta_dot, t_stance, t_flight, spoke, _psi_td, _vx_td, _vy_td,
+         _l_dot_td, _theta_dot_td, loss, x_lo, y_lo, vx_lo, vy_lo, _x_foot, stride_length,
+         _refinements) = fields
+        r = _new_tuple(SpokedStride, fields)
         m = self.params.m
-        info = {"stride_length": r.stride_length, "energy": math.nan, "spoke": r.spoke,
-                "impact_loss": m * r.loss, "liftoff": (r.x_lo, r.y_lo, r.vx_lo, r.vy_lo),
+        info = {"stride_length": stride_length, "energy": math.nan, "spoke": spoke,
+                "impact_loss": m * loss, "liftoff": (x_lo, y_lo, vx_lo, vy_lo),
                 "result": r}
         if code != CODE_OK:
             if code < 0:
-                self._raise(code, s, kappa, ground)
-            return Stride(np.full(3, np.nan), FAILURE_CODES[code], r.t_stance, math.nan, info)
-        new = np.array([r.theta, r.l_dot, r.theta_dot])
-        info["energy"] = m * (0.5 * (r.l_dot * r.l_dot + self._J * r.theta_dot * r.theta_dot)
-                              + self._gl0 * math.sin(r.theta))
-        traj = self._trajectory(s, kappa, ground, r) if record else None
-        return Stride(new, None, r.t_stance, r.t_flight, info, traj)
+                s = self._state(state)  # wrong shapes, dtypes and non-finite entries raise here
+                self._raise(code, s, self._kappa(action), ground)
+            return Stride(np.full(3, np.nan), FAILURE_CODES[code], t_stance, math.nan, info)
+        info["energy"] = m * (0.5 * (l_dot * l_dot + self._J * theta_dot * theta_dot)
+                              + self._gl0 * math.sin(theta))
+        traj = None
+        if record:
+            traj = self._trajectory(self._state(state), self._kappa(action), ground, r)
+        return Stride(new_state, None, t_stance, t_flight, info, traj)
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
         """N strides in one compiled call (numba prange threads from PARALLEL_MIN_ROWS rows
