@@ -69,7 +69,21 @@ def test_stiff_continuous_spring_stride_is_bounded_and_accurate(kp, kd, f, v):
     finally:
         reference_hopper.RTOL, reference_hopper.ATOL = old
     assert ref.failure is None
-    assert rel_error(p, s.state, ref.state) < 1e-9
+    if kp != 0.0:
+        assert rel_error(p, s.state, ref.state) < 1e-9
+        return
+    # kp = 0: the pitch rate has a closed form, and the reference does not resolve it.
+    # In stance d(u + kd θ̇)/dt = −(kd F / I)(u + kd θ̇), so at liftoff
+    # θ̇ = −u/kd + (θ̇_td + u/kd) exp(−(kd/I) ∫F dt), with ∫F dt = m (ẏ_lo − ẏ_td) + m g t_s
+    # (momentum) and θ̇_td = θ̇_0, ẏ_td = −v (flight on flat ground). Here kd ∫F / I ~ 1800:
+    # θ̇ is −u/kd to machine precision, while DOP853 at 1e-13 is off by 4.5e-8 (and by
+    # −6.9e-10 at 3e-14: the reference's own error, not the model's).
+    u = 0.01
+    impulse = p.m * (s.state[2] + v) + p.m * p.g * s.t_stance
+    th_dot = -u / kd + (x[1] + u / kd) * math.exp(-kd / p.I * impulse)
+    expect = np.array([ref.state[0], th_dot, ref.state[2]])  # θ, ẏ from the reference
+    err = np.abs(s.state - expect) / np.maximum(np.abs(expect), reference_hopper.units(p))
+    assert err[1] < 1e-12 and err.max() < 1e-9
 
 
 def test_continuous_spring_beyond_the_step_bound_is_integration_failed():
