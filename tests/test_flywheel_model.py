@@ -483,3 +483,32 @@ def test_recorded_trajectory_is_continuous():
     assert tr.t[-1] == pytest.approx(s.period, rel=1e-12)
     assert tr["y"][-1] + 0.03 == pytest.approx(s.state[0], rel=1e-12)  # apex over new ground
     assert tr["vy"][-1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_spins_beyond_float64_fail_instead_of_hanging():
+    """Fuzz reproducer: at ω = 4.2e164 rad/s the impact's speed and energy loss overflow;
+    the stance then had an infinite rate, its RK4 sub-step count was int(NaN) and the
+    stride never returned (the fuzz's workers hung in stride_batch). Such a stride is
+    now integration_failed at once; below the overflow a stride succeeds with a finite
+    state that matches the closed form of its flight."""
+    model = FlywheelSLIP(FlywheelSLIPParams(m=0.10265599436974188, k=6.123317588846334,
+                                            l0=1.2094092491332753, g=2.4578146720719376,
+                                            r_g=0.002180082589939846))
+    beta = np.array([1.384209892989789])
+    x = np.array([95.44152103890565, -9.715107431443161e-05, 4.227172347795855e+164])
+    s = model.stride(x, beta, ground=-8.191726731084592e-06)
+    assert s.failure == "integration_failed"
+    b = model.stride_batch(x[None, :], beta[None, :], np.array([-8.191726731084592e-06]))
+    assert b.failure[0] == "integration_failed"
+    outcomes = set()
+    for omega in 10.0 ** np.arange(100.0, 309.0, 4.0):
+        s = model.stride(np.array([x[0], x[1], omega]), beta)
+        outcomes.add(s.failure)
+        assert s.failure in FAILURES or s.failure is None
+        if s.ok:
+            assert np.all(np.isfinite(s.state))
+            # ballistic rise from liftoff to the apex: y = y_lo + vy_lo² / (2 g)
+            y_lo, vy_lo = s.info["liftoff"][1], s.info["liftoff"][3]
+            assert s.state[0] == pytest.approx(y_lo + 0.5 * vy_lo ** 2 / model.params.g,
+                                               rel=1e-12)
+    assert None in outcomes and "integration_failed" in outcomes

@@ -346,3 +346,19 @@ def test_recorded_trajectory_turns_the_body_with_the_landing_spoke():
                                                                  abs=1e-12)
     assert tr["phi"][i] == pytest.approx(tr["phi"][i - 1], abs=1e-12)
     assert tr["y"][0] == pytest.approx(m.params.l0 * math.sin(x[0]), rel=1e-14)
+
+
+def test_spins_beyond_float64_fail_instead_of_hanging():
+    """The flywheel's overflow at touchdown (an impact whose speed or energy loss is not
+    a float64) ends the spoked stride as integration_failed, never as a stance with an
+    infinite rate; finite results otherwise."""
+    model = SpokedRunner()
+    x0 = np.asarray(model.nominal_state()[0], float)
+    outcomes = set()
+    for spin in 10.0 ** np.arange(100.0, 309.0, 4.0):
+        s = model.stride(np.array([x0[0], x0[1], spin]), [1.0])
+        outcomes.add(s.failure)
+        assert s.failure in FAILURES or s.failure is None
+        if s.ok:
+            assert np.all(np.isfinite(s.state))
+    assert "integration_failed" in outcomes

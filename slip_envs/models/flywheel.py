@@ -98,6 +98,7 @@ ERR_TOL = 1e-10  #: per-step error estimate bound, in units of l0 and of the tou
 # (the estimate, the last two diagonal entries of the tableau, is that of the order-10 entry:
 # the order-12 result kept is about ten times more accurate, ~1e-12 per default step)
 MAX_REFINE = 8  #: step halvings allowed before a stance is integration_failed
+MAX_STANCE_STEPS = 1_000_000  #: loop passes (steps and halvings) before a stance is integration_failed
 EVENT_MAX_ITER = 60  #: iterations locating one event (safeguarded Newton + bisection)
 EVENT_RTOL = 4e-16  #: an event function within this fraction of its scale counts as zero [-]
 TIE_RTOL = 4.0 * EVENT_RTOL  #: at an event, another within this fraction of its scale of zero
@@ -376,7 +377,10 @@ def short_step(x, y, vx, vy, h, w2, l0, g, rg2, rate):
     """A step of length h [s] (may be negative) with |h|·rate <= RK4_MAX_SUB·RK4_LIMIT:
     RK4 sub-steps, each with |h_sub|·rate <= RK4_LIMIT (error ~ (rate·h_sub)⁵/120 below
     round-off), instead of a full GBS step."""
-    n = max(1, int(math.ceil(abs(h) * rate / RK4_LIMIT)))
+    q = abs(h) * rate / RK4_LIMIT
+    if not math.isfinite(q):  # a rate beyond float64: the caller sees a non-finite step
+        return math.nan, math.nan, math.nan, math.nan
+    n = max(1, int(math.ceil(q)))
     hs = h / n
     for _ in range(n):
         x, y, vx, vy = rk4_step(x, y, vx, vy, hs, w2, l0, g, rg2)
@@ -503,9 +507,16 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
     t = 0.0
     h = h_macro
     refinements = 0
+    if not (math.isfinite(rate) and math.isfinite(h_macro) and h_macro > 0.0):
+        # speeds beyond float64 (an impact at an extreme spin): no step can be taken
+        return StanceResult(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
     h_min = h_macro * 0.5 ** MAX_REFINE
     short = RK4_MAX_SUB * RK4_LIMIT / rate  # steps up to this long are RK4 sub-steps [s]
+    steps = 0
     while True:
+        steps += 1
+        if steps > MAX_STANCE_STEPS:  # a bound on the work, whatever the inputs
+            return StanceResult(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)
         if t >= t_cap:
             return StanceResult(CODE_NO_LIFTOFF, t_cap, x, y, vx, vy, refinements)
         hh = h
@@ -711,6 +722,11 @@ def apex_stride(y_apex, vx_apex, omega, beta, ground, w2, l0, g, rg2, t_cap):
         return ApexStride(CODE_REVERSED, nan, nan, nan, 0.0, nan, t_fall, nan, vy_td, omega,
                           imp.l_dot, imp.theta_dot, imp.loss, x_td, y_td, imp.vx, imp.vy, 0, nan)
     speed = math.sqrt(imp.vx * imp.vx + imp.vy * imp.vy)
+    if not (math.isfinite(speed) and math.isfinite(imp.loss)):
+        # the impact's velocity or energy loss overflows float64 (an extreme spin)
+        return ApexStride(CODE_INTEGRATION_FAILED, nan, nan, nan, 0.0, nan, t_fall, nan, vy_td,
+                          omega, imp.l_dot, imp.theta_dot, imp.loss, x_td, y_td, imp.vx,
+                          imp.vy, 0, nan)
     h = stance_step(w2, l0, g, speed, STIFF_REFERENCE)
     v_scale = max(speed, math.sqrt(g * l0))
     st = stance(x_td, y_td, imp.vx, imp.vy, w2, l0, g, rg2, h, t_cap, v_scale, 1.0, 0.0,

@@ -306,6 +306,11 @@ def liftoff_stride(theta, l_dot, theta_dot, kappa, ground, m_k, l0, g, rg2, d, c
                             imp.vy, x_foot, nan, 0)
     w2 = m_k * kappa
     speed = math.sqrt(imp.vx * imp.vx + imp.vy * imp.vy)
+    if not (math.isfinite(speed) and math.isfinite(imp.loss)):
+        # the impact's velocity or energy loss overflows float64 (an extreme spin)
+        return SpokedStride(CODE_INTEGRATION_FAILED, nan, nan, nan, 0.0, nan, td.spoke, psi,
+                            td.vx, td.vy, imp.l_dot, imp.theta_dot, imp.loss, x_td, y_td,
+                            imp.vx, imp.vy, x_foot, nan, 0)
     h = stance_step(w2, l0, g, speed, STIFF_REFERENCE)
     t_cap = t_cap_fixed if t_cap_fixed > 0.0 else cap_factor * math.pi / math.sqrt(w2)
     v_scale = max(speed, math.sqrt(g * l0))
