@@ -25,9 +25,8 @@ REFERENCES_DOC = ROOT / "docs" / "references.md"
 
 #: files the programs write at run time (train.py's report): named in the docs, not in the repo
 GENERATED_OUTPUTS = frozenset({"report.md"})
-#: the internal contract that the code still cites by name; the lead replaces these
-#: citations with docs/models.md after the current work is merged (built from two parts
-#: so that this file does not cite it itself)
+#: the internal contract's file name, which nothing may cite (built from two parts so
+#: that this file does not cite it itself)
 KNOWN_BAD_CITATION = "MODELS" + ".md"
 #: citation keys docs/references.md must define
 REQUIRED_KEYS = ("the notes", "the source code", "the source")
@@ -186,12 +185,18 @@ def test_the_scan_sees_the_repository():
     assert "docs/models.md" in cited  # slip_envs/models/base.py cites it
 
 
+def _generated(path: str) -> bool:
+    """A run-time output: a report the trainer writes, or anything under runs/ (the
+    trainer's and the fuzz's output folder, users' results)."""
+    return path in GENERATED_OUTPUTS or Path(path).parts[:1] == ("runs",)
+
+
 def test_every_cited_document_exists():
     """Every *.md and docs/ path the code and docs mention is a file of the repository
     (relative to the root or to the citing file). Run-time outputs and the known-bad
     citation below are the only exceptions."""
     missing = [f"{c.where}: {c.path}" for c in _path_citations()
-               if c.path not in GENERATED_OUTPUTS and Path(c.path).name != KNOWN_BAD_CITATION
+               if not _generated(c.path) and Path(c.path).name != KNOWN_BAD_CITATION
                and not _exists(c)]
     assert not missing, "cited documents that do not exist:\n" + "\n".join(missing)
 
