@@ -40,6 +40,7 @@ import numpy as np
 from numba import njit, prange
 
 from slip_envs.models._slipper_eom import stance_energy, stance_field, stance_step
+from slip_envs.models._slipper_stiff import STIFF_SCRATCH_ROWS, stiff_step
 from slip_envs.models.base import (
     CODE_FELL,
     CODE_INTEGRATION_FAILED,
@@ -87,6 +88,19 @@ STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of
 P_SCALE_FACTOR = 3.0
 #: the hip torque's time scale sqrt((I + mu r_c^2)/|tau|) at touchdown counts this much [-]
 TORQUE_SCALE_FACTOR = 1.0
+#: a P law whose two torque scales put the step more than this far below all the other
+#: scales is stiff: its stance runs the linearly implicit step (_slipper_stiff), whose
+#: steps may grow (doubling) from the torque scale up to the other scales [-]
+STIFF_RATIO = 8.0
+#: The stiff step's error does not grow like h^11 with the step (its stiff part shrinks
+#: as the step grows), so its step doubles on trial: when err x STIFF_GROWTH is below the
+#: doubled step's tolerance, or the estimate is down to round-off (below STIFF_ROUNDOFF,
+#: in the scaled units: at the tolerance floor STEP_TOL_FLOOR the explicit rule would ask
+#: for an estimate below its own round-off). A trial that fails is halved back like any
+#: step, and the next STIFF_GROWTH_HOLD accepted steps keep their size [-]
+STIFF_GROWTH = 4.0
+STIFF_ROUNDOFF = 1e-14
+STIFF_GROWTH_HOLD = 8
 EVENT_MAX_ITER = 60  #: integrator calls to locate one stance event [-]
 EVENT_TAYLOR = 1e-6  #: a Newton correction below this (in steps) ends with a Heun step [-]
 EVENT_TIE_SLACK = 1e-3  #: interpolant roots this close (in steps) are located too [-]
@@ -511,6 +525,13 @@ def liftoff_com(l, th, ph, ld, thd, phd, x_foot, y_ground, rho_f):  # pragma: no
 # ------------------------------------------------------------------------------------
 @njit(cache=True)
 def initial_step(cfg, d, y, f, c0, kp, v_hip):  # pragma: no cover
+    """STEP_FRACTION x the shortest stance time scale at touchdown [s] (see
+    :func:`step_scale`, every scale counted)."""
+    return step_scale(cfg, d, y, f, c0, kp, v_hip, True)
+
+
+@njit(cache=True)
+def step_scale(cfg, d, y, f, c0, kp, v_hip, with_torque):  # pragma: no cover
     """STEP_FRACTION x the shortest stance time scale at touchdown [s]:
 
     * the leg spring's mode sqrt(m_eff / k) (see :func:`derived`; sqrt(m_f/k)-like for a
@@ -521,6 +542,10 @@ def initial_step(cfg, d, y, f, c0, kp, v_hip):  # pragma: no cover
     * the P law's relaxation (I + mu r_c^2) / K_phi (times P_SCALE_FACTOR) and the hip
       torque's sqrt((I + mu r_c^2) / |tau|) (times TORQUE_SCALE_FACTOR);
     * a short stance: 2 |l_dot| / l_ddot when the leg starts extending at once.
+
+    ``with_torque`` False leaves out the two torque scales: the stiff step
+    (:mod:`_slipper_stiff`) integrates the P law's relaxation implicitly (the caller then
+    passes the field without the torque, for the short-stance scale).
     """
     scale = math.sqrt(d.m_eff / cfg.k)
     rate = max(abs(y[8]), abs(y[9]), abs(y[7]) / cfg.l0)
@@ -531,12 +556,12 @@ def initial_step(cfg, d, y, f, c0, kp, v_hip):  # pragma: no cover
         t_pend = math.sqrt(d.j_body / (cfg.m_b * cfg.r_c * acc))
         if t_pend < scale:
             scale = t_pend
-    if kp > 0.0:
+    if kp > 0.0 and with_torque:
         t_p = P_SCALE_FACTOR * d.j_pitch / kp
         if t_p < scale:
             scale = t_p
     tau = abs(c0 - kp * y[9])
-    if tau > 0.0:
+    if tau > 0.0 and with_torque:
         t_tau = TORQUE_SCALE_FACTOR * math.sqrt(d.j_pitch / tau)
         if t_tau < scale:
             scale = t_tau
@@ -835,12 +860,23 @@ def _event_root(e, j0, j1, h, bern):  # pragma: no cover
     return bernstein_first_root(bern, n)
 
 
+@njit(cache=True, inline="always")
+def _step(y, f, h, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g, stiff,
+          sbuf):  # pragma: no cover
+    """One stance step: the explicit GBS step, or (``stiff``) the linearly implicit one."""
+    if stiff:
+        return stiff_step(y, f, h, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g,
+                          sbuf)
+    return stance_step(y, f, h, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g)
+
+
 @njit(cache=True)
 def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0,
-            g, rho_f, tol):  # pragma: no cover
+            g, rho_f, tol, stiff, sbuf):  # pragma: no cover
     """Locate event e inside the step of length h from (y, f), starting from the
     interpolant's root s0: safeguarded Newton on the step length, every trial a real
-    integrator step; a correction below EVENT_TAYLOR steps ends with a Heun step.
+    integrator step (the stiff one if ``stiff``, scratch ``sbuf``); a correction below
+    EVENT_TAYLOR steps ends with a Heun step (with the stiff step: one more step).
     On success the state at the event is in (yo, fo). Returns Located(ok, hh, calls):
     ok = 1 located, 0 no crossing (the interpolant's alarm was not real), -1 failed;
     calls: integrator steps taken."""
@@ -850,7 +886,8 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
     if hh <= 0.0:
         hh = 1e-3 * h
     for it in range(EVENT_MAX_ITER):
-        err = stance_step(y, f, hh, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g)
+        err = _step(y, f, hh, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g,
+                    stiff, sbuf)
         if not (err <= tol):  # (a sub-step of an accepted step: never expected)
             return Located(-1, hh, EVENT_MAX_ITER)
         val, rate = _value(e, yo, fo, l0, r_c, rho_f)
@@ -868,6 +905,12 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
                 hi >= 0.0 or dh > 0.0):
             if hh + dh < lo:  # (round-off near the step's start: never before it)
                 dh = lo - hh
+            if stiff:  # an explicit Heun step is unstable on the stiff direction
+                err = _step(y, f, hh + dh, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I,
+                            k, l0, g, stiff, sbuf)
+                if not (err <= tol):
+                    return Located(-1, hh + dh, EVENT_MAX_ITER)
+                return Located(1, hh + dh, it + 2)
             # Heun step over the tiny remainder (error O(dh^3))
             for i in range(NY):
                 scratch[0, i] = yo[i] + dh * fo[i]
@@ -903,8 +946,10 @@ def _step_tol(cfg, d, h, per_unit_step):  # pragma: no cover
 
 @njit(cache=True)
 def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, work, jets,
-                rec, nrec, t_rec, x_foot, y_ground, record):  # pragma: no cover
-    """Integrate one stance from the touchdown state y0 (field f0) with steps <= h0.
+                rec, nrec, t_rec, x_foot, y_ground, record, h_first, stiff,
+                sbuf):  # pragma: no cover
+    """Integrate one stance from the touchdown state y0 (field f0) with steps <= h0, the
+    first one h_first (<= h0); ``stiff``: with the linearly implicit step (scratch sbuf).
 
     ``units``: the error unit of each integrator component. ``relative``: the leg length
     and the rates are measured relative to their current size where it is larger (else
@@ -942,8 +987,10 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
     j1 = jets[1]
     _jets(y, f, l0, r_c, rho_f, j0)
     t = 0.0
-    h = h0
+    h = h_first
     steps = 0
+    grown = False  # (stiff step) the current step size is a trial growth
+    hold = 0  # (stiff step) accepted steps to wait before the next trial growth
     while True:
         if steps >= MAX_STANCE_STEPS:
             return CODE_INTEGRATION_FAILED, t, steps, nrec
@@ -961,12 +1008,15 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
             last = True
         accepted = False
         for _ in range(MAX_HALVINGS):
-            err = stance_step(y, f, hs, yn, fn, inv_scale, c0, kp, m_f, m_b, r_c, I, k,
-                              l0, g)
+            err = _step(y, f, hs, yn, fn, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g,
+                        stiff, sbuf)
             steps += 1
             if err <= _step_tol(cfg, d, hs, per_unit):
                 accepted = True
                 break
+            if grown:  # a trial growth of the stiff step failed: hold the step a while
+                hold = STIFF_GROWTH_HOLD
+                grown = False
             hs *= 0.5
             h = hs
             last = False
@@ -1002,7 +1052,7 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
                 cand[e_next] = 3.0  # located (or tried)
                 loc = _locate(e_next, y, f, hs, s_next, yb, fb, scratch, inv_scale, c0,
                               kp, m_f, m_b, r_c, I, k, l0, g, rho_f,
-                              _step_tol(cfg, d, s_next * hs, per_unit))
+                              _step_tol(cfg, d, s_next * hs, per_unit), stiff, sbuf)
                 steps += loc.calls
                 if loc.ok < 0:
                     return CODE_INTEGRATION_FAILED, t, steps, nrec
@@ -1023,8 +1073,8 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
             if best_e >= 0:
                 if record:
                     for i in range(1, RECORD_SUBSTEPS + 1):
-                        stance_step(y, f, best_hh * i / RECORD_SUBSTEPS, yb, fb, inv_scale,
-                                    c0, kp, m_f, m_b, r_c, I, k, l0, g)
+                        _step(y, f, best_hh * i / RECORD_SUBSTEPS, yb, fb, inv_scale,
+                              c0, kp, m_f, m_b, r_c, I, k, l0, g, stiff, sbuf)
                         nrec = _stance_record(rec, nrec, t_rec + t + best_hh * i
                                               / RECORD_SUBSTEPS, yb, x_foot, y_ground,
                                               r_c, rho_f)
@@ -1039,8 +1089,8 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
                 return CODE_FELL, t, steps, nrec
         if record:
             for i in range(1, RECORD_SUBSTEPS + 1):
-                stance_step(y, f, hs * i / RECORD_SUBSTEPS, yb, fb, inv_scale, c0, kp, m_f,
-                            m_b, r_c, I, k, l0, g)
+                _step(y, f, hs * i / RECORD_SUBSTEPS, yb, fb, inv_scale, c0, kp, m_f,
+                      m_b, r_c, I, k, l0, g, stiff, sbuf)
                 nrec = _stance_record(rec, nrec, t_rec + t + hs * i / RECORD_SUBSTEPS, yb,
                                       x_foot, y_ground, r_c, rho_f)
         for i in range(NY):
@@ -1050,8 +1100,16 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
         if last:
             return CODE_NO_LIFTOFF, t_cap, steps, nrec
         t += hs
-        if h < h0 and err * STEP_GROWTH < _step_tol(cfg, d, 2.0 * h, per_unit):
+        grown = False
+        if not stiff:
+            if h < h0 and err * STEP_GROWTH < _step_tol(cfg, d, 2.0 * h, per_unit):
+                h = min(2.0 * h, h0)
+        elif hold > 0:
+            hold -= 1
+        elif h < h0 and (err * STIFF_GROWTH < _step_tol(cfg, d, 2.0 * h, per_unit)
+                         or err <= STIFF_ROUNDOFF):
             h = min(2.0 * h, h0)
+            grown = True
 
 
 @njit(cache=True)
@@ -1062,9 +1120,12 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     Returns StanceEnd(code, t [s], steps, the stance state at the end, hip work [J],
     record rows). The hip work is the energy at the end minus at touchdown (exact zero
     is not claimed: a conservative stance is certified to ENERGY_TOL)."""
-    buf = np.empty(16 * NY + 36)  # one allocation for all vectors: integrator (rows 0-10),
-    work = buf[:16 * NY].reshape((16, NY))  # y0, f0, inverse scales, events, units
-    jets = buf[16 * NY:].reshape((2, 6, 3))  # event jets
+    # one allocation for all vectors: integrator (rows 0-10), y0, f0, inverse scales,
+    # events, units; the event jets; the stiff step's scratch
+    buf = np.empty(16 * NY + 36 + STIFF_SCRATCH_ROWS * NY)
+    work = buf[:16 * NY].reshape((16, NY))
+    jets = buf[16 * NY:16 * NY + 36].reshape((2, 6, 3))
+    sbuf = buf[16 * NY + 36:].reshape((STIFF_SCRATCH_ROWS, NY))
     y0 = work[11]
     y0[0] = cfg.l0
     y0[1] = beta
@@ -1082,6 +1143,23 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     for i in range(NY):
         f0[i] = fo[i]
     h0 = initial_step(cfg, d, y0, f0, c0, kp, v_hip)
+    # A P law whose relaxation (or torque) sets the step STIFF_RATIO times below every
+    # other scale: the linearly implicit step, first step h0, then up to the other scales
+    h_first = h0
+    stiff = False
+    if cfg.hip_mode == 2 and kp > 0.0:
+        # (the short-stance scale from the field without the torque: the touchdown
+        # transient's torque, over within the relaxation time, would set it)
+        fz = stance_field(y0[0], y0[1], y0[2], y0[3], y0[4], y0[5], y0[6], y0[7], y0[8],
+                          y0[9], 0.0, 0.0, cfg.m_f, cfg.m_b, cfg.r_c, cfg.I, cfg.k, cfg.l0,
+                          cfg.g)
+        f_free = work[13]  # (free until _run_stance fills the inverse scales)
+        for i in range(NY):
+            f_free[i] = fz[i]
+        h_slow = step_scale(cfg, d, y0, f_free, c0, kp, v_hip, False)
+        if h_slow > STIFF_RATIO * h0:
+            stiff = True
+            h0 = h_slow
     # Error units. Pass 1: the natural units (l0, sqrt(g l0), sqrt(g/l0), 1 rad, or the
     # touchdown's speed and rates where larger), relative to the current size where that
     # is larger (l, l_dot, theta_dot, phi_dot), error per unit step. A completed stance's
@@ -1116,7 +1194,9 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
             code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap,
                                                  unit_vec, pass_ == 0, pass_ == 0, c0, kp,
                                                  cfg, d, work, jets, rec, nrec0, t_rec,
-                                                 x_foot, y_ground, record)
+                                                 x_foot, y_ground, record,
+                                                 min(h_first, h0) / 2.0 ** refine, stiff,
+                                                 sbuf)
             steps += n_steps
             y = work[0]
             if code == CODE_INTEGRATION_FAILED:
