@@ -41,6 +41,9 @@ from slip_envs.models.slipper import LEG_COLLAPSE, STANCE_CAP_PERIODS, SLIPPERPa
 
 ROOT = Path(__file__).resolve().parents[1]
 RTOL = ATOL = 1e-12  #: DOP853 tolerances (atol times each coordinate's natural unit)
+#: the stance solver: DOP853; a stiff P law (microsecond relaxation against a stance of a
+#: second) needs an implicit one, "Radau" (tests of such strides set it)
+METHOD = "DOP853"
 SCAN = 16  #: event-function samples inside each DOP853 step [-]
 STOP_MARGIN = 1e-9  #: the solver stops this far (in units) past an event [-]
 FLIGHT_PER_TURN = 64  #: flight samples per pendulum turn [-]
@@ -193,7 +196,7 @@ def reference_stance(p: SLIPPERParams, y0, c0: float, kp: float) -> tuple[str, f
         return ev
 
     atol = ATOL * _units(p)
-    sol = solve_ivp(rhs, (0.0, t_cap), np.asarray(y0, float), method="DOP853", rtol=RTOL,
+    sol = solve_ivp(rhs, (0.0, t_cap), np.asarray(y0, float), method=METHOD, rtol=RTOL,
                     atol=atol, events=[stopper(i) for i in range(6)], dense_output=True)
     # dense scan of every step for the first event (a crossing and re-crossing inside a
     # step included); liftoff counts only after the leg has been shorter than l0
