@@ -1147,7 +1147,9 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     # other scale: the linearly implicit step, first step h0, then up to the other scales
     h_first = h0
     stiff = False
-    if cfg.hip_mode == 2 and kp > 0.0:
+    # (the spring scale bounds every other scale: a cheap test first, for the default gait)
+    if (cfg.hip_mode == 2 and kp > 0.0
+            and STIFF_RATIO * h0 < cfg.step_fraction * math.sqrt(d.m_eff / cfg.k)):
         # (the short-stance scale from the field without the torque: the touchdown
         # transient's torque, over within the relaxation time, would set it)
         fz = stance_field(y0[0], y0[1], y0[2], y0[3], y0[4], y0[5], y0[6], y0[7], y0[8],
