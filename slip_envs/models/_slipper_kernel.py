@@ -79,6 +79,9 @@ STEP_GROWTH = 4096.0
 MAX_REFINE = 3  #: stance re-integrations with half the step for the energy check [-]
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
 MAX_STANCE_STEPS = 200_000  #: cap on stance integrator steps before integration_failed [-]
+#: the same cap for a stance on the linearly implicit (stiff) step, whose steps cost about
+#: 4 µs: a stiff stance that needs more is integration_failed within about 20 ms [-]
+MAX_STIFF_STEPS = 4_000
 LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
 STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
 STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
@@ -992,7 +995,7 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
     grown = False  # (stiff step) the current step size is a trial growth
     hold = 0  # (stiff step) accepted steps to wait before the next trial growth
     while True:
-        if steps >= MAX_STANCE_STEPS:
+        if steps >= (MAX_STIFF_STEPS if stiff else MAX_STANCE_STEPS):
             return CODE_INTEGRATION_FAILED, t, steps, nrec
         # keep the rotation and the leg shortening per step bounded
         while (max(abs(y[8]), abs(y[9])) * h > STEP_ROTATION_LIMIT
