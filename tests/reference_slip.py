@@ -212,6 +212,9 @@ def reference_touchdown(delta, speed, beta, m=80.0, k=20_000.0, l0=1.0, g=9.81,
     if ya < y_td:
         return RefStride("no_touchdown", nan1, t_st, math.nan, end, td)
     t_fall, vy_td = _fall(ya - y_td, g)
+    if -l0 * math.cos(beta) * vx + y_td * vy_td >= 0.0:
+        # at the next touchdown the hip moves away from the foot: no stance begins
+        return RefStride("no_touchdown", nan1, t_st, math.nan, end, td)
     return RefStride(None, np.array([math.atan2(-vy_td, vx)]), t_st, t_rise + t_fall,
                      end, td)
 

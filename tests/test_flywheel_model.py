@@ -512,3 +512,34 @@ def test_spins_beyond_float64_fail_instead_of_hanging():
             assert s.state[0] == pytest.approx(y_lo + 0.5 * vy_lo ** 2 / model.params.g,
                                                rel=1e-12)
     assert None in outcomes and "integration_failed" in outcomes
+
+
+@pytest.mark.parametrize("x, beta, params", [
+    ([0.15860387783596772, 42.61510940819165, 1.3644789347491969e+155], 0.8146405735553741,
+     dict(m=133.11810290383133, k=152505.1498059894, l0=0.21426714002027686,
+          g=11.961100255924404, r_g=0.018649899800027462)),
+    ([26.70409910241627, 20.142329392806303, 7.469375837161077e+153], 0.0018199084590221292,
+     dict(m=897.9754389789856, k=1534716.4605706949, l0=1.5447618344034295,
+          g=6.273602739521399, r_g=0.5433529047718405)),
+])
+def test_energies_overflowing_in_joules_fail(x, beta, params):
+    """Fuzz reproducers: the kernel works per unit mass, where these strides stay finite;
+    times the mass, the impact loss (and the energy) overflow float64. They were
+    successes with info["impact_loss"] = inf; a number became infinite, so they are
+    integration_failed, in stride and in stride_batch alike."""
+    model = FlywheelSLIP(FlywheelSLIPParams(**params))
+    p = model.params
+    # the loss the impact law predicts is beyond float64 in joules: ½ m r_g² ω² alone
+    # (the spin's energy, which the locked impact mostly loses) overflows
+    with np.errstate(over="ignore"):
+        assert 0.5 * p.m * p.r_g ** 2 * np.float64(x[2]) ** 2 == np.inf
+    s = model.stride(np.array(x), np.array([beta]))
+    assert s.failure == "integration_failed"
+    assert np.all(np.isnan(s.state))
+    b = model.stride_batch(np.array([x, x]), np.array([[beta], [beta]]))
+    assert list(b.failure) == ["integration_failed"] * 2
+    assert np.all(np.isnan(b.state))
+    # a spin 1e150 times slower gives finite numbers in joules as well
+    s = model.stride(np.array([x[0], x[1], x[2] * 1e-150]), np.array([beta]))
+    if s.ok:
+        assert math.isfinite(s.info["impact_loss"]) and math.isfinite(s.info["energy"])

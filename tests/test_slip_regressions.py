@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from numba.core.registry import CPUDispatcher
 
-from reference_slip import reference_apex, stance_outcome
+from reference_slip import reference_apex, reference_touchdown, stance_outcome
 from slip_envs.models import SLIP, SLIPParams, SLIPTouchdown
 
 DEG = math.pi / 180.0
@@ -189,6 +189,34 @@ def test_a_hip_moving_away_from_the_foot_is_no_touchdown():
     assert math.isnan(s.t_stance) and "t_fall" in s.info
     assert stance_outcome(100 * DEG, 5.0, -math.sqrt(2 * 9.81 * (1 - math.sin(100 * DEG))),
                           80.0, 20_000.0, 1.0, 9.81)[0] == "no_touchdown"
+
+
+def test_a_touchdown_section_stride_ending_with_the_hip_moving_away_is_no_touchdown():
+    """Fuzz reproducer: a foot placed behind the hip (beta = 100.8 deg) on the touchdown
+    section. The flight after liftoff comes back to the touchdown height with the hip
+    moving away from the foot (l_dot = +0.0052 m/s, far from a tie), so no stance begins:
+    the stride used to return the next delta as a success. The reference (and the apex
+    section, where the same touchdown is checked after the fall) says no_touchdown."""
+    p = SLIPParams(m=443.53128037186826, k=2230153.109771555, l0=0.1385607884917461,
+                   g=0.9890905147668412)
+    model = SLIPTouchdown(p, speed=0.3540652709775223)
+    delta, beta = 0.7726639097570519, 1.7592134656049494
+    s = model.stride([delta], [beta])
+    assert s.failure == "no_touchdown"
+    assert math.isnan(s.state[0]) and s.t_stance > 0.0
+    ref = reference_touchdown(delta, model.speed, beta, p.m, p.k, p.l0, p.g,
+                              t_cap=model.stance_time_cap)
+    assert ref.failure == "no_touchdown"
+    # the stance itself agrees with the reference's liftoff to 1e-9
+    v_unit = math.sqrt(p.g * p.l0)
+    units = np.array([p.l0, p.l0, v_unit, v_unit])
+    lo = np.array(s.info["stance_end"])
+    end = np.array(ref.stance_end)
+    assert np.max(np.abs(lo - end) / np.maximum(np.abs(end), units)) < 1e-9
+    # the same flight from the apex section: the apex stride's touchdown check agrees
+    x, y, vx, vy = lo
+    apex = SLIP(p).stride([y + 0.5 * vy * vy / p.g, vx], [beta])
+    assert apex.failure == "no_touchdown"
 
 
 def test_an_apex_with_nonpositive_speed_is_carried_to_touchdown():

@@ -129,6 +129,28 @@ def test_lifted_spoke_with_a_tiny_length_rate_lifts_off():
     assert s.t_stance == pytest.approx(t_st, rel=1e-9)
 
 
+@pytest.mark.parametrize("l_dot", [3.170633426159409e-243, 1e-300, 5e-324])
+def test_a_backward_spin_after_a_liftoff_at_a_vanishing_length_rate(l_dot):
+    """Fuzz reproducer (l_dot = 3.2e-243 m/s, theta_dot < 0): the lifted spoke's tip
+    rises from the ground as l_dot sin θ t + (l0 ω² sin θ − g) t²/2. The safe flight steps
+    from the worst curvature grew only like the time since liftoff, the search ran out of
+    its 4000 steps and the stride was integration_failed; the reference: the hub lands
+    moving backwards, reversed. The flight now agrees with the reference (event, time)
+    down to the smallest positive l_dot."""
+    p = dict(m=6.221250293958724, k=403.2338845097421, l0=2.2093331701307686,
+             g=1.6493161480346359, r_g=0.0, d=6)
+    x, kappa = (1.1400193652690764, l_dot, -0.9593059439111034), 1.4239219220296568
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride(x, [kappa])
+    out, *_ = ref.spoked_stride(x, kappa, ref.Phys(**p))
+    assert s.failure == out == "reversed"
+    # the same flight at an ordinary length rate lands after the same time to 1e-9:
+    # l_dot enters the landing time only linearly
+    td = SpokedRunner(SpokedRunnerParams(**p)).stride((x[0], 1e-12, x[2]), [kappa])
+    assert td.failure == "reversed"
+    assert s.info["result"].vx_td == pytest.approx(td.info["result"].vx_td, rel=1e-9)
+    assert s.info["result"].vy_td == pytest.approx(td.info["result"].vy_td, rel=1e-9)
+
+
 def test_touchdown_of_a_body_spinning_backwards_absurdly_fast():
     """Fuzz, seed 0: θ̇ = −5.5e76 rad/s. The hub's and the tips' first-reach times were
     (b + sqrt(b² + 2 a f))/a with b < 0 (0 by cancellation): the flight stalled and the

@@ -741,6 +741,10 @@ def touchdown_stride(delta, speed, beta, w2, l0, g, h_spring, t_cap):
     if code != CODE_OK:
         return TouchdownStride(code, nan, st.t, nan, nan, end, st.refinements)
     vy_td = math.sqrt(2.0 * g * drop)
+    if not _loads(x_td, y_td, st.vx, -vy_td):
+        # the next touchdown finds the hip moving away from the foot (a foot placed
+        # behind the hip): no stance begins, so there is no next section state
+        return TouchdownStride(CODE_NO_TOUCHDOWN, nan, st.t, nan, nan, end, st.refinements)
     t_flight = (st.vy + vy_td) / g
     return TouchdownStride(CODE_OK, math.atan2(vy_td, st.vx), st.t, t_flight,
                            (st.x - x_td) + st.vx * t_flight, end, st.refinements)

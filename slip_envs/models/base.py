@@ -344,3 +344,22 @@ def failed(size: int, reason: str, info: dict[str, Any] | None = None,
            t_stance: float = math.nan, t_flight: float = math.nan) -> Stride:
     """A failed stride: NaN state, the reason, and whatever facts are known."""
     return Stride(np.full(size, np.nan), reason, t_stance, t_flight, info or {})
+
+
+def fail_overflowed_rows(code: np.ndarray, state: np.ndarray, t_flight: np.ndarray,
+                         *joules: np.ndarray) -> None:
+    """Mark successful batch rows whose info in joules overflowed as integration_failed.
+
+    Kernels work per unit mass; the wrapper multiplies by the mass. A row that is finite
+    per unit mass but infinite in joules met a non-finite number, so it fails, as the
+    single-stride path does (``code``, ``state`` and ``t_flight`` are edited in place).
+    """
+    over = code == CODE_OK
+    finite = np.ones(code.shape, dtype=bool)
+    for q in joules:
+        finite &= np.abs(q) < np.inf
+    over &= ~finite
+    if over.any():
+        code[over] = CODE_INTEGRATION_FAILED
+        state[over] = np.nan
+        t_flight[over] = np.nan

@@ -83,6 +83,7 @@ from slip_envs.models.base import (
     Stride,
     StrideBatch,
     Trajectory,
+    fail_overflowed_rows,
     real_array,
     real_scalar,
 )
@@ -998,13 +999,20 @@ class FlywheelSLIP:
          energy) = fields
         r = _new_tuple(ApexStride, fields)
         m = self._m
-        info = {"stride_length": stride_length, "energy": m * energy,
-                "impact_loss": m * loss, "t_fall": t_fall,
+        energy_j = m * energy
+        loss_j = m * loss
+        info = {"stride_length": stride_length, "energy": energy_j,
+                "impact_loss": loss_j, "t_fall": t_fall,
                 "liftoff": (x_lo, y_lo, vx_lo, vy_lo), "result": r}
         if code:
             if code < 0:
                 self._bad_input(code, state, action, ground)
             return Stride(np.full(3, math.nan), FAILURE_CODES[code], t_stance, math.nan,
+                          info)
+        if not (abs(energy_j) < math.inf and loss_j < math.inf):
+            # finite per unit mass (the kernel's units) but not in joules: a number
+            # became infinite, so the stride fails (docs/models.md, failure names)
+            return Stride(np.full(3, math.nan), "integration_failed", t_stance, math.nan,
                           info)
         traj = None
         if record:
@@ -1044,9 +1052,13 @@ class FlywheelSLIP:
         kernel(S, np.ascontiguousarray(A[:, 0]), G, self._w2, self._l0, self._g, self._rg2,
                self._t_cap, out, code, t_st, t_fl, length, loss, energy)
         m = self._m
+        with np.errstate(over="ignore", invalid="ignore"):
+            loss_j = m * loss
+            energy_j = m * energy
+        fail_overflowed_rows(code, out, t_fl, energy_j, loss_j)
         return StrideBatch(out, code, t_st, t_fl,
-                           {"stride_length": length, "impact_loss": m * loss,
-                            "energy": m * energy})
+                           {"stride_length": length, "impact_loss": loss_j,
+                            "energy": energy_j})
 
     # --- energy ---------------------------------------------------------------------------
     def energy(self, state: Any) -> float:

@@ -79,6 +79,7 @@ from slip_envs.models.base import (
     Stride,
     StrideBatch,
     Trajectory,
+    fail_overflowed_rows,
     real_array,
     real_scalar,
 )
@@ -110,6 +111,7 @@ D_MAX = 64  #: most spokes allowed
 FLIGHT_MAX_ITER = 4000  #: safe steps allowed in one touchdown search
 TOUCH_RTOL = 4e-15  #: a tip within this fraction of l0 of the ground touches it [-]
 SERIES_TURN = 0.5  #: a − sin a by its series below this turn [rad]
+CUBIC_SAFETY = 0.9  #: share of the cubic bound's step taken (room for round-off) [-]
 
 #: what landed (or failed) at the end of a flight
 Touchdown = namedtuple("Touchdown", ["code", "t", "spoke", "psi", "vx", "vy", "x_hub",
@@ -227,6 +229,22 @@ def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
                 f, df = _lifted_tip(t, l_dot, s, c, om, l0, g)
                 if not back:
                     f -= ground
+                elif f >= 0.0 and df >= 0.0:
+                    # Rising and accelerating upwards (f2 = f'' > 0), the tip cannot come
+                    # back down within tau = 3 f2 / max|f'''|, max|f'''| = l0 |omega|^3:
+                    # f(t + tau) >= f + f' tau + f2 tau^2/2 - l0 |omega|^3 tau^3/6 > 0.
+                    # The safe step from the worst curvature grows only like the time
+                    # since liftoff; after a liftoff at l_dot = 1e-240 m/s that took more
+                    # steps than allowed. This one is a fixed share of the turn (it stops
+                    # at the half turn, where the spoke's ground changes).
+                    ddf = l0 * om * om * math.sin(theta + om * t) - g
+                    if ddf > 0.0:
+                        tau3 = CUBIC_SAFETY * 3.0 * ddf / (l0 * abs(om) ** 3)
+                        tau3 = min(tau3, (math.pi - abs(om * t)) / abs(om))
+                        tau = max(_first_reach(f, df, bound), tau3)
+                        if tau < step:
+                            step = tau
+                        continue
             else:
                 psi = theta - i * spacing + om * t
                 f = y - l0 * math.sin(psi) - ground
@@ -538,8 +556,13 @@ class SpokedRunner:
                 s = self._state(state)  # wrong shapes, dtypes and non-finite entries raise here
                 self._raise(code, s, self._kappa(action), ground)
             return Stride(np.full(3, np.nan), FAILURE_CODES[code], t_stance, math.nan, info)
-        info["energy"] = m * (0.5 * (l_dot * l_dot + self._J * theta_dot * theta_dot)
-                              + self._gl0 * math.sin(theta))
+        energy = m * (0.5 * (l_dot * l_dot + self._J * theta_dot * theta_dot)
+                      + self._gl0 * math.sin(theta))
+        info["energy"] = energy
+        if not (abs(energy) < math.inf and info["impact_loss"] < math.inf):
+            # finite per unit mass (the kernel's units) but not in joules: a number
+            # became infinite, so the stride fails (docs/models.md, failure names)
+            return Stride(np.full(3, np.nan), "integration_failed", t_stance, math.nan, info)
         traj = None
         if record:
             traj = self._trajectory(self._state(state), self._kappa(action), ground, r)
@@ -574,10 +597,15 @@ class SpokedRunner:
         kernel(S, np.ascontiguousarray(A[:, 0]), G, self._mk, p.l0, p.g, self._rg2, p.d,
                STANCE_CAP_HALF_PERIODS, self._t_cap, KAPPA_RANGE[0], KAPPA_RANGE[1], out, code,
                t_st, t_fl, length, loss, spoke)
+        with np.errstate(over="ignore", invalid="ignore"):
+            loss_j = p.m * loss
+            energy_j = p.m * (0.5 * (out[:, 1] ** 2 + self._J * out[:, 2] ** 2)
+                              + self._gl0 * np.sin(out[:, 0]))
+        fail_overflowed_rows(code, out, t_fl, energy_j, loss_j)
         ok = code == CODE_OK
         return StrideBatch(out, code, t_st, np.where(ok, t_fl, np.nan),
                            {"stride_length": np.where(ok, length, np.nan),
-                            "impact_loss": p.m * loss, "spoke": spoke})
+                            "impact_loss": loss_j, "spoke": spoke})
 
     # --- energy ---------------------------------------------------------------------------
     def energy(self, state: Any) -> float:
