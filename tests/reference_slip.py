@@ -132,6 +132,24 @@ def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
                     t_ev = brentq(lambda t: ev(t, sol.sol(t)), a, t_grid[j], xtol=1e-15,
                                   rtol=4 * np.finfo(float).eps)
                     found = [f for f in found if f[0] < t_ev] + [(t_ev, i)]
+    # A grazing liftoff can be shorter than the scan's spacing (the leg stretching 2e-6 l0
+    # past its rest length for 1 ms inside a 90 ms step). It still leaves a trace at the
+    # steps' ends: l' changes sign from + to - across the step (a maximum of l). If l
+    # exceeds l0 at that maximum, the liftoff lies between the step's start and it.
+    t_end = min(found)[0] if found else t_max
+    for j in np.flatnonzero((sol.y[2, :-1] > 0.0) & (sol.y[2, 1:] <= 0.0)):
+        a, b = sol.t[j], sol.t[j + 1]
+        if a >= t_end:
+            break
+        if sol.y[0, j] >= l0:
+            continue
+        t_x = brentq(lambda t: sol.sol(t)[2], a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+        if sol.sol(t_x)[0] > l0:
+            t_ev = brentq(lambda t: sol.sol(t)[0] - l0, a, t_x, xtol=1e-15,
+                          rtol=4 * np.finfo(float).eps)
+            if t_ev < t_end:
+                found = [f for f in found if f[0] < t_ev] + [(t_ev, 3)]
+            break
     if not found:
         return "no_liftoff", t_max, _cartesian(sol.y[:, -1])
     t, i = min(found)

@@ -219,6 +219,44 @@ def test_a_touchdown_section_stride_ending_with_the_hip_moving_away_is_no_touchd
     assert apex.failure == "no_touchdown"
 
 
+def test_a_grazing_liftoff_inside_one_reference_step_is_found():
+    """Fuzz finding, against the reference: a nearly vertical leg (beta = pi/2 - 6e-14)
+    on a soft spring after a 1e-7 m drop. After one bounce the leg stretches back to l0
+    and beyond by only 2e-6 l0 for 1.3 ms, inside one 90 ms DOP853 step, so the
+    reference's event finder (and its 32-point scan per step) missed the liftoff and
+    carried the stance on with a leg pulling on the mass. The reference now also looks
+    for a maximum of l inside a step. Both agree with an integration whose steps are
+    limited to 1 ms, which sees the liftoff directly."""
+    p = SLIPParams(m=35.10999915832248, k=173.80664018118762, l0=6.670543797761951,
+                   g=9.571880688759556)
+    x, beta = [6.670543912783274, 0.00022077359771549657], 1.5707963267948355
+    s = SLIP(p).stride(x, [beta])
+    ref = reference_apex(x, beta, p.m, p.k, p.l0, p.g)
+    assert s.failure is None and ref.failure is None
+    units = np.array([p.l0, math.sqrt(p.g * p.l0)])
+    assert np.max(np.abs(s.state - ref.state) / np.maximum(np.abs(ref.state), units)) < REL
+    # independent: Cartesian stance with steps of at most 1 ms, liftoff at l = l0 rising
+    from scipy.integrate import solve_ivp
+    w2 = p.k / p.m
+
+    def rhs(t, z):
+        r = math.hypot(z[0], z[1])
+        a = w2 * (p.l0 - r) / r
+        return [z[2], z[3], a * z[0], a * z[1] - p.g]
+
+    def liftoff(t, z):
+        return math.hypot(z[0], z[1]) - p.l0
+    liftoff.terminal, liftoff.direction = True, 1
+    vy = -math.sqrt(2 * p.g * (x[0] - p.l0 * math.sin(beta)))
+    sol = solve_ivp(rhs, (0.0, 100.0), [-p.l0 * math.cos(beta), p.l0 * math.sin(beta), x[1],
+                                        vy], method="DOP853", rtol=1e-13, atol=1e-15,
+                    events=liftoff, max_step=1e-3)
+    xl, yl, vxl, vyl = sol.y_events[0][0]
+    apex = np.array([yl + 0.5 * vyl ** 2 / p.g, vxl])
+    assert s.t_stance == pytest.approx(sol.t_events[0][0], rel=1e-9)
+    assert np.max(np.abs(s.state - apex) / np.maximum(np.abs(apex), units)) < 1e-8
+
+
 def test_an_apex_with_nonpositive_speed_is_carried_to_touchdown():
     """vx <= 0 at the apex is integrated through the flight (the old kernel returned
     'reversed' at the apex without a touchdown)."""

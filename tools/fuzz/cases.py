@@ -78,6 +78,10 @@ class Case:
             otherwise on a sample.
         requires: names that ``slip_envs.models`` must export for the case to run.
         starts_in_stance: a touchdown section (a no_touchdown then follows a stance).
+        slow_reference: its reference takes about a second per stride (SLIPPER's
+            lambdified equations), against milliseconds for the others; the reference
+            phase runs these after the fast ones, so that the time budget is not spent
+            on a few slow references while thousands of fast ones wait.
         keep_info: info keys the oracle reads (kept per stride).
         bad_ctor: extra calls (constructors, out-of-range strides) that must raise
             ValueError, as (label, source) pairs evaluated with the models' names in
@@ -97,6 +101,7 @@ class Case:
     cheap_oracle: bool = False
     requires: tuple[str, ...] = ()
     starts_in_stance: bool = False
+    slow_reference: bool = False
     keep_info: tuple[str, ...] = ()
     bad_ctor: Callable[[Built], list[tuple[str, str]]] | None = None
     bins: Callable[[Built, np.ndarray, np.ndarray], dict[str, list[str]]] | None = None
@@ -600,6 +605,7 @@ def _slipper_cases() -> list[Case]:
                 reference=references.slipper_apex if apex else references.slipper_touchdown,
                 oracle=_slipper_apex_oracle if apex else _slipper_td_oracle,
                 requires=("SLIPPER", "SLIPPERTouchdown"), starts_in_stance=not apex,
+                slow_reference=True,
                 keep_info=("touchdown_state",) if apex else ("speed",),
                 bad_ctor=None if apex else _slipper_td_bad_ctor,
                 bins=_slipper_bins))

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from . import oracle
 
@@ -128,8 +129,11 @@ class Event:
     scale: float
 
 
+SCAN_PER_STEP = 32  #: dense-output samples per solver step scanned for missed events [-]
+
+
 def first_event(rhs, y0: np.ndarray, horizon: float, events: list[Event],
-                extra_margins=()) -> tuple[str | None, float, np.ndarray, float]:
+                extra_margins=(), rates=None) -> tuple[str | None, float, np.ndarray, float]:
     """Integrate ``rhs`` (DOP853, rtol = atol = 1e-12) from touchdown to its first event.
 
     Returns (outcome, time, state there, margin): ``outcome`` None at liftoff,
@@ -142,6 +146,12 @@ def first_event(rhs, y0: np.ndarray, horizon: float, events: list[Event],
     returns above 0 within the first step would be missed. So every event function is
     made negative of its direction at t = 0 exactly (the events are decided by the
     pre-stance checks there).
+
+    ``rates`` maps an event's index to the time derivative of its function (a function
+    of the state). For those events a crossing and return within one solver step, too
+    brief for the dense scan, is still found: the derivative changes sign across the
+    step (an extremum of the event function); if the function has passed zero at that
+    extremum, the crossing lies between the step's start and it.
     """
     def wrap(ev: Event):
         def g(t, y):
@@ -167,10 +177,55 @@ def first_event(rhs, y0: np.ndarray, horizon: float, events: list[Event],
             margin = min(margin, float(vals.min()) / e.scale)
     for fn, scale in extra_margins:
         margin = min(margin, abs(fn(y0)) / scale)
+    states = {i: sol.y_events[i][0] for _, i in hits}
+    # scipy's event finder sees sign changes between the solver's steps only: an event
+    # function that passes zero and comes back within one step (a grazing liftoff where
+    # the leg stretches 1e-6 l0 beyond its rest length for a moment) is missed. Scan the
+    # dense output, SCAN_PER_STEP points per step, up to the first event found.
+    t_first = min(hits)[0] if hits else sol.t[-1]
+    grid = np.concatenate([np.linspace(a, b, SCAN_PER_STEP, endpoint=False)
+                           for a, b in zip(sol.t[:-1], sol.t[1:])] + [[sol.t[-1]]])
+    grid = grid[(grid > 0.0) & (grid < t_first)]
+    if grid.size:
+        ys = sol.sol(grid)
+        for i, e in enumerate(events):
+            vals = np.array([e.fn(ys[:, k]) for k in range(grid.size)]) * e.direction
+            past = np.flatnonzero(vals >= 0.0)
+            if not past.size:
+                continue
+            j = int(past[0])
+            a = grid[j - 1] if j > 0 else 0.0
+            fa = e.fn(sol.sol(a)) * e.direction if a > 0.0 else -1.0
+            if fa >= 0.0:
+                continue
+            t_ev = brentq(lambda t: e.fn(sol.sol(t)), a, grid[j], xtol=1e-15,
+                          rtol=4 * np.finfo(float).eps)
+            hits = [h for h in hits if h[0] <= t_ev] + [(t_ev, i)]
+            states[i] = sol.sol(t_ev)
+    for i, rate in (rates or {}).items():
+        e = events[i]
+        t_first = min(hits)[0] if hits else sol.t[-1]
+        d = np.array([rate(sol.y[:, k]) for k in range(sol.t.size)]) * e.direction
+        for k in np.flatnonzero((d[:-1] > 0.0) & (d[1:] <= 0.0)):
+            a, b = sol.t[k], sol.t[k + 1]
+            if a >= t_first:
+                break
+            if e.fn(sol.sol(a)) * e.direction >= 0.0 and a > 0.0:
+                continue  # already past zero at the step's start: not a brief crossing
+            t_x = brentq(lambda t: rate(sol.sol(t)), a, b, xtol=1e-15,
+                         rtol=4 * np.finfo(float).eps)
+            if e.fn(sol.sol(t_x)) * e.direction < 0.0 or t_x <= 0.0:
+                continue
+            t_ev = brentq(lambda t: e.fn(sol.sol(t)), a, t_x, xtol=1e-15,
+                          rtol=4 * np.finfo(float).eps)
+            if t_ev < t_first:
+                hits = [h for h in hits if h[0] <= t_ev] + [(t_ev, i)]
+                states[i] = sol.sol(t_ev)
+            break
     if not hits:
         return "no_liftoff", horizon, sol.y[:, -1], margin
     t_ev, idx = min(hits, key=lambda h: (h[0], events[h[1]].rank))
-    return events[idx].outcome, t_ev, sol.y_events[idx][0], margin
+    return events[idx].outcome, t_ev, states[idx], margin
 
 
 # --- SLIP ------------------------------------------------------------------------------
@@ -202,7 +257,7 @@ def _slip_stance(beta: float, vx: float, vy: float, m: float, k: float, l0: floa
         Event(lambda s: s[0] - LEG_COLLAPSE * l0, -1, "fell", 0, l0),
     ]
     out, t_ev, (l, th, ld, thd), margin = first_event(
-        rhs, np.array([l0, beta, ld0, thd0]), horizon, events)
+        rhs, np.array([l0, beta, ld0, thd0]), horizon, events, rates={0: lambda s: s[2]})
     lo = np.array([-l * math.cos(th), l * math.sin(th),
                    -ld * math.cos(th) + l * thd * math.sin(th),
                    ld * math.sin(th) + l * thd * math.cos(th)])

@@ -12,9 +12,9 @@ Flow (``run``):
    is cheap and on a sample where not.
 2. **Bad input.** Per case: NaN, inf, bools, strings, None, complex numbers, wrong
    shapes, out-of-range actions and parameters must raise ValueError.
-3. **References.** A random sample of strides (round-robin over the cases) is re-run by
-   the scipy references of tests/ in a process pool, within a time budget and a
-   per-stride timeout.
+3. **References.** A random sample of strides (round-robin over the cases, the cases
+   with fast references first) is re-run by the scipy references of tests/ in a process
+   pool, within a time budget and a per-stride timeout.
 
 Blocks and references run in a fork-started process pool of ``workers`` processes.
 """
@@ -574,16 +574,21 @@ def run_reference(c: dict) -> dict:
 
 
 def _round_robin(cands: list[dict]) -> list[dict]:
-    by_case: dict[int, list[dict]] = collections.defaultdict(list)
-    for c in cands:
-        by_case[c["ci"]].append(c)
+    """The reference order: round robin over the cases with fast references, then round
+    robin over those with slow ones (``Case.slow_reference``), so that the time budget
+    runs out, if it does, in the slow cases' share."""
     out = []
-    queues = [collections.deque(v) for _, v in sorted(by_case.items())]
-    while queues:
-        for q in list(queues):
-            out.append(q.popleft())
-            if not q:
-                queues.remove(q)
+    for slow in (False, True):
+        by_case: dict[int, list[dict]] = collections.defaultdict(list)
+        for c in cands:
+            if _CASES[c["ci"]].slow_reference == slow:
+                by_case[c["ci"]].append(c)
+        queues = [collections.deque(v) for _, v in sorted(by_case.items())]
+        while queues:
+            for q in list(queues):
+                out.append(q.popleft())
+                if not q:
+                    queues.remove(q)
     return out
 
 
