@@ -168,6 +168,13 @@ def stance(theta, v, omega, p: Phys, kappa=1.0, mode="flywheel"):
         return "no_touchdown", math.nan, None, loss
     if (v_new[0] if mode == "flywheel" else th_dot) <= 0.0:
         return "reversed", 0.0, None, loss
+    if mode == "spoked":
+        # another spoke's tip already at or below the stance ground at the touchdown (a
+        # spoke over lower ground behind a step, say): two spokes stand at once. The
+        # events below see only crossings from above, so this is checked here.
+        for i in range(1, p.d):
+            if l0 * math.sin(theta) - l0 * math.sin(theta - 2.0 * math.pi * i / p.d) <= 0.0:
+                return "double_support", 0.0, None, loss
     args = (p.m, p.k * kappa, l0, p.g, p.I)
 
     def fell(t, s, *a):

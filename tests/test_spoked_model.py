@@ -151,6 +151,43 @@ def test_a_backward_spin_after_a_liftoff_at_a_vanishing_length_rate(l_dot):
     assert s.info["result"].vy_td == pytest.approx(td.info["result"].vy_td, rel=1e-9)
 
 
+def test_a_spoke_under_the_stance_ground_at_touchdown_is_double_support():
+    """Fuzz finding (d = 3, a step up of 7.7 mm): spoke 2 lands at psi = 150.25 deg; the
+    spoke 120 deg behind it, which lifted off from the lower ground, then has its tip
+    6 mm under the stance ground: two spokes stand at once. The model said
+    double_support; the reference's stance events only see tips crossing the ground
+    from above and carried on to 'fell'. The reference now checks the tips at the
+    touchdown, and the geometry says the same."""
+    p = dict(m=7.670857704665182, k=354.6488974698013, l0=0.7915486957232188,
+             g=3.0272848048872376, r_g=0.0028137781209634062, d=3)
+    x, kappa, ground = (0.6020979423224693, 0.11651149486990167, -5.311739477607824), \
+        0.9024370064382238, 0.007729659128973883
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride(x, [kappa], ground=ground)
+    out, *_ = ref.spoked_stride(x, kappa, ref.Phys(**p), ground=ground)
+    assert s.failure == out == "double_support"
+    psi = s.info["result"].psi_td % (2 * math.pi)
+    l0 = p["l0"]
+    tips = [l0 * math.sin(psi) - l0 * math.sin(psi - 2 * math.pi * i / 3) for i in (1, 2)]
+    assert min(tips) < -1e-3 * l0  # a tip under the stance ground, not a tie
+
+
+def test_a_flight_beyond_round_off_is_integration_failed():
+    """Fuzz finding: l_dot = 3.4e10 m/s at the liftoff; the flight reaches 1e19 m, where
+    the heights' round-off (1e3 m) is larger than the spokes (0.78 m), and the model
+    said the hub 'fell' while the closed form said spoke 1 landed, at the same time.
+    Neither can be told apart: a flight whose heights pass 1e6 l0 (or whose turn
+    passes 1e6 rad) is integration_failed, and fails at once."""
+    p = dict(m=21.88147884222459, k=48427.26739245779, l0=0.776208597170402,
+             g=39.641819987135314, r_g=0.0, d=8)
+    x = (1.2701797745398569, 33694267889.571423, 2061.57464011194)
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride(x, [1.0], ground=-0.002150709830845265)
+    assert s.failure == "integration_failed"
+    assert s.info["result"].refinements == 0
+    # an ordinary flight of the same runner still lands
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride((x[0], 3.0, 10.0), [1.0])
+    assert s.failure != "integration_failed"
+
+
 def test_touchdown_of_a_body_spinning_backwards_absurdly_fast():
     """Fuzz, seed 0: θ̇ = −5.5e76 rad/s. The hub's and the tips' first-reach times were
     (b + sqrt(b² + 2 a f))/a with b < 0 (0 by cancellation): the flight stalled and the

@@ -112,6 +112,8 @@ FLIGHT_MAX_ITER = 4000  #: safe steps allowed in one touchdown search
 TOUCH_RTOL = 4e-15  #: a tip within this fraction of l0 of the ground touches it [-]
 SERIES_TURN = 0.5  #: a − sin a by its series below this turn [rad]
 CUBIC_SAFETY = 0.9  #: share of the cubic bound's step taken (room for round-off) [-]
+#: a flight whose heights reach this many l0, or whose turn this many rad, fails [-]
+FLIGHT_ROUNDOFF_SCALE = 1e6
 
 #: what landed (or failed) at the end of a flight
 Touchdown = namedtuple("Touchdown", ["code", "t", "spoke", "psi", "vx", "vy", "x_hub",
@@ -213,6 +215,12 @@ def next_touchdown(theta, l_dot, theta_dot, ground, l0, g, d):
     for it in range(FLIGHT_MAX_ITER):
         y = y0 + vy * t - 0.5 * g * t * t
         vyt = vy - g * t
+        if (abs(y0) + abs(vy) * t + 0.5 * g * t * t > FLIGHT_ROUNDOFF_SCALE * l0
+                or abs(om * t) > FLIGHT_ROUNDOFF_SCALE):
+            # heights of 1e6 l0 or turns of 1e6 rad: their round-off (2e-10 l0, 2e-10
+            # rad) would exceed the accuracy asked of the landing, which then cannot be
+            # told from the hub's or another spoke's
+            return Touchdown(CODE_INTEGRATION_FAILED, t, -1, nan, vx, vyt, x0 + vx * t, it)
         # the hub
         fh = y - ground
         if fh <= tol and vyt <= 0.0:

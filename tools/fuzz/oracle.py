@@ -113,8 +113,10 @@ def first_crossing(G: Height, t0: float, t1: float, curvature: float,
                 return r
         if G(np.array([hi]))[0] == 0.0:
             return hi
+        # xtol 1e-300: a root at t ~ 1e-240 s (a liftoff at a vanishing rate) needs about
+        # a thousand halvings when brentq falls back to bisection
         return float(brentq(lambda s: float(G(np.array([s]))[0]), lo, hi, xtol=1e-300,
-                            rtol=4 * np.finfo(float).eps, maxiter=400))
+                            rtol=4 * np.finfo(float).eps, maxiter=2200))
 
     root = search(t0, t1, max(cells, 1), 0)
     return Crossing(root, margin[0])

@@ -27,6 +27,10 @@ import numpy as np
 from . import oracle
 from .references import NEAR_TIE, RefResult, _call, _module, failure, undecided
 
+#: flights with heights beyond this many l0, or turns beyond this many rad, are not
+#: compared: round-off in them exceeds the tie margin (the model fails them) [-]
+FLIGHT_ROUNDOFF_SCALE = 1e6
+
 RANGE = 1e12  #: heights, speeds and spins beyond this many natural units (l0, sqrt(g l0),
 # sqrt(g/l0)) are declined: the reference's fixed tolerances and event search are for
 # motions on the scale of the leg (the model's own checks still run on every stride)
@@ -239,6 +243,11 @@ def spoked_liftoff(model: Any, state: np.ndarray, action: np.ndarray,
     except oracle.GaveUp:
         return undecided("the closed-form flight search gave up")
     tie = tie or margin <= NEAR_TIE
+    if (abs(y0) + abs(vy0) * t_fl + 0.5 * g * t_fl * t_fl > FLIGHT_ROUNDOFF_SCALE * l0
+            or abs(thd * t_fl) > FLIGHT_ROUNDOFF_SCALE):
+        # the model fails these (integration_failed), and the closed form's heights carry
+        # round-off beyond the tie margin too: nothing to compare
+        return undecided("flight heights or turn beyond round-off (1e6 l0 or rad)")
     if spoke < 0:
         return failure("fell", near_tie=tie, note="the hub reaches the ground in flight")
     if spoke == 0:

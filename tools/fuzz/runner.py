@@ -564,7 +564,8 @@ def run_reference(c: dict) -> dict:
         kind, detail, d = "undecided", f"reference timeout ({_OPTS.reference_timeout} s)", math.nan
     except Exception as e:  # noqa: BLE001 - an adapter that breaks: undecided, and counted
         kind, detail, d = "undecided", f"adapter error {type(e).__name__}: {e}"[:300], math.nan
-        out["adapter_error"] = traceback.format_exc()
+        out["adapter_error"] = (C.reproducer(b.src, c["x"], c["a"], c["g"]) + "\n"
+                                + traceback.format_exc())
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, old)
