@@ -33,6 +33,7 @@ from scipy.integrate import solve_ivp
 RTOL = ATOL = 1e-12
 FLIGHT_MAX_STEP = 2e-3  #: s, flight step cap of the event search
 STANCE_MAX_STEP = 5e-3  #: s
+MAX_REBOUNDS = 50  #: maxima of the leg length within one stance followed past [-]
 COLLAPSE = 0.05  #: l0 fraction
 T_MAX = 20.0  #: s, integration horizon of every phase
 BISECT = 200  #: bisection iterations of the event refinement
@@ -104,10 +105,11 @@ def _refine(fun, t0, y0, t_hit, event, args=()):
     return hi, y_hi
 
 
-def _run(fun, y0, events, max_step, args=()):
+def _run(fun, y0, events, max_step, args=(), start=None):
     """Integrate until the first terminal event; returns (index of the event, t, y) after
     the bisection refinement, with ties broken by the order of ``events`` (an event at or
-    below zero at the stop counts). Index None if no event within T_MAX."""
+    below zero at the stop counts). Index None if no event within T_MAX. If ``start`` is
+    a list, the (t, y) the refinement restarted from is appended to it."""
     for e in events:
         e.terminal = True
     sol = solve_ivp(fun, (0.0, T_MAX), y0, method="DOP853", rtol=RTOL, atol=ATOL,
@@ -122,6 +124,8 @@ def _run(fun, y0, events, max_step, args=()):
     while j > 0 and sol.t[j] >= t_hit:
         j -= 1
     t0, ys = sol.t[j], sol.y[:, j]
+    if start is not None:
+        start.append((t0, ys))
     t, y = _refine(fun, t0, ys, t_hit, events[idx], args)
     for i, e in enumerate(events):  # ties: the first in priority order at/below zero
         if e(t, y, *args) <= 0.0 and (i < idx):
@@ -201,13 +205,32 @@ def stance(theta, v, omega, p: Phys, kappa=1.0, mode="flywheel"):
         # negative once the leg is longer than l0 after the first instant of stance
         return l0 - s[0] if t > 0.0 else 1.0
 
+    def longest(t, s, *a):  # l' from + to -: a maximum of the leg length (l' <= 0 at the
+        return s[2] if t > 0.0 else -1.0  # start of every segment, so none at t = 0
+
     events = [fell, collapse, reversed_] + spokes + [liftoff]
-    for e in events:
+    for e in events + [longest]:
         e.direction = -1
-    y0 = [l0, theta, l_dot, th_dot]
-    idx, t, y = _run(_stance, y0, events, STANCE_MAX_STEP, args)
-    if idx is None:
-        return "no_liftoff", t, None, loss
+    # A grazing liftoff (the leg back at l0 for a millisecond inside one step, then the
+    # spring pulling it short again) gives liftoff no sign change at the steps' ends.
+    # It leaves a maximum of l behind it, past l0: such a stop is refined back to the
+    # crossing. A maximum short of l0 is a rebound within stance: go on from it.
+    y = [l0, theta, l_dot, th_dot]
+    t_done = 0.0
+    for _ in range(MAX_REBOUNDS):
+        start = []
+        idx, t, y = _run(_stance, y, events + [longest], STANCE_MAX_STEP, args, start)
+        if idx is None:
+            return "no_liftoff", t_done + t, None, loss
+        if idx == len(events):  # a maximum of l short of l0
+            t_done += t
+            continue
+        if events[idx] is liftoff and y[2] <= 0.0:  # stopped at a maximum past l0
+            t, y = _refine(_stance, start[0][0], start[0][1], t, liftoff, args)
+        t = t_done + t
+        break
+    else:
+        return "no_liftoff", t_done, None, loss
     name = events[idx]
     if name is fell or name is collapse:
         out = "fell"

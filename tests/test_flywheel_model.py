@@ -543,3 +543,29 @@ def test_energies_overflowing_in_joules_fail(x, beta, params):
     s = model.stride(np.array([x[0], x[1], x[2] * 1e-150]), np.array([beta]))
     if s.ok:
         assert math.isfinite(s.info["impact_loss"]) and math.isfinite(s.info["energy"])
+
+
+@pytest.mark.parametrize("r_g", [0.0, 0.9110403341645711])
+def test_a_barely_lifting_vertical_bounce_is_a_success(r_g):
+    """Fuzz reproducer: a vertical leg (beta = pi/2 + 3e-14) after a 9e-7 m drop, soft
+    leg, no spin. The liftoff's kinetic energy is 1e-12 of the total, so the round-off
+    energy error (1e-12 relative) needed a 2.3e-6 relative change of the small speed to
+    be projected away; the check on that change said integration_failed. The energy
+    error is now checked relative to the energy (max(|E|, g l0)), and so small a
+    velocity is kept as integrated. r_g = 0 must give SLIP's next apex (and SLIP's
+    reference's), any r_g the reference's; the reference had to learn to find this
+    grazing liftoff (the leg at l0 for a millisecond inside one of its steps)."""
+    p = dict(m=939.180889913609, k=3027.63992483531, l0=6.260425563299396,
+             g=0.8154823942248123)
+    x, beta = [6.260426434643106, 0.0005594748020599742, 0.0], 1.5707963267949194
+    model = FlywheelSLIP(FlywheelSLIPParams(r_g=r_g, **p))
+    s = model.stride(np.array(x), np.array([beta]))
+    assert s.failure is None
+    units = (p["l0"], math.sqrt(p["g"] * p["l0"]), math.sqrt(p["g"] / p["l0"]))
+    out, nxt, t_st, _, _ = ref.flywheel_apex_stride(x, beta, ref.Phys(r_g=r_g, **p))
+    assert out is None
+    assert rel_error(s.state, nxt, units) < 1e-9
+    assert s.t_stance == pytest.approx(t_st, rel=1e-8)
+    if r_g == 0.0:
+        slip = reference_apex_stride(x[:2], beta, p["m"], p["k"], p["l0"], p["g"])
+        assert rel_error(s.state[:2], slip[0], units[:2]) < 1e-9

@@ -52,8 +52,8 @@ Hermite interpolant of each event function (which also catches a dip below zero 
 a step), and located by safeguarded Newton on the integrator itself; the first event in
 time wins (every event that has crossed by then is located), exact ties (to within
 :data:`TIE_RTOL`) go fell, reversed, double_support, liftoff. At liftoff the velocity is scaled onto the stance's
-energy level (:func:`project_energy`); a correction above :data:`ENERGY_CHECK` is
-``integration_failed``.
+energy level (:func:`project_energy`); an energy error above :data:`ENERGY_CHECK`
+(relative to max(|E|, g l0)) is ``integration_failed``.
 
 Section of :class:`FlywheelSLIP`: the apex (ẏ = 0 in flight), state (y, vx, ω): apex
 height above the last stance's ground [m], forward speed [m/s], body spin [rad/s];
@@ -112,8 +112,9 @@ GRAZE_PEAK = 1e-14  #: a stance whose liftoff function l0² − l² peaks below 
 # l0² (a few hundred ulps) ends at the Taylor model's liftoff time (the function is round-off)
 COLLAPSE_FRACTION = 0.05  #: the leg has collapsed at l <= this fraction of l0 [-]
 RECORD_SAMPLES = 60  #: samples per phase in record=True trajectories
-ENERGY_CHECK = 1e-8  #: a liftoff velocity off the stance energy level by more than this
-# relative amount is integration_failed; smaller errors are projected away (project_energy)
+ENERGY_CHECK = 1e-8  #: a liftoff off the stance energy level by more than this (relative
+# to max(|E|, g l0) per unit mass) is integration_failed; smaller errors are projected away
+# (project_energy)
 FLOAT_MAX = 1e300  #: parameter combinations beyond this magnitude count as overflow
 PARALLEL_MIN_ROWS = 1024  #: stride_batch runs rows in parallel threads from this many rows on
 # (below it the thread start costs more than the strides: ~4 µs each)
@@ -663,17 +664,26 @@ def stance_energy(x, y, vx, vy, w2, l0, g, rg2):
 def project_energy(x, y, vx, vy, e_target, w2, l0, g, rg2):
     """Scale the hub velocity (and with it the locked spin) so that the stance energy is
     ``e_target`` [J/kg]: the projection onto the invariant energy level (Hairer, Lubich &
-    Wanner, *Geometric Numerical Integration*, §IV.4). Returns (vx, vy, |scale − 1|);
-    the correction measures the integration error (NaN scale if no real one exists)."""
+    Wanner, *Geometric Numerical Integration*, §IV.4). Returns (vx, vy, error): the
+    energy error before the projection relative to max(|e_target|, g l0), which
+    measures the integration error.
+
+    The projection is applied when it changes the speed by at most ENERGY_CHECK
+    (relative). A liftoff whose kinetic energy is a tiny part of the total (a nearly
+    vertical bounce that barely leaves the ground) can have a round-off-sized energy
+    error that only a large relative change of its small velocity would remove; its
+    integrated velocity is kept as it is."""
     r2 = x * x + y * y
     spin = (y * vx - x * vy) / r2
     kin = 0.5 * (vx * vx + vy * vy + rg2 * spin * spin)
     dl = math.sqrt(r2) - l0
     pot = 0.5 * w2 * dl * dl + g * y
-    if not (kin > 0.0 and e_target - pot > 0.0):
-        return vx, vy, math.nan
-    sc = math.sqrt((e_target - pot) / kin)
-    return vx * sc, vy * sc, abs(sc - 1.0)
+    err = abs(kin + pot - e_target) / max(abs(e_target), g * l0)
+    if kin > 0.0 and e_target - pot > 0.0:
+        sc = math.sqrt((e_target - pot) / kin)
+        if abs(sc - 1.0) <= ENERGY_CHECK:
+            return vx * sc, vy * sc, err
+    return vx, vy, err
 
 
 @njit(cache=True)
