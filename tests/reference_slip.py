@@ -150,6 +150,32 @@ def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
             if t_ev < t_end:
                 found = [f for f in found if f[0] < t_ev] + [(t_ev, 3)]
             break
+    # Likewise a brief reversal: vx dips to <= 0 and (with the leg pulling after a liftoff
+    # the solver's step carried past) rises again inside one step. The horizontal
+    # acceleration -k/m (l0 - l) cos(theta) then changes sign from - to + across the step
+    # (a minimum of vx); if vx <= 0 there, the reversal lies between the step's start and
+    # that minimum.
+    def vx_of(y):
+        return -y[2] * np.cos(y[1]) + y[0] * y[3] * np.sin(y[1])
+
+    def ax_of(y):
+        return -(k / m) * (l0 - y[0]) * np.cos(y[1])
+
+    t_end = min(found)[0] if found else t_max
+    ax = ax_of(sol.y)
+    for j in np.flatnonzero((ax[:-1] < 0.0) & (ax[1:] >= 0.0)):
+        a, b = sol.t[j], sol.t[j + 1]
+        if a >= t_end:
+            break
+        if vx_of(sol.y[:, j]) <= 0.0:
+            continue
+        t_x = brentq(lambda t: ax_of(sol.sol(t)), a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+        if vx_of(sol.sol(t_x)) <= 0.0:
+            t_ev = brentq(lambda t: vx_of(sol.sol(t)), a, t_x, xtol=1e-15,
+                          rtol=4 * np.finfo(float).eps)
+            if t_ev < t_end:
+                found = [f for f in found if f[0] < t_ev] + [(t_ev, 2)]
+            break
     if not found:
         return "no_liftoff", t_max, _cartesian(sol.y[:, -1])
     t, i = min(found)

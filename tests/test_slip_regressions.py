@@ -257,6 +257,40 @@ def test_a_grazing_liftoff_inside_one_reference_step_is_found():
     assert np.max(np.abs(s.state - apex) / np.maximum(np.abs(apex), units)) < 1e-8
 
 
+def test_a_reversal_just_before_liftoff_is_reversed():
+    """Fuzz finding, against the reference: a stiff leg at beta = 49 deg and a slow run.
+    vx reaches 0 at t = 0.0670835 s and stays below 0 (down to -1.2e-6 m/s) until the
+    liftoff 93 us later; the model said reversed, the reference missed it: in its last
+    step the polar equations carried on past the liftoff with the leg pulling, vx came
+    back above 0, and no sign change was left at the step's ends. The reference now
+    looks for a minimum of vx inside a step. Both agree with an integration of steps of
+    at most 10 us."""
+    p = SLIPParams(m=127.5851042079072, k=298871.4127990655, l0=0.19664760841042342,
+                   g=0.837176645932378)
+    x, beta = [0.14869674822004653, 0.26179608975513663], 0.8546621372440846
+    s = SLIP(p).stride(x, [beta])
+    ref = reference_apex(x, beta, p.m, p.k, p.l0, p.g)
+    assert s.failure == ref.failure == "reversed"
+    assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
+    from scipy.integrate import solve_ivp
+    w2 = p.k / p.m
+
+    def rhs(t, z):
+        r = math.hypot(z[0], z[1])
+        a = w2 * (p.l0 - r) / r
+        return [z[2], z[3], a * z[0], a * z[1] - p.g]
+
+    def backwards(t, z):
+        return z[2]
+    backwards.terminal, backwards.direction = True, -1
+    vy = -math.sqrt(2 * p.g * (x[0] - p.l0 * math.sin(beta)))
+    sol = solve_ivp(rhs, (0.0, 1.0), [-p.l0 * math.cos(beta), p.l0 * math.sin(beta), x[1], vy],
+                    method="DOP853", rtol=1e-13, atol=1e-16, events=backwards, max_step=1e-5)
+    xs, ys = sol.y_events[0][0][:2]
+    assert math.hypot(xs, ys) < p.l0  # still in stance when vx reaches 0
+    assert s.t_stance == pytest.approx(sol.t_events[0][0], rel=1e-9)
+
+
 def test_an_apex_with_nonpositive_speed_is_carried_to_touchdown():
     """vx <= 0 at the apex is integrated through the flight (the old kernel returned
     'reversed' at the apex without a touchdown)."""

@@ -171,6 +171,26 @@ def test_a_spoke_under_the_stance_ground_at_touchdown_is_double_support():
     assert min(tips) < -1e-3 * l0  # a tip under the stance ground, not a tie
 
 
+def test_a_rising_tip_under_the_stance_ground_at_touchdown_is_double_support():
+    """Fuzz finding (d = 4, a step up of 0.79 m, 474 rad/s): spoke 1 lands with the
+    spoke that lifted off (over the lower ground it left) 0.1 l0 under the stance
+    ground and, the body spinning fast, rising. The stance's crossing test saw only tips
+    coming down from above, missed it and the stride succeeded. A tip at or under the
+    stance ground at the touchdown is double_support at t_stance = 0, as in the
+    reference and by the geometry."""
+    p = dict(m=0.029826853413568506, k=104.2729599016152, l0=1.6609313631361913,
+             g=20.31595755658333, r_g=0.014283825430019277, d=4)
+    x, kappa, ground = (1.4099757686845287, 8.615521788755902e-52, 474.5359892825401), \
+        10.0, 0.7861034283856033
+    s = SpokedRunner(SpokedRunnerParams(**p)).stride(x, [kappa], ground=ground)
+    out, _, t_st, *_ = ref.spoked_stride(x, kappa, ref.Phys(**p), ground=ground)
+    assert s.failure == out == "double_support"
+    assert s.t_stance == t_st == 0.0
+    psi = s.info["result"].psi_td
+    tips = [math.sin(psi) - math.sin(psi - 2 * math.pi * i / 4) for i in (1, 2, 3)]
+    assert min(tips) < -0.1  # [l0]: the spoke 90 deg ahead of the landing one
+
+
 def test_a_flight_beyond_round_off_is_integration_failed():
     """Fuzz finding: l_dot = 3.4e10 m/s at the liftoff; the flight reaches 1e19 m, where
     the heights' round-off (1e3 m) is larger than the spokes (0.78 m), and the model

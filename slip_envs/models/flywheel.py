@@ -509,6 +509,12 @@ def stance(x, y, vx, vy, w2, l0, g, rg2, h_macro, t_cap, v_scale, w_vx, w_spin, 
     t = 0.0
     h = h_macro
     refinements = 0
+    for k in range(EV_SPOKES, lo_slot):
+        if g0[k] <= 0.0:
+            # another spoke's tip is at or under the stance ground at the touchdown (one
+            # that left lower ground behind a step up): two spokes stand at once. The
+            # crossing tests below only see tips coming down from above.
+            return StanceResult(CODE_DOUBLE_SUPPORT, 0.0, x, y, vx, vy, refinements)
     if not (math.isfinite(rate) and math.isfinite(h_macro) and h_macro > 0.0):
         # speeds beyond float64 (an impact at an extreme spin): no step can be taken
         return StanceResult(CODE_INTEGRATION_FAILED, t, x, y, vx, vy, refinements)

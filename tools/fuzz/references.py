@@ -257,7 +257,9 @@ def _slip_stance(beta: float, vx: float, vy: float, m: float, k: float, l0: floa
         Event(lambda s: s[0] - LEG_COLLAPSE * l0, -1, "fell", 0, l0),
     ]
     out, t_ev, (l, th, ld, thd), margin = first_event(
-        rhs, np.array([l0, beta, ld0, thd0]), horizon, events, rates={0: lambda s: s[2]})
+        rhs, np.array([l0, beta, ld0, thd0]), horizon, events,
+        rates={0: lambda s: s[2],  # l' for the liftoff, a_x for the forward speed:
+               1: lambda s: -(k / m) * (l0 - s[0]) * math.cos(s[1])})
     lo = np.array([-l * math.cos(th), l * math.sin(th),
                    -ld * math.cos(th) + l * thd * math.sin(th),
                    ld * math.sin(th) + l * thd * math.cos(th)])
