@@ -59,7 +59,7 @@ class Options:
     models: tuple[str, ...] = ()  #: case names or patterns (fnmatch; "X" also means "X/*")
     reference_sample: int = 10_000  #: strides re-run by the scipy references
     oracle_sample: int = 60_000  #: strides given the (costly) flight oracle
-    time_budget: float = 600.0  #: seconds for the reference phase [s]
+    time_budget: float = 900.0  #: seconds for the reference phase [s] (a SLIPPER reference takes ~1 s)
     reference_timeout: float = 3.0  #: per reference stride [s]
     block: int = 250  #: strides per random parameter set
     workers: int = 2
