@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 import reference_slipper as R
 from slip_envs.models.slipper import SLIPPER, SLIPPERParams, SLIPPERTouchdown
@@ -134,15 +135,32 @@ def test_subnormal_pendulum_rates_are_strides_like_any_other(params, state, beta
     assert b.failure == [s.failure, s.failure]
 
 
-def test_an_event_at_the_touchdown_instant_has_t_stance_zero_not_below():
-    """The body on the ground at touchdown, located by the event Newton from inside the
-    first step: t_stance is 0 (the former kernel: -3.7e-17 s, a negative time)."""
+def test_an_event_just_after_touchdown_has_its_own_small_positive_time():
+    """beta = pi - 8.9e-16: the leg angle reaches pi (fell) (pi - beta) / theta_dot =
+    1.8e-17 s after touchdown. The event is located from the step's start, not by Newton
+    trials far beyond it (the former kernels: -3.7e-17 s, a negative time, then 0.0, a
+    cancellation hh - (hh - t*)). Checked against the closed-form touchdown."""
     p = SLIPPERParams(m_f=1.7784844295155595, m_b=7.670857704665182, r_c=0.31013038988568725,
                       I=0.08169825821258125, k=1089.873739906012, l0=0.7915486957232188,
                       g=3.0272848048872376)
-    s, ref = _agrees(p, SLIPPER(p), [1.2918548593337082, 7.213994674696378e-137, 0.0,
-                                     363.6514737285203], [3.1415926535897922])
-    assert s.failure == "fell" and s.t_stance == 0.0
+    state, beta = [1.2918548593337082, 7.213994674696378e-137, 0.0, 363.6514737285203], \
+        3.1415926535897922
+    s, ref = _agrees(p, SLIPPER(p), state, [beta])
+    # closed-form flight to the touchdown, then theta_dot there
+    M = p.m_f + p.m_b
+    rho_f = p.m_b * p.r_c / M
+    y, vx, ph0, w = state
+    def hip(t):
+        return y - 0.5 * p.g * t * t + rho_f * np.cos(ph0 + w * t) - p.l0 * math.sin(beta)
+    grid = np.linspace(0.0, 1.0, 200_001)  # 0.0018 rad of pendulum turn per cell
+    i = int(np.argmax(hip(grid) <= 0.0))
+    t_td = brentq(hip, grid[i - 1], grid[i], xtol=1e-15)
+    ph = ph0 + w * t_td
+    vxf = vx + rho_f * w * math.cos(ph)
+    vyf = -p.g * t_td - rho_f * w * math.sin(ph)
+    thd = (vxf * math.sin(beta) + vyf * math.cos(beta)) / p.l0
+    assert s.failure == "fell" and s.t_stance > 0.0
+    assert s.t_stance == pytest.approx((math.pi - beta) / thd, rel=1e-6)
 
 
 def test_apex_with_backward_speed_is_integrated_to_touchdown():

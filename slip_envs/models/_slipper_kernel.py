@@ -78,7 +78,7 @@ MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
 STEP_GROWTH = 4096.0
 MAX_REFINE = 3  #: stance re-integrations with half the step for the energy check [-]
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
-MAX_STANCE_STEPS = 200_000  #: cap on stance integrator steps before integration_failed [-]
+MAX_STANCE_STEPS = 10_000  #: cap on stance integrator steps before integration_failed [-]
 #: the same cap for a stance on the linearly implicit (stiff) step, whose steps cost about
 #: 4 µs: a stiff stance that needs more is integration_failed within about 20 ms [-]
 MAX_STIFF_STEPS = 4_000
@@ -340,6 +340,10 @@ def first_root_quad_cos(c0, c1, c2, rho, ph0, om, ta, tb):  # pragma: no cover
     if om < 0.0:  # cos(ph0 + om t) = cos(-ph0 + |om| t)
         om = -om
         ph0 = -ph0
+    # the phase modulo 2 pi: a phase of thousands of radians puts its round-off (eps
+    # |ph0|) above the piece boundaries' resolution, and the nudge past a boundary below
+    # then steps less than that round-off, 64 times (found -1: integration_failed)
+    ph0 = ph0 % (2.0 * math.pi)
     if _qc(c0, c1, c2, rho, ph0, om, ta) <= 0.0:
         return 1, ta
     if not (tb > ta):
@@ -423,6 +427,8 @@ def fall_to_touchdown(ya, ph, phd, h_td, rho_f, rho_b, g):  # pragma: no cover
     f0 = ya + rho_f * math.cos(ph) - h_td  # hip above the touchdown height at the apex
     if f0 < 0.0:
         return Fall(CODE_NO_TOUCHDOWN, 0.0)
+    if ya - rho_b * math.cos(ph) <= 0.0:  # the body on the ground at the apex: fell now
+        return Fall(CODE_FELL, 0.0)
     c0 = ya - h_td  # F(t) = c0 - g t^2 / 2 + rho_f cos(ph + phd t)
     c2 = -0.5 * g
     t_hi = math.sqrt(max(0.0, c0 + rho_f) / -c2) * (1.0 + 1e-9) + 1e-300  # F < 0 after
@@ -576,12 +582,14 @@ def step_scale(cfg, d, y, f, c0, kp, v_hip, with_torque):  # pragma: no cover
 
 
 @njit(cache=True)
-def _jet(e, y, f, l0, r_c, rho_f):  # pragma: no cover
+def _jet(e, y, f, l0, r_c, rho_f, vx_off):  # pragma: no cover
     """Event function e at a stance state, with its first and second time derivatives.
 
     e = 0 body height l sin(theta) - r_c cos(phi); 1 theta; 2 pi - theta; 3 l - LEG_COLLAPSE
     l0; 4 the COM's x relative to the foot (the event is on its rate vx_c); 5 l0 - l
-    (liftoff). Events 0-3 are "fell", 4 "reversed", 5 liftoff: the tie order."""
+    (liftoff). Events 0-3 are "fell", 4 "reversed", 5 liftoff: the tie order.
+    ``vx_off`` = (vx_c as computed here at touchdown, the touchdown's exact COM vx): vx_c
+    is measured from the first and starts at the second (see :func:`stance`)."""
     l = y[0]
     ct = y[3]
     st = y[4]
@@ -606,14 +614,14 @@ def _jet(e, y, f, l0, r_c, rho_f):  # pragma: no cover
         return l - LEG_COLLAPSE * l0, ld, ldd
     if e == 4:
         return (-l * ct - rho_f * sp,
-                -ld * ct + l * thd * st - rho_f * phd * cp,
+                (-ld * ct + l * thd * st - rho_f * phd * cp - vx_off[0]) + vx_off[1],
                 -ldd * ct + 2.0 * ld * thd * st + l * thdd * st + l * thd * thd * ct
                 - rho_f * phdd * cp + rho_f * phd * phd * sp)
     return l0 - l, -ld, -ldd
 
 
 @njit(cache=True, inline="always")
-def _jets(y, f, l0, r_c, rho_f, out):  # pragma: no cover
+def _jets(y, f, l0, r_c, rho_f, vx_off, out):  # pragma: no cover
     """All six event jets (value, rate, acceleration) of a stance state into out[6, 3],
     as :func:`_jet` (straight-line: this runs after every step)."""
     l = y[0]
@@ -646,7 +654,7 @@ def _jets(y, f, l0, r_c, rho_f, out):  # pragma: no cover
     out[3, 1] = ld
     out[3, 2] = ldd
     out[4, 0] = -l * ct - rho_f * sp
-    out[4, 1] = -ld * ct + lthd * st - rho_f * phd * cp
+    out[4, 1] = (-ld * ct + lthd * st - rho_f * phd * cp - vx_off[0]) + vx_off[1]
     out[4, 2] = ((lthd2 - ldd) * ct + (ldthd2 + lthdd) * st
                  + rho_f * (phd2 * sp - phdd * cp))
     out[5, 0] = l0 - l
@@ -674,9 +682,9 @@ def _may_cross(e, j0, j1, h):  # pragma: no cover
 
 
 @njit(cache=True)
-def _value(e, y, f, l0, r_c, rho_f):  # pragma: no cover
+def _value(e, y, f, l0, r_c, rho_f, vx_off):  # pragma: no cover
     """(value, rate) of event e: the function itself, or vx_c for e = 4."""
-    g0, g1, g2 = _jet(e, y, f, l0, r_c, rho_f)
+    g0, g1, g2 = _jet(e, y, f, l0, r_c, rho_f, vx_off)
     if e == 4:
         return g1, g2
     return g0, g1
@@ -875,14 +883,38 @@ def _step(y, f, h, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g, stiff,
 
 @njit(cache=True)
 def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0,
-            g, rho_f, tol, stiff, sbuf):  # pragma: no cover
+            g, rho_f, vx_off, tol, stiff, sbuf):  # pragma: no cover
     """Locate event e inside the step of length h from (y, f), starting from the
     interpolant's root s0: safeguarded Newton on the step length, every trial a real
     integrator step (the stiff one if ``stiff``, scratch ``sbuf``); a correction below
     EVENT_TAYLOR steps ends with a Heun step (with the stiff step: one more step).
     On success the state at the event is in (yo, fo). Returns Located(ok, hh, calls):
     ok = 1 located, 0 no crossing (the interpolant's alarm was not real), -1 failed;
-    calls: integrator steps taken."""
+    calls: integrator steps taken.
+
+    A root within EVENT_TAYLOR steps of the step's start (a huge rate against a small
+    value: a torque of 1e100 N m reverses the runner in 1e-100 s) is taken from the
+    start's own Newton estimate -value / rate: trial steps there would differ from the
+    start in no digit, and a Newton correction hh - (hh - t*) from a trial hh >> t*
+    cancels to 0 (a zero-time event for a stance that began)."""
+    val0, rate0 = _value(e, y, f, l0, r_c, rho_f, vx_off)
+    if val0 > 0.0 and rate0 < 0.0 and val0 <= -rate0 * EVENT_TAYLOR * h:
+        dh = -val0 / rate0  # > 0, error O(dh^2) like the Heun ending below
+        if stiff:
+            err = _step(y, f, dh, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g,
+                        stiff, sbuf)
+            if not (err <= tol):
+                return Located(-1, dh, 1)
+            return Located(1, dh, 1)
+        for i in range(NY):
+            scratch[0, i] = y[i] + dh * f[i]
+        fs = stance_field(scratch[0, 0], scratch[0, 1], scratch[0, 2], scratch[0, 3],
+                          scratch[0, 4], scratch[0, 5], scratch[0, 6], scratch[0, 7],
+                          scratch[0, 8], scratch[0, 9], c0, kp, m_f, m_b, r_c, I, k, l0, g)
+        for i in range(NY):
+            yo[i] = y[i] + 0.5 * dh * (f[i] + fs[i])
+            fo[i] = fs[i]
+        return Located(1, dh, 1)
     lo = 0.0
     hi = -1.0  # unknown until a trial has a non-positive value
     hh = s0 * h
@@ -893,8 +925,11 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
                     stiff, sbuf)
         if not (err <= tol):  # (a sub-step of an accepted step: never expected)
             return Located(-1, hh, EVENT_MAX_ITER)
-        val, rate = _value(e, yo, fo, l0, r_c, rho_f)
-        if val > 0.0:
+        val, rate = _value(e, yo, fo, l0, r_c, rho_f, vx_off)
+        # (on its zero and moving away from it, like the leg at l0 and shortening just
+        # after touchdown, whose trial states may not differ from it in any digit: not
+        # crossed)
+        if val > 0.0 or (val == 0.0 and rate > 0.0):
             lo = hh
             if hi < 0.0 and rate >= 0.0:
                 return Located(0, hh, it + 1)  # rising again, no crossing: a false alarm
@@ -950,7 +985,7 @@ def _step_tol(cfg, d, h, per_unit_step):  # pragma: no cover
 @njit(cache=True)
 def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, work, jets,
                 rec, nrec, t_rec, x_foot, y_ground, record, h_first, stiff,
-                sbuf):  # pragma: no cover
+                sbuf, vx_off, budget):  # pragma: no cover
     """Integrate one stance from the touchdown state y0 (field f0) with steps <= h0, the
     first one h_first (<= h0); ``stiff``: with the linearly implicit step (scratch sbuf).
 
@@ -988,14 +1023,16 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
         nrec = _stance_record(rec, nrec, t_rec, y, x_foot, y_ground, r_c, rho_f)
     j0 = jets[0]  # event jets at the start and the end of a step (swapped, not copied)
     j1 = jets[1]
-    _jets(y, f, l0, r_c, rho_f, j0)
+    _jets(y, f, l0, r_c, rho_f, vx_off, j0)
     t = 0.0
     h = h_first
     steps = 0
+    if not (h > 0.0):  # a time scale that underflows (or is NaN): no step can be taken
+        return CODE_INTEGRATION_FAILED, t, steps, nrec
     grown = False  # (stiff step) the current step size is a trial growth
     hold = 0  # (stiff step) accepted steps to wait before the next trial growth
     while True:
-        if steps >= (MAX_STIFF_STEPS if stiff else MAX_STANCE_STEPS):
+        if steps >= budget:
             return CODE_INTEGRATION_FAILED, t, steps, nrec
         # keep the rotation and the leg shortening per step bounded
         while (max(abs(y[8]), abs(y[9])) * h > STEP_ROTATION_LIMIT
@@ -1029,7 +1066,7 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
             if not math.isfinite(yn[i]):
                 return CODE_INTEGRATION_FAILED, t, steps, nrec
         # events inside (t, t + hs]: the interpolants' first roots
-        _jets(yn, fn, l0, r_c, rho_f, j1)
+        _jets(yn, fn, l0, r_c, rho_f, vx_off, j1)
         s_min = 2.0
         mask = _screen(j0, j1, hs)
         if mask != 0:
@@ -1054,7 +1091,7 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
                     break
                 cand[e_next] = 3.0  # located (or tried)
                 loc = _locate(e_next, y, f, hs, s_next, yb, fb, scratch, inv_scale, c0,
-                              kp, m_f, m_b, r_c, I, k, l0, g, rho_f,
+                              kp, m_f, m_b, r_c, I, k, l0, g, rho_f, vx_off,
                               _step_tol(cfg, d, s_next * hs, per_unit), stiff, sbuf)
                 steps += loc.calls
                 if loc.ok < 0:
@@ -1070,8 +1107,9 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
                     # events already reached at this state came first (or tie)
                     for e2 in range(6):
                         if e2 != e_next and cand[e2] < 2.5:
-                            val, _ = _value(e2, ye, fe, l0, r_c, rho_f)
-                            if val <= 0.0 and cand[e2] > loc.hh / hs:
+                            val, rate = _value(e2, ye, fe, l0, r_c, rho_f, vx_off)
+                            if (val < 0.0 or (val == 0.0 and rate <= 0.0)) \
+                                    and cand[e2] > loc.hh / hs:
                                 cand[e2] = loc.hh / hs
             if best_e >= 0:
                 if record:
@@ -1116,13 +1154,23 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
 
 
 @njit(cache=True)
-def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_foot,
-           y_ground, record):  # pragma: no cover
+def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, vx_c0, rec, nrec, t_rec,
+           x_foot, y_ground, record):  # pragma: no cover
     """Stance from touchdown (l = l0, theta = beta) to liftoff or a failure.
 
     Returns StanceEnd(code, t [s], steps, the stance state at the end, hip work [J],
     record rows). The hip work is the energy at the end minus at touchdown (exact zero
-    is not claimed: a conservative stance is certified to ENERGY_TOL)."""
+    is not claimed: a conservative stance is certified to ENERGY_TOL).
+
+    ``vx_c0`` is the touchdown's COM vx as the section gives it. The stance computes vx_c
+    from the leg and pendulum rates, with a round-off of eps times the hip's and the
+    body's speeds; a touchdown whose vx_c is below that (a COM nearly at rest while the
+    hip and body move) would otherwise read a sign the inputs do not have. The reversed
+    event is therefore on (vx_c - vx_c at touchdown) + vx_c0: exact at the touchdown
+    instant, and the same function to round-off after it.
+
+    Work is bounded: the passes and refinements of one stance share one budget of
+    integrator steps, MAX_STANCE_STEPS (MAX_STIFF_STEPS with the stiff step)."""
     # one allocation for all vectors: integrator (rows 0-10), y0, f0, inverse scales,
     # events, units; the event jets; the stiff step's scratch
     buf = np.empty(16 * NY + 36 + STIFF_SCRATCH_ROWS * NY)
@@ -1146,6 +1194,7 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     for i in range(NY):
         f0[i] = fo[i]
     h0 = initial_step(cfg, d, y0, f0, c0, kp, v_hip)
+    vx_off = (-y0[7] * y0[3] + y0[0] * y0[8] * y0[4] - d.rho_f * y0[9] * y0[5], vx_c0)
     # A P law whose relaxation (or torque) sets the step STIFF_RATIO times below every
     # other scale: the linearly implicit step, first step h0, then up to the other scales
     h_first = h0
@@ -1194,6 +1243,7 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
     steps = 0
     e_end = e_td
     deficit = 1.0
+    budget = MAX_STIFF_STEPS if stiff else MAX_STANCE_STEPS
     for pass_ in range(2):  # the natural units, then (fast spins) the tight ones
         for refine in range(MAX_REFINE + 1):
             code, t, n_steps, nrec = _run_stance(y0, f0, h0 / 2.0 ** refine, d.t_cap,
@@ -1201,7 +1251,7 @@ def stance(cfg, d, beta, ph, ld, thd, phd, c0, kp, v_hip, rec, nrec, t_rec, x_fo
                                                  cfg, d, work, jets, rec, nrec0, t_rec,
                                                  x_foot, y_ground, record,
                                                  min(h_first, h0) / 2.0 ** refine, stiff,
-                                                 sbuf)
+                                                 sbuf, vx_off, budget - steps)
             steps += n_steps
             y = work[0]
             if code == CODE_INTEGRATION_FAILED:
@@ -1327,7 +1377,7 @@ def _stance_to_apex(cfg, d, out, xc, yc, vxc, vyc, ph, phd, beta, c0, kp, y_grou
     out.touchdown_com[1] = yc
     out.touchdown_com[2] = vxc
     out.touchdown_com[3] = vyc
-    out.touchdown_speed = math.sqrt(vxc * vxc + vyc * vyc)
+    out.touchdown_speed = math.hypot(vxc, vyc)
     out.touchdown_delta = math.atan2(-vyc, vxc)
     td = touchdown(vxc, vyc, ph, phd, beta, d.rho_f, cfg.l0)
     x_foot = xc + td.x_hip + cfg.l0 * math.cos(beta)
@@ -1350,8 +1400,10 @@ def _stance_to_apex(cfg, d, out, xc, yc, vxc, vyc, ph, phd, beta, c0, kp, y_grou
         out.t_stance = 0.0
         return CODE_REVERSED, nrec
     v_hip = math.sqrt(td.vx_hip * td.vx_hip + td.vy_hip * td.vy_hip)
-    st = stance(cfg, d, beta, ph, td.l_dot, td.theta_dot, phd, c0, kp, v_hip, rec, nrec,
-                t_td, x_foot, y_ground, record)
+    if not v_hip < math.inf:  # (the squares overflow beyond 1e154 m/s)
+        v_hip = math.hypot(td.vx_hip, td.vy_hip)
+    st = stance(cfg, d, beta, ph, td.l_dot, td.theta_dot, phd, c0, kp, v_hip, vxc, rec,
+                nrec, t_td, x_foot, y_ground, record)
     nrec = st.n_record
     out.steps = st.steps
     out.t_stance = st.t
