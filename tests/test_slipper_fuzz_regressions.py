@@ -245,3 +245,30 @@ def test_an_apex_angle_of_thousands_of_radians_is_a_flight_like_any_other(p, sta
         assert vx > 0.0
         assert s.failure != "integration_failed" or s.t_stance > 0.0
         assert math.isfinite(s.t_stance) and s.t_stance > 0.0  # a stance began
+
+
+def test_a_reversal_whose_time_underflows_is_after_touchdown_all_the_same():
+    """COM speed 1.1e-299 m/s and a P-law torque of 2.7e75 N m: the reversal comes
+    vx_c / |a_x| ~ 1e-376 s after touchdown, below the smallest double. It is reported as
+    5e-324 s (t_stance = 0 stays 'at the touchdown instant', where the decision rules put
+    a COM vx <= 0). On main: 0.0. vx_c and a_x from the closed-form touchdown and the sympy
+    equations."""
+    p = SLIPPERParams(m_f=0.05997371704971233, m_b=0.5899812861236851,
+                      r_c=0.0015451348668895065, I=0.0018778662619783966,
+                      k=2156.5776892226963, l0=0.10371666204765462, g=14.222799785868235,
+                      hip_mode="p", hip_gain=0.0052716207272996175, pitch_rate_action=True)
+    state = [1.0938065988717836e-299, 0.8825423820660176, -1.3084357309078873,
+             -33.239322784422995]
+    action = [1.3458693667958195, 5.093707889637968e+77]
+    s = SLIPPERTouchdown(p, speed=None, velocity="com").stride(state, action)
+    v, delta, ph, phd = state
+    rho_f = p.m_b * p.r_c / (p.m_f + p.m_b)
+    vxc, vyc = v * math.cos(delta), -v * math.sin(delta)
+    beta = action[0]
+    _, y0 = R.com_to_stance(p, (0.0, p.l0 * math.sin(beta) - rho_f * math.cos(ph), vxc, vyc,
+                                ph, phd), beta, 0.0)
+    c0, kp = R.torque_law(p, action)
+    ax = _com_ax(p, y0, c0 - kp * phd)
+    assert vxc > 0.0 and ax < 0.0
+    assert math.log10(vxc) - math.log10(-ax) < -324.0  # t* < 1e-324: rounds to 0
+    assert s.failure == "reversed" and s.t_stance == 5e-324

@@ -104,6 +104,7 @@ STIFF_RATIO = 8.0
 STIFF_GROWTH = 4.0
 STIFF_ROUNDOFF = 1e-14
 STIFF_GROWTH_HOLD = 8
+MIN_EVENT_TIME = 5e-324  #: an event after touchdown whose time underflows: this [s]
 EVENT_MAX_ITER = 60  #: integrator calls to locate one stance event [-]
 EVENT_TAYLOR = 1e-6  #: a Newton correction below this (in steps) ends with a Heun step [-]
 EVENT_TIE_SLACK = 1e-3  #: interpolant roots this close (in steps) are located too [-]
@@ -899,7 +900,10 @@ def _locate(e, y, f, h, s0, yo, fo, scratch, inv_scale, c0, kp, m_f, m_b, r_c, I
     cancels to 0 (a zero-time event for a stance that began)."""
     val0, rate0 = _value(e, y, f, l0, r_c, rho_f, vx_off)
     if val0 > 0.0 and rate0 < 0.0 and val0 <= -rate0 * EVENT_TAYLOR * h:
-        dh = -val0 / rate0  # > 0, error O(dh^2) like the Heun ending below
+        # > 0, error O(dh^2) like the Heun ending below; a time that underflows (7e-300
+        # m/s against 1e76 m/s^2) is the smallest positive double: t_stance = 0 is kept
+        # for an event at the touchdown instant itself
+        dh = max(-val0 / rate0, MIN_EVENT_TIME)
         if stiff:
             err = _step(y, f, dh, yo, fo, inv_scale, c0, kp, m_f, m_b, r_c, I, k, l0, g,
                         stiff, sbuf)
