@@ -78,10 +78,11 @@ MAX_HALVINGS = 24  #: halvings of one stance step before integration_failed [-]
 STEP_GROWTH = 4096.0
 MAX_REFINE = 3  #: stance re-integrations with half the step for the energy check [-]
 STANCE_CAP_PERIODS = 4.0  #: stance time cap, in spring periods 2 pi sqrt(M/k) [-]
-MAX_STANCE_STEPS = 10_000  #: cap on stance integrator steps before integration_failed [-]
+MAX_STANCE_STEPS = 10_000  #: stance integrator steps, all passes together, before
+#: integration_failed (an explicit step costs ~1 µs: ~10 ms quiet, ~25 ms in a loaded fuzz) [-]
 #: the same cap for a stance on the linearly implicit (stiff) step, whose steps cost about
-#: 4 µs: a stiff stance that needs more is integration_failed within about 20 ms [-]
-MAX_STIFF_STEPS = 4_000
+#: 4-6 µs: ~8 ms quiet, ~30 ms in a loaded fuzz (4,000 gave 52-75 ms there) [-]
+MAX_STIFF_STEPS = 1_500
 LEG_COLLAPSE = 0.05  #: a leg shorter than this fraction of l0 has collapsed: fell [-]
 STEP_ROTATION_LIMIT = 0.5  #: max leg or pendulum rotation per stance step [rad]
 STEP_SHORTENING_LIMIT = 0.25  #: max leg shortening per stance step, fraction of l [-]
