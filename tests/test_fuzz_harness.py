@@ -77,8 +77,10 @@ def _marked(x) -> bool:
 
 
 def sleepy(s: Stride, x, p) -> Stride:
-    if _marked(x):
-        time.sleep(0.06)
+    if _marked(x):  # 60 ms of work (CPU time: the fuzz times strides in thread time)
+        t_end = time.thread_time() + 0.06
+        while time.thread_time() < t_end:
+            pass
     return s
 
 

@@ -4,9 +4,9 @@ Flow (``run``):
 
 1. **Strides.** Each case of the table gets an equal share of ``strides``, in blocks of
    ``block`` strides that share one random parameter set. A block is reproducible from
-   (seed, case, block index) alone. Every stride is timed on its own with
-   ``perf_counter`` after a warm-up (numba compiles, or loads its cache, on the first
-   call); a model with ``stride_batch`` runs each block in one call, and sub-batches
+   (seed, case, block index) alone. Every stride is timed on its own, in CPU time of
+   its thread (``thread_time``; numba runs on one thread here), after a warm-up (numba
+   compiles, or loads its cache, on the first call); a model with ``stride_batch`` runs each block in one call, and sub-batches
    slower than NOTICE are bisected and re-timed down to single strides. Every stride
    gets the cheap checks (``checks``); the flight oracle runs on every stride where it
    is cheap and on a sample where not.
@@ -42,7 +42,11 @@ from slip_envs.models.base import FAILURES, HasStrideBatch
 from . import checks as C
 from .cases import CASES, Built, Case
 
-PC = time.perf_counter
+PC = time.perf_counter  #: wall clock, for the phases
+#: the clock of a stride's cost: CPU time of the calling thread. Numba runs on one thread
+#: in the fuzz (``_one_thread``), so a stride's whole work is on it, and other load on
+#: the machine (another job, the other worker) does not make a stride look slow.
+SC = time.thread_time
 RETIMES = 1  #: re-runs of a stride slower than SLOW, to confirm it (the faster counts) [-]
 BATCH_CHECK_ROWS = 8  #: rows per block compared between stride_batch and stride [-]
 WARMUP_ROWS = 4  #: untimed strides per case and process before timing [-]
@@ -107,7 +111,15 @@ _WARM: set[str] = set()
 _BUILT: dict[tuple[int, int], Built] = {}
 
 
+def _one_thread() -> None:
+    """Numba's parallel kernels (stride_batch) run on the calling thread only: the
+    workers are the parallelism, and SC then sees all of a stride's work."""
+    import numba
+    numba.set_num_threads(1)
+
+
 def _init_worker() -> None:
+    _one_thread()
     warnings.simplefilter("ignore")
     np.seterr(all="ignore")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -162,20 +174,20 @@ def _run_loop(model, X, U, G) -> tuple[list, np.ndarray]:
     for i in range(n):
         x, a = X[i], U[i]
         if G is None:
-            t0 = PC()
+            t0 = SC()
             try:
                 r = stride(x, a)
             except Exception as e:  # noqa: BLE001 - an exception on valid input is a finding
                 r = e
-            dt[i] = PC() - t0
+            dt[i] = SC() - t0
         else:
             g = float(G[i])
-            t0 = PC()
+            t0 = SC()
             try:
                 r = stride(x, a, ground=g)
             except Exception as e:  # noqa: BLE001
                 r = e
-            dt[i] = PC() - t0
+            dt[i] = SC() - t0
         out[i] = r
     return out, dt
 
@@ -184,19 +196,19 @@ def _retime(model, X, U, G, dt: np.ndarray) -> None:
     for i in np.flatnonzero(dt > C.SLOW):
         g = None if G is None else float(G[i])
         for _ in range(RETIMES):
-            t0 = PC()
+            t0 = SC()
             try:
                 _stride_call(model, X[i], U[i], g)
             except Exception:  # noqa: BLE001
                 pass
-            dt[i] = min(dt[i], PC() - t0)
+            dt[i] = min(dt[i], SC() - t0)
 
 
 def _batch_rows(model, X, U, G) -> tuple[list, np.ndarray, Any]:
     """stride_batch over the block; per-row (failure, state, t_stance, t_flight, info)."""
-    t0 = PC()
+    t0 = SC()
     res = model.stride_batch(X, U, G)
-    total = PC() - t0
+    total = SC() - t0
     n = len(X)
     dt = np.full(n, total / max(n, 1))
 
@@ -207,9 +219,9 @@ def _batch_rows(model, X, U, G) -> tuple[list, np.ndarray, Any]:
             dt[idx[0]] = seconds
             return
         for half in (idx[: idx.size // 2], idx[idx.size // 2:]):
-            t1 = PC()
+            t1 = SC()
             model.stride_batch(X[half], U[half], None if G is None else G[half])
-            s = PC() - t1
+            s = SC() - t1
             dt[half] = s / half.size
             bisect(half, s)
 
@@ -687,6 +699,8 @@ def run(options: Options | None = None, cases: list[Case] | None = None,
     tasks.sort(key=lambda t: (t[1], t[0]))
     warnings.simplefilter("ignore")
     old_err = np.seterr(all="ignore")
+    if opts.workers <= 1:  # no pool: this process runs the strides (with a pool, it must
+        _one_thread()      # not start numba's threads before forking)
     accs = {c.name: Acc() for c in _CASES}
     phase: dict[str, float] = {}
     pool = _pool(opts.workers)
@@ -819,7 +833,8 @@ def format_report(rep: Report) -> str:
         rows.append([case, sum(a.outcomes.values())] + [a.outcomes.get(k, 0) for k in names]
                     + [a.counts.get(("info", "over_notice"), 0),
                        a.counts.get(("anomaly", "slow"), 0), f"{a.max_seconds * 1e3:.2f}"])
-    out.append("\nOutcomes per case (strides over 10 ms / 50 ms, slowest stride [ms]):")
+    out.append("\nOutcomes per case (strides over 10 ms / 50 ms, slowest stride [ms]; CPU "
+               "time of each stride):")
     out.append(_table(["case", "strides", *names, ">10ms", ">50ms", "max ms"], rows))
     kinds = [k for k in C.ANOMALY_KINDS if rep.anomaly_count(kind=k)]
     out.append("\nAnomalies per case:" if kinds else "\nAnomalies per case: none")
