@@ -296,3 +296,52 @@ def test_energy():
     assert E == pytest.approx(0.5 * 2 * 9 + 0.5 * 0.4 * 4 + 2 * 9.81 * 0.8)
     imp = Hopper()
     assert imp.energy([0.0, 0.0]) == pytest.approx(0.5 * imp.liftoff_speed ** 2 + 9.81)
+
+
+# --- fuzz regressions: huge actions in continuous spring mode ---------------------------
+_HUGE_ACTION_STRIDES = [  # (params, state, action) from the 400,000-stride fuzz on main
+    (dict(m=0.5298073015561695, I=4.340822029014036e-06, g=3.911028897320329,
+          f=3.534122313835051, omega_n=46.68205004198185, zeta=0.4681106810742108,
+          l0=0.1920189242884542, kp=0.009105776170013883, kd=-1.7842703999924623e-05),
+     [2.811363609657762e-90, -9.514400238215527e-42, 0.6893993254376308],
+     -7.062674270360732e+108),
+    (dict(m=0.01837801125707894, I=9.26676258134966, g=29.008566688692696,
+          f=31.731987562685422, omega_n=8.485957928538157, zeta=0.3311458765299834,
+          l0=8.503855280074964, kp=0.0, kd=9.4687460129646),
+     [-0.28688558936821273, 0.0, 13.883315995988697], -1.5270925447441555e+35),
+    (dict(m=81.57303319330022, I=27.591585806726556, g=1.9830235533001905,
+          f=8534.574488697286, omega_n=98.79379732236158, zeta=0.07573003715990217,
+          l0=8.996816807209655, kp=0.0, kd=0.1413224371556251),
+     [2.4013180063548805, -5.7162384835095815e-36, 0.9308365618615361],
+     2.4151109243416523e+142),
+]
+
+
+@pytest.mark.parametrize("case", range(len(_HUGE_ACTION_STRIDES)))
+def test_continuous_spring_huge_action_matches_reference(case):
+    """Actions of 1e35..1e142 in continuous spring mode: the Magnus steps used to fail
+    (integration_failed at the step bound: expm_affine's scaling followed the huge
+    affine column and lost B); the stride now agrees with the independent DOP853
+    reference of tests/reference_hopper.py to 1e-9."""
+    from reference_hopper import reference_spring, rel_error
+    kw, state, u = _HUGE_ACTION_STRIDES[case]
+    p = HopperParams(**kw, contact_time=0.1, vertical="spring", pitch_control="continuous")
+    s = Hopper(p).stride(state, [u])
+    ref = reference_spring(p, state, u)
+    assert ref.failure is None and s.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-9
+    assert s.info["pitch_steps"] < 500
+
+
+def test_continuous_spring_huge_action_energy_overflow_fails_fast():
+    """An action of 4.5e269 (fuzz: 57 ms strides ending at the step bound): the exact
+    pitch is finite but its section energy ½ I θ̇'² overflows, the documented
+    integration_failed; it is now reached in a few dozen Magnus steps."""
+    p = HopperParams(m=0.20333375580077093, I=0.5452767379243976, g=39.26298240705225, f=0.0,
+                     contact_time=0.1, vertical="spring", omega_n=13.539835958505364,
+                     zeta=0.05349296222736749, l0=0.5582115170708647,
+                     pitch_control="continuous", kp=-0.13893249695843993, kd=0.0)
+    s = Hopper(p).stride([0.31646243953330533, 1.3239646381876402, 2.77687650669152],
+                         [4.5249682922425675e+269])
+    assert s.failure == "integration_failed"
+    assert s.info["pitch_steps"] < 100

@@ -129,3 +129,31 @@ def test_step_bound_gives_integration_failed():
     r = pitch_phase(0.1, 0.0, 0.2, fp, law, np.empty(0), np.empty(0), np.empty(0))
     assert r.code == CODE_INTEGRATION_FAILED and r.steps == MAGNUS_MAX_STEPS
     assert math.isnan(r.theta) and 0.0 < r.t_reached < 0.2
+
+
+# --- regressions: a huge affine column (the action u) -----------------------------------
+@pytest.mark.parametrize("c2", [1e3, 1e60, 9.7e138, 4.5e269])
+def test_expm_affine_huge_affine_column_keeps_b(c2):
+    """e^Ω for Ω = [[B, c], [0, 0]] with a nilpotent B = [[0, h], [−k, 0]]·small and a
+    huge c: the affine column enters linearly, so the exact flow is known in closed form
+    (B = [[0, h], [0, 0]]: E = [[1, h], [0, 1]], f = (h c2/2, c2)); a nilpotent B
+    survives many squarings, the general case below does not."""
+    h = 0.37
+    e = expm_affine(Affine(0.0, h, 0.0, 0.0, 0.0, c2))
+    assert (e.b11, e.b12, e.b21, e.b22) == (1.0, h, 0.0, 1.0)
+    assert e.c1 == pytest.approx(0.5 * h * c2, rel=1e-14)
+    assert e.c2 == pytest.approx(c2, rel=1e-14)
+
+
+def test_expm_affine_huge_affine_column_general_b():
+    """A general B with a huge c: against the flow of B alone (scipy) and the linear
+    column ∫ e^{sB} ds c = B^{-1}(e^B − I) c. Before the fix the scaling norm included c,
+    and ~500 squarings of an almost-identity matrix lost B (the fuzz found Magnus steps
+    that never passed their error test for actions ~1e100..1e270)."""
+    b = np.array([[0.0, 0.3], [-0.8, -0.2]])
+    c = np.array([0.0, -3.3e150])
+    e = expm_affine(Affine(b[0, 0], b[0, 1], b[1, 0], b[1, 1], c[0], c[1]))
+    eb = scipy.linalg.expm(b)
+    col = np.linalg.solve(b, (eb - np.eye(2)) @ c)
+    np.testing.assert_allclose([[e.b11, e.b12], [e.b21, e.b22]], eb, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose([e.c1, e.c2], col, rtol=1e-12)

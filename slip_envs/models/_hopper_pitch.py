@@ -133,13 +133,18 @@ def expm_affine(o: Affine) -> Affine:
     """e^Ω for Ω = [[B, c], [0, 0]] (2×2 B, 2-vector c): the 2×2 block e^B and the last
     column ∫_0^1 e^{sB} ds c.
 
-    Taylor series (Horner form) after scaling Ω by 2^-j to inf-norm <= 0.5, then j
+    Taylor series (Horner form) after scaling Ω by 2^-j until B's inf-norm is <= 0.5
+    (c does not enter the choice of j), then j
     squarings: exact to round-off (relative error ~ 2^j eps, the usual growth of
     squaring); non-finite input gives NaN.
     """
     nan = math.nan
-    norm = max(abs(o.b11) + abs(o.b12) + abs(o.c1), abs(o.b21) + abs(o.b22) + abs(o.c2))
-    if not norm < math.inf:  # inf or NaN entries
+    # the scaling follows B alone: the series of [[B, c], [0, 0]] is [[Σ B^k/k!,
+    # Σ B^k/(k+1)! c], [0, 1]], whose convergence and squarings do not depend on c (c
+    # enters linearly); a norm that included c would square a huge action's flow hundreds
+    # of times and lose B to round-off
+    norm = max(abs(o.b11) + abs(o.b12), abs(o.b21) + abs(o.b22))
+    if not (norm < math.inf and abs(o.c1) + abs(o.c2) < math.inf):  # inf or NaN entries
         return Affine(nan, nan, nan, nan, nan, nan)
     j = 0
     if norm > EXPM_SCALE_NORM:
