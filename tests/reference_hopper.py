@@ -47,6 +47,20 @@ def _solve(fun, t_end, q0, events=None, max_step=math.inf):
                      events=events, max_step=max_step)
 
 
+#: a solver that gave up with a pitch beyond this has met an overflowing pitch [-]
+OVERFLOWING = 1e250
+
+
+def _gave_up(sol, fail: np.ndarray, t_stance: float) -> RefStride:
+    """The solver stopped short (status -1). With |θ| or |θ̇| beyond OVERFLOWING the pitch
+    is on its way out of the float range: integration_failed, the models' outcome for
+    non-finite numbers. Otherwise the reference cannot decide: RuntimeError."""
+    q = sol.y[:, -1]
+    if not (abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING):
+        return RefStride("integration_failed", fail, math.nan, t_stance)
+    raise RuntimeError(f"the reference solver gave up: {sol.message}")
+
+
 def reference_impulse(p, state, u: float) -> RefStride:
     """Impulse mode: flight for T − α (F = 0), then F = f for α (time-based switches)."""
     alpha = p.contact_time
@@ -60,9 +74,32 @@ def reference_impulse(p, state, u: float) -> RefStride:
 
     th, om = state
     s1 = _solve(fun(0.0), T - alpha, [p.l0, v_lo, th, om])
+    if s1.status != 0:
+        return _gave_up(s1, np.full(2, math.nan), math.nan)
     s2 = _solve(fun(p.f), alpha, s1.y[:, -1])
+    if s2.status != 0:  # DOP853 gave up (e.g. a pitch that overflows): no success claimed
+        return _gave_up(s2, np.full(2, math.nan), alpha)
     q = s2.y[:, -1]
     return RefStride(None, np.array([q[2], q[3]]), T - alpha, alpha)
+
+
+def closed_form_impulse(p, state, u: float, dps: int = 60) -> tuple:
+    """Impulse mode in closed form at ``dps`` decimal digits (mpmath): the flight shear
+    θ += θ̇ (T − α), then the exact stance flow exp(α Â) of the augmented matrix
+    Â = [[0, 1, 0], [−a kp, −a kd, −a u], [0, 0, 0]], a = f/I (kp = kd = 0 for discrete
+    control). Returns (θ', θ̇') as mpmath numbers (they may exceed the float range)."""
+    import mpmath as mp
+    with mp.workdps(dps):
+        alpha = mp.mpf(p.contact_time)
+        T = mp.mpf(p.f) * alpha / (mp.mpf(p.m) * mp.mpf(p.g))
+        th = mp.mpf(state[0]) + mp.mpf(state[1]) * (T - alpha)
+        om = mp.mpf(state[1])
+        a = mp.mpf(p.f) / mp.mpf(p.I)
+        kp, kd = ((mp.mpf(p.kp), mp.mpf(p.kd)) if p.pitch_control == "continuous"
+                  else (mp.mpf(0), mp.mpf(0)))
+        gen = mp.matrix([[0, 1, 0], [-a * kp, -a * kd, -a * mp.mpf(u)], [0, 0, 0]]) * alpha
+        v = mp.expm(gen) * mp.matrix([th, om, 1])
+        return +v[0], +v[1]
 
 
 def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
@@ -116,10 +153,14 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
     t_f = s1.t_events[0][0]
     q = s1.y_events[0][0]
     s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])
+    if s2.status == -1:  # DOP853 gave up: an overflowing pitch, or no outcome claimed
+        return _gave_up(s2, fail, s2.t[-1])
     if s2.t_events[1].size:
         return RefStride("fell", fail, nan, s2.t_events[1][0])
     t_c = s2.t_events[0][0]
     s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell])
+    if s3.status == -1:
+        return _gave_up(s3, fail, t_c + s3.t[-1])
     if s3.t_events[1].size:
         return RefStride("fell", fail, nan, t_c + s3.t_events[1][0])
     if not s3.t_events[0].size:

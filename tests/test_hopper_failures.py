@@ -239,3 +239,26 @@ def test_record_of_a_failed_stance_runs_to_the_failure_event(continuous):
     assert f.failure == "fell"
     assert f.trajectory["y"][-1] == pytest.approx(COLLAPSE_FRACTION * p.l0, abs=1e-12)
     assert Hopper(SPRING).stride([0.0, 0.0, -1.0], [0.0], record=True).trajectory is None
+
+
+def test_impulse_overflowing_pitch_is_integration_failed_as_the_closed_form_says():
+    """Fuzz (main, 79 strides): a growing stance pitch (kd a α ~ −2000) whose exact next
+    state is ~1e848 (mpmath closed form, 60 digits). The model's integration_failed is
+    right; DOP853 had given up near 1e300 and the fuzz adapter took its last step for a
+    success. Both references now say integration_failed."""
+    import mpmath as mp
+    from reference_hopper import closed_form_impulse, reference_impulse
+    g = G_FUZZ_OVERFLOW
+    p = HopperParams(**g["params"])
+    th, om = closed_form_impulse(p, g["state"], g["u"])
+    assert abs(th) > mp.mpf(10) ** 400
+    assert Hopper(p).stride(g["state"], [g["u"]]).failure == "integration_failed"
+    assert reference_impulse(p, g["state"], g["u"]).failure == "integration_failed"
+
+
+G_FUZZ_OVERFLOW = dict(
+    params=dict(m=0.30887683283960415, I=0.0001067701664816204, g=12.106725931247418,
+                f=18.43433118745641, contact_time=0.4919144102982541, vertical="impulse",
+                l0=0.7321205351479775, pitch_control="continuous",
+                kp=-0.023663455192221995, kd=-0.02306623258198753),
+    state=[-1.0190036338879018e+21, -12.081464440537653], u=-0.0024058249028699723)

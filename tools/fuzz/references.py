@@ -8,8 +8,10 @@ reference the tests already trust and adds what the fuzzer needs around it:
   integrating the same polar right-hand side (``reference_slip._stance_polar``) with one
   terminal event per failure of the vocabulary and taking the first in time, and checks
   the touchdown instant in closed form (``oracle.slip_apex_flight``).
-* Hopper: ``reference_impulse`` and ``reference_spring`` of ``tests/reference_hopper.py``
-  (the full (y, y_dot, theta, theta_dot) ODE with events; each returns a ``RefStride``).
+* Hopper: ``closed_form_impulse`` (mpmath matrix exponential) and ``reference_spring``
+  (the full (y, y_dot, theta, theta_dot) ODE with events, a ``RefStride``) of
+  ``tests/reference_hopper.py``. A reference whose solver gives up, whose exact state
+  overflows float64 or whose section energy does, says integration_failed.
   The adapter adds the section checks (no_flight at a liftoff with y_dot <= 0,
   no_touchdown below the next ground) with near-tie margins, and declines
   (``UNDECIDED``) states beyond its range and very long flights or stances.
@@ -296,26 +298,61 @@ def slip_touchdown(model: Any, state: np.ndarray, action: np.ndarray,
 
 
 # --- Hopper ------------------------------------------------------------------------------
-def _finite_or_failed(state: np.ndarray, res: RefResult) -> RefResult:
+FLOAT_MAX = sys.float_info.max
+#: a reference state whose size or section energy is within this relative margin of the
+#: float range is a near tie between success and integration_failed [-]
+OVERFLOW_TIE = 1e-6
+
+
+def _finite_or_failed(state: np.ndarray, res: RefResult, inertia: float | None = None
+                      ) -> RefResult:
+    """``res``, or integration_failed where the reference state is not a float64 success:
+    non-finite numbers, or a section energy ½ I θ̇² that overflows (the models' contract,
+    docs/models.md: a success has a finite state *and* finite info, so a stride whose
+    energy overflows is integration_failed)."""
     if not np.all(np.isfinite(state)):
         return failure("integration_failed", note="the reference's numbers overflow")
+    if inertia is not None:
+        rot = 0.5 * inertia * float(state[1]) * float(state[1])  # inf if it overflows
+        if abs(rot / FLOAT_MAX - 1.0) <= OVERFLOW_TIE:
+            return undecided("the section energy is at the float range", near_tie=True)
+        if not rot < FLOAT_MAX:
+            return failure("integration_failed", note="the section energy overflows")
     return res
 
 
 def hopper_impulse(model: Any, state: np.ndarray, action: np.ndarray,
                    ground: float) -> RefResult:
-    """Impulse hopper (theta, theta_dot) by tests/reference_hopper.reference_impulse."""
-    if not np.all(np.abs(state) < 1e150) or abs(float(action[0])) > 1e150:
+    """Impulse hopper (theta, theta_dot) by the closed form of
+    tests/reference_hopper.closed_form_impulse (mpmath, 60 and 90 digits: the stance is a
+    constant-coefficient linear ODE, its flow an exact matrix exponential). DOP853
+    (``reference_impulse``) cannot stand in for it at the extremes the fuzzer samples: it
+    gives up near 1e300 when the true state overflows (and the adapter took its last
+    step for a success), and is slow for a stiff pitch."""
+    import mpmath as mp
+    if not np.all(np.abs(state) < 1e300) or abs(float(action[0])) > 1e300:
         return undecided("state beyond the reference's range")
-    ref = _call(_module("reference_hopper").reference_impulse,
-                model.params, [float(v) for v in state], float(action[0]))
-    if isinstance(ref, RefResult):
-        return ref
-    if ref.failure is not None:
-        return failure(ref.failure, t_event=float(ref.t_stance))
-    out = np.asarray(ref.state, float)
+    ref = _module("reference_hopper")
+    args = (model.params, [float(v) for v in state], float(action[0]))
+    lo = _call(ref.closed_form_impulse, *args, dps=60)
+    if isinstance(lo, RefResult):
+        return lo
+    hi = _call(ref.closed_form_impulse, *args, dps=90)
+    if isinstance(hi, RefResult):
+        return hi
+    with mp.workdps(90):
+        for a, b in zip(lo, hi):
+            if abs(a - b) > mp.mpf(10) ** -20 * max(abs(b), 1):
+                return undecided("the closed form disagrees with itself at 60 and 90 digits")
+        big = max(abs(hi[0]), abs(hi[1]))
+        if big > mp.mpf(FLOAT_MAX) * (1 + OVERFLOW_TIE):
+            return failure("integration_failed", note="the exact state overflows float64")
+        if big > mp.mpf(FLOAT_MAX) * (1 - OVERFLOW_TIE):
+            return undecided("the exact state is at the float range", near_tie=True)
+    out = np.array([float(hi[0]), float(hi[1])])
     return _finite_or_failed(out, RefResult(frozenset({None}), out,
-                                            t_event=model.params.contact_time))
+                                            t_event=model.params.contact_time),
+                             model.params.I)
 
 
 def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
@@ -350,7 +387,7 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
         return failure(ref.failure, t_event=float(ref.t_stance))
     out = np.asarray(ref.state, float)
     return _finite_or_failed(out, RefResult(frozenset({None}), out,
-                                            t_event=float(ref.t_stance)))
+                                            t_event=float(ref.t_stance)), p.I)
 
 
 # --- SLIPPER -----------------------------------------------------------------------------
