@@ -29,8 +29,10 @@ Events, the first in time decides the stride (docs/models.md failure vocabulary)
   period to maximum compression, half a period up), so the cap never cuts a liftoff
   short;
 * ``integration_failed``: non-finite numbers (e.g. a state so large that its energy
-  overflows), a Newton iteration that does not converge, or the pitch integrator's
-  bounded refinement (continuous control) exhausted.
+  overflows, as a huge action's can: the Magnus steps' exponentials scale by the pitch
+  block alone, so such a stride ends in a few dozen steps), a Newton iteration that does
+  not converge, or the pitch integrator's bounded refinement (continuous control)
+  exhausted.
 
 Pitch, by class:
 

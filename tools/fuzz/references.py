@@ -384,6 +384,11 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
     if ref.failure is not None:
         if ref.failure == "no_touchdown":  # the closed form above found the touchdown
             return undecided("reference_spring found no touchdown the closed form finds")
+        if ref.failure == "integration_failed":  # DOP853 gave up on an overflowing pitch
+            # in stance: no success, but the vertical motion (independent of the pitch)
+            # is not certified beyond that point either, so its failures stay acceptable
+            return failure("integration_failed", "fell", "no_liftoff", "no_flight",
+                           note="the reference's pitch overflows in stance")
         return failure(ref.failure, t_event=float(ref.t_stance))
     out = np.asarray(ref.state, float)
     return _finite_or_failed(out, RefResult(frozenset({None}), out,
