@@ -1,7 +1,8 @@
 """Independent slow reference for the hopper (tests and benchmarks only, never the product).
 
 The full ODE (y, ẏ, θ, θ̇) of notes §2 is integrated with scipy's DOP853 at
-rtol = atol = 1e-12, every event located by its event finder, in world coordinates
+rtol = 1e-12, atol = 1e-12 for y, ẏ and 1e-100 (relative in effect) for θ, θ̇, every
+event located by its event finder, in world coordinates
 (the hip height y, the leg force F = k (y_td − y) − b ẏ + f_on), a different
 formulation from the model's closed forms and compiled pitch integrator. It knows the
 failure vocabulary of docs/models.md: the first event in time decides the outcome.
@@ -20,6 +21,11 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 RTOL = ATOL = 1e-12
+#: absolute tolerance of the pitch components θ, θ̇ [rad, rad/s]: in effect relative
+#: (RTOL). A pitch damped by e^-300 in a stiff compression can grow again by 1e14 where
+#: the leg force turns negative before liftoff; an absolute 1e-12 would be amplified
+#: into an O(100) answer (fuzz, seed 0) while the exact one is ~1e-66.
+PITCH_ATOL = 1e-100
 #: the leg collapses (``fell``) at this fraction of the rest length [-]
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
@@ -43,8 +49,9 @@ def _dx(p, u: float, th: float, om: float) -> float:
 
 
 def _solve(fun, t_end, q0, events=None, max_step=math.inf):
-    return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
-                     events=events, max_step=max_step)
+    return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
+                     atol=[ATOL, ATOL, PITCH_ATOL, PITCH_ATOL], events=events,
+                     max_step=max_step)
 
 
 #: a solver that gave up with a pitch beyond this has met an overflowing pitch [-]

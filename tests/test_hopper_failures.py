@@ -262,3 +262,89 @@ G_FUZZ_OVERFLOW = dict(
                 l0=0.7321205351479775, pitch_control="continuous",
                 kp=-0.023663455192221995, kd=-0.02306623258198753),
     state=[-1.0190036338879018e+21, -12.081464440537653], u=-0.0024058249028699723)
+
+
+# --- fuzz regressions: a pitch that decays far below one unit, then grows ----------------
+G_DECAY_THEN_GROWTH = dict(
+    params=dict(m=62.41116066748257, I=0.4326367307645433, g=14.588023378323788,
+                f=1980.279078167431, contact_time=0.1, vertical="spring",
+                omega_n=14.498546484498618, zeta=0.35369565071171144, l0=3.5696493490388885,
+                pitch_control="continuous", kp=281.60758392266825, kd=0.3309188445375325),
+    state=[-8.906700466740543e-84, -3.059908665441411, 13.328930218823396], u=0.0)
+
+
+def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
+    """Fuzz (seed 0): a·kd ~ 7000 /s damps the pitch by ~e^-350 in stance, and where the
+    leg force turns negative before liftoff (a·kp ~ −1e6 /s²) it grows again by ~1e14.
+    The Magnus error test used to allow 1e-12 of a natural unit in absolute terms, so the
+    stride returned θ̇' = −292 /s (DOP853 at atol = 1e-12: +765 /s); the exact answer is
+    ~1e-66. The test now follows the state's own size below one unit. Checked against
+    DOP853 with a pitch atol of 1e-100 (relative, independent of the Magnus steps)."""
+    import reference_hopper
+    from scipy.integrate import solve_ivp
+    g = G_DECAY_THEN_GROWTH
+    p = HopperParams(**g["params"])
+    s = Hopper(p).stride(g["state"], [g["u"]])
+    assert s.failure is None
+    assert abs(s.state[0]) < 1e-60 and abs(s.state[1]) < 1e-60
+
+    def tight(fun, t_end, q0, events=None, max_step=math.inf):
+        return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=1e-12,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         max_step=max_step)
+    old = reference_hopper._solve
+    reference_hopper._solve = tight
+    try:
+        ref = reference_spring(p, g["state"], g["u"])
+    finally:
+        reference_hopper._solve = old
+    assert ref.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-12
+    # relative to the tiny state itself, too
+    assert np.all(np.abs(s.state[:2] - ref.state[:2]) <= 1e-8 * np.abs(ref.state[:2]))
+
+
+_STIFF_OR_FAST_PITCH = {  # fuzz (seed 0): integration_failed at the old bound of 1000 steps
+    # kp < 0, kd > 0: a·kd up to 1.4e5 /s in stance (stiff), a slowly growing pitch
+    "stiff": (dict(m=0.07284690834869216, I=1.656901932780643e-05, g=36.244186907624275,
+                   f=0.3356841690519474, omega_n=19.088584614236428, zeta=0.0,
+                   l0=0.3723810605887735, kp=-3.856903985350877, kd=0.4205188379681122),
+              [0.9886124161006953, -3.6060208753134693, 0.5485349157960435],
+              0.00020304960156637136, "Radau"),
+    # kp > 0 with a·kp up to 1.4e7 /s²: some 330 radians of pitch oscillation per stance
+    "oscillating": (dict(m=431.4164793151457, I=0.011147515786878432, g=15.586666816715672,
+                         f=69911.0648965169, omega_n=17.306865514716502,
+                         zeta=0.6897978962649444, l0=0.23864596690655185,
+                         kp=2.0026218094100634, kd=-4.184400816638442e-05),
+                    [0.6908093431887783, -15.57603033400161, 0.5018874792615655],
+                    -0.00014327782079875262, "DOP853"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_STIFF_OR_FAST_PITCH))
+def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
+    """These strides need 1700..10000 Magnus steps; the bound was 1000 per phase
+    (integration_failed where the pitch is computable). The bound is now MAGNUS_MAX_STEPS
+    = 10000 per phase, and the strides agree with an independent scipy integration of
+    the full ODE (Radau, implicit, for the stiff one; DOP853 for the oscillating one;
+    pitch tolerances relative)."""
+    import reference_hopper
+    from scipy.integrate import solve_ivp
+    kw, state, u, method = _STIFF_OR_FAST_PITCH[name]
+    p = HopperParams(**kw, contact_time=0.1, vertical="spring", pitch_control="continuous")
+    s = Hopper(p).stride(state, [u])
+    assert s.failure is None
+    assert 1000 < s.info["pitch_steps"] <= 2 * MAGNUS_MAX_STEPS
+
+    def solve(fun, t_end, q0, events=None, max_step=math.inf):
+        return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         max_step=max_step)
+    old = reference_hopper._solve
+    reference_hopper._solve = solve
+    try:
+        ref = reference_spring(p, state, u)
+    finally:
+        reference_hopper._solve = old
+    assert ref.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-9

@@ -15,10 +15,13 @@ stored as :class:`Affine` named tuples (b11, b12, b21, b22, c1, c2).
 * :func:`pitch_phase`: the spring model's stance, where F(t) varies. Sixth-order Magnus
   steps (three Gauss-Legendre nodes; Blanes, Casas & Ros, BIT 40, 2000) with step
   doubling: each step is compared with two half steps, the difference estimates the
-  error (relative to max(|x|, unit)), the result is Richardson-extrapolated, and the
+  error (relative to max(|x|, unit), or to the state itself when it is far below one
+  unit: see :data:`MAGNUS_FLOOR`), the result is Richardson-extrapolated, and the
   step size adapts. Each Magnus step is an exact matrix exponential, so the stiff
   decay of θ̇ when a·kd is large (the foot-placement derivative gain times a stance
-  force of hundreds of newtons) costs no stability limit, unlike an explicit scheme.
+  force of hundreds of newtons) costs no stability limit, unlike an explicit scheme;
+  but the truncated Magnus series is accurate only while h·a·kd is moderate, so a
+  very stiff stance (∫a·kd dt ~ 1e4) takes thousands of steps (~0.7 µs each).
   The work is bounded: beyond :data:`MAGNUS_MAX_STEPS` attempted steps per phase the
   phase fails (``integration_failed``), never a silent inaccurate success. A trial
   step whose numbers overflow is rejected and shrunk like any other.
@@ -39,12 +42,22 @@ from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK
 EXPM_SCALE_NORM = 0.5
 #: ... then sum this many Taylor terms (error < 0.5**15/15! ~ 2e-17 relative) [-]
 EXPM_TAYLOR_TERMS = 14
-#: Magnus steps: local error tolerance, relative to max(|θ|, 1 rad) and
-#: max(|θ̇|, sqrt(g/l0)) [-]
+#: Magnus steps: local error tolerance, relative to max(|θ|, s rad) and
+#: max(|θ̇|, s sqrt(g/l0)), s = min(1, max(MAGNUS_FLOOR_GAIN max(|θ|, |θ̇|/sqrt(g/l0)),
+#: MAGNUS_FLOOR)) [-]
 MAGNUS_TOL = 1e-12
+#: smallest state size s of the error test [-]: below one natural unit the test is
+#: relative to the state itself (a pitch that decays by e^-300 in a stiff compression
+#: and grows again by 1e14 where F < 0 near liftoff must not carry a 1e-12 absolute error)
+MAGNUS_FLOOR = 1e-100
+#: ... the floor is this multiple of the state's size (in natural units), at most one
+#: unit: states down to 1/MAGNUS_FLOOR_GAIN of a unit keep the unit floor (and the step
+#: counts of ordinary strides) [-]
+MAGNUS_FLOOR_GAIN = 100.0
 #: Magnus steps: at most this many attempted (accepted + rejected) steps per stance phase
-#: [-]; beyond it the phase is integration_failed (bounded work, ~1 µs per step)
-MAGNUS_MAX_STEPS = 1000
+#: [-]; beyond it the phase is integration_failed (bounded work, ~0.7 µs per step: at
+#: most ~15 ms per stride on a quiet machine)
+MAGNUS_MAX_STEPS = 10000
 #: first step size, as a fraction of the phase duration [-]
 MAGNUS_FIRST_STEP = 0.25
 #: step-size control: safety factor, largest growth and largest shrink per step [-]
@@ -270,9 +283,15 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         two = magnus6_step(t + 0.5 * h, 0.5 * h, half.theta, half.theta_dot, fp, law)
         d_th = (two.theta - big.theta) / RICHARDSON
         d_om = (two.theta_dot - big.theta_dot) / RICHARDSON
-        err = max(abs(d_th) / max(1.0, abs(two.theta)),
-                  abs(d_om) / max(law.unit_rate, abs(two.theta_dot)))
-        if not err < math.inf:  # NaN or inf: the trial step overflowed: shrink it
+        # per component relative to max(|x_i|, s unit_i); the floor s is one natural
+        # unit, or MAGNUS_FLOOR_GAIN times the state's size (in units) if that is less
+        s_unit = min(1.0, max(MAGNUS_FLOOR_GAIN * max(abs(two.theta),
+                                                      abs(two.theta_dot) / law.unit_rate),
+                              MAGNUS_FLOOR))
+        err = max(abs(d_th) / max(s_unit, abs(two.theta)),
+                  abs(d_om) / max(s_unit * law.unit_rate, abs(two.theta_dot)))
+        if not (err < math.inf and d_th - d_th == 0.0 and d_om - d_om == 0.0):
+            # NaN or inf: the trial step overflowed: shrink it
             h *= STEP_SHRINK_MIN
             continue
         if err <= MAGNUS_TOL:

@@ -31,8 +31,8 @@ Events, the first in time decides the stride (docs/models.md failure vocabulary)
 * ``integration_failed``: non-finite numbers (e.g. a state so large that its energy
   overflows, as a huge action's can: the Magnus steps' exponentials scale by the pitch
   block alone, so such a stride ends in a few dozen steps), a Newton iteration that does
-  not converge, or the pitch integrator's bounded refinement (continuous control)
-  exhausted.
+  not converge, or the pitch integrator's bounded refinement (continuous control,
+  MAGNUS_MAX_STEPS = 10000 steps per stance phase, ~7 ms) exhausted.
 
 Pitch, by class:
 
