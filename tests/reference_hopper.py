@@ -49,9 +49,16 @@ def _dx(p, u: float, th: float, om: float) -> float:
 
 
 def _solve(fun, t_end, q0, events=None, max_step=math.inf):
-    return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
-                     atol=[ATOL, ATOL, PITCH_ATOL, PITCH_ATOL], events=events,
-                     max_step=max_step)
+    sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
+                    atol=[ATOL, ATOL, PITCH_ATOL, PITCH_ATOL], events=events,
+                    max_step=max_step)
+    q = sol.y[:, -1]
+    if sol.status == -1 and abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING:
+        # the relative pitch tolerance can stall DOP853 (e.g. a huge action acting on a
+        # pitch rate that starts at 1e-36): fall back to the absolute ATOL
+        sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
+                        events=events, max_step=max_step)
+    return sol
 
 
 #: a solver that gave up with a pitch beyond this has met an overflowing pitch [-]

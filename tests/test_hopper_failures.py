@@ -87,10 +87,12 @@ def test_stiff_continuous_spring_stride_is_bounded_and_accurate(kp, kd, f, v):
 
 
 def test_continuous_spring_beyond_the_step_bound_is_integration_failed():
-    """kp = 1e6 m/rad: the stance pitch oscillates at sqrt(F kp / I) ~ 3e4 rad/s, some
-    5000 radians per stance, more than MAGNUS_MAX_STEPS steps can follow to 1e-12. The
-    old RK4 capped its step count and returned a wrong success; now the stride fails."""
-    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", kp=1e6, kd=0.0)
+    """kp = 1e8 m/rad: the stance pitch oscillates at sqrt(F kp / I) ~ 3e5 rad/s, some
+    50 000 radians per stance, more than MAGNUS_MAX_STEPS steps can follow to 1e-12. The
+    old RK4 capped its step count and returned a wrong success; now the stride fails.
+    (kp = 1e6, the case of this test while the bound was 1000 steps, now succeeds in
+    ~6300 steps and agrees with the reference to 3e-10.)"""
+    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", kp=1e8, kd=0.0)
     s = Hopper(p).stride(np.array([0.1, -0.3, 5.0]), [0.01])
     assert s.failure == "integration_failed"
     assert s.info["pitch_steps"] == MAGNUS_MAX_STEPS
@@ -348,3 +350,23 @@ def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
         reference_hopper._solve = old
     assert ref.failure is None
     assert rel_error(p, s.state, ref.state) < 1e-9
+
+
+def test_impulse_map_beyond_the_float_range_times_an_exact_zero():
+    """kp = 0, kd = −0.98, a α ~ 1e3: the stance flow grows like e^980, beyond the float
+    range, so the precomputed pitch map has infinite entries (and its squarings gave
+    m11 = 1 + inf·0 = NaN). With θ̇ = 0 and Δx = 0 the pitch never moves: the exact
+    next state is (θ, 0) (mpmath closed form); the stride was integration_failed (inf·0 =
+    NaN). A nonzero θ̇ still overflows: integration_failed."""
+    from reference_hopper import closed_form_impulse
+    p = HopperParams(vertical="impulse", f=100.0, I=0.01, contact_time=0.1,
+                     pitch_control="continuous", kp=0.0, kd=-0.98)
+    h = Hopper(p)
+    assert h.pitch_map.m11 == 1.0 and h.pitch_map.m21 == 0.0
+    exact = [float(v) for v in closed_form_impulse(p, [0.98, 0.0], 0.0)]
+    s = h.stride([0.98, 0.0], [0.0])
+    assert s.failure is None and list(s.state) == exact == [0.98, 0.0]
+    b = h.stride_batch(np.array([[0.98, 0.0], [0.98, 1.0]]), np.zeros((2, 1)))
+    assert list(b.state[0]) == exact and b.code[0] == 0 and b.code[1] != 0
+    assert abs(closed_form_impulse(p, [0.98, 1.0], 0.0)[1]) > 10.0 ** 300  # overflows
+    assert h.stride([0.98, 1.0], [0.0]).failure == "integration_failed"

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from slip_envs.models._hopper_base import Hopper, HopperParams, run_batch
-from slip_envs.models._hopper_pitch import apply_affine, constant_stance_flow
+from slip_envs.models._hopper_pitch import apply_affine, constant_stance_flow, mul0
 from slip_envs.models.base import (
     CODE_INTEGRATION_FAILED,
     CODE_OK,
@@ -74,7 +74,21 @@ def impulse_row(theta: float, theta_dot: float, dx: float, pm: AffineMap, energy
     energy = energy_0 + half_inertia * om1 * om1
     if th1 - th1 == 0.0 and energy - energy == 0.0:  # both finite (energy finite ⇒ om1 finite)
         return ImpulseRow(CODE_OK, th1, om1, energy)
+    # an overflowed (infinite) entry of the map times an exact zero is zero, not NaN
+    th1, om1 = zero_safe_map(theta, theta_dot, dx, pm)
+    energy = energy_0 + half_inertia * om1 * om1
+    if th1 - th1 == 0.0 and energy - energy == 0.0:
+        return ImpulseRow(CODE_OK, th1, om1, energy)
     return ImpulseRow(CODE_INTEGRATION_FAILED, math.nan, math.nan, math.nan)
+
+
+@njit(cache=True)
+def zero_safe_map(theta: float, theta_dot: float, dx: float, pm: AffineMap) -> tuple:
+    """(θ', θ̇') of the map with :func:`mul0` products: the slow path of a stride whose
+    plain arithmetic is not finite (a map entry that overflowed, times an input that is
+    exactly 0, e.g. kp = 0, θ̇ = 0, Δx = 0 with a map growing beyond the float range)."""
+    return (mul0(pm.m11, theta) + mul0(pm.m12, theta_dot) + mul0(pm.b1, dx),
+            mul0(pm.m21, theta) + mul0(pm.m22, theta_dot) + mul0(pm.b2, dx))
 
 
 @njit(cache=True, parallel=True)
@@ -151,6 +165,9 @@ class ImpulseHopper(Hopper):
         th1 = m11 * th + m12 * om + b1 * u
         om1 = m21 * th + m22 * om + b2 * u
         energy = self._energy_0 + self._half_I * om1 * om1
+        if not (th1 - th1 == 0.0 and energy - energy == 0.0):  # impulse_row's slow path
+            th1, om1 = zero_safe_map(th, om, u, self.pitch_map)
+            energy = self._energy_0 + self._half_I * om1 * om1
         if th1 - th1 == 0.0 and energy - energy == 0.0:
             out = Stride(np.array((th1, om1)), None, self._alpha, self._tf,
                          {"dx": u, "energy": energy, **self._info})

@@ -149,7 +149,8 @@ def expm_affine(o: Affine) -> Affine:
     Taylor series (Horner form) after scaling Ω by 2^-j until B's inf-norm is <= 0.5
     (c does not enter the choice of j), then j
     squarings: exact to round-off (relative error ~ 2^j eps, the usual growth of
-    squaring); non-finite input gives NaN.
+    squaring); non-finite input gives NaN. If an entry overflows, the squarings are
+    redone with :func:`mul0`, so exact zeros stay zero (entries that overflow are inf).
     """
     nan = math.nan
     # the scaling follows B alone: the series of [[B, c], [0, 0]] is [[Σ B^k/k!,
@@ -175,6 +176,7 @@ def expm_affine(o: Affine) -> Affine:
         g1 = (b11 * f1 + b12 * f2 + c1) * r
         g2 = (b21 * f1 + b22 * f2 + c2) * r
         e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    t11, t12, t21, t22, t1, t2 = e11, e12, e21, e22, f1, f2  # the scaled exponential
     for _ in range(j):
         n11 = e11 * e11 + e12 * e21
         n12 = e11 * e12 + e12 * e22
@@ -182,6 +184,36 @@ def expm_affine(o: Affine) -> Affine:
         n22 = e21 * e12 + e22 * e22
         g1 = e11 * f1 + e12 * f2 + f1
         g2 = e21 * f1 + e22 * f2 + f2
+        e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    total = e11 + e12 + e21 + e22 + f1 + f2
+    if not total - total == 0.0:  # an entry overflowed: redo the squarings zero-safe
+        return _square_zero_safe(t11, t12, t21, t22, t1, t2, j)
+    return Affine(e11, e12, e21, e22, f1, f2)
+
+
+@njit(cache=True)
+def mul0(x: float, y: float) -> float:
+    """x·y, and 0 if either factor is exactly 0 (also 0·inf: an overflowed entry of an
+    exact flow times an exact zero is an exact zero, not NaN)."""
+    if x == 0.0 or y == 0.0:
+        return 0.0
+    return x * y
+
+
+@njit(cache=True)
+def _square_zero_safe(e11: float, e12: float, e21: float, e22: float, f1: float, f2: float,
+                      j: int) -> Affine:
+    """j squarings of [[E, f], [0, 1]] with :func:`mul0` (the slow path of
+    :func:`expm_affine` once an entry overflows): entries that are exactly 0 stay 0
+    (e.g. e21 of a triangular B, kp = 0, or f of a zero action), instead of inf·0 = NaN
+    spreading to the finite ones."""
+    for _ in range(j):
+        n11 = mul0(e11, e11) + mul0(e12, e21)
+        n12 = mul0(e11, e12) + mul0(e12, e22)
+        n21 = mul0(e21, e11) + mul0(e22, e21)
+        n22 = mul0(e21, e12) + mul0(e22, e22)
+        g1 = mul0(e11, f1) + mul0(e12, f2) + f1
+        g2 = mul0(e21, f1) + mul0(e22, f2) + f2
         e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
     return Affine(e11, e12, e21, e22, f1, f2)
 
