@@ -61,6 +61,11 @@ def _solve(fun, t_end, q0, events=None, max_step=math.inf):
     return sol
 
 
+#: a maximum compression whose ÿ is below this fraction of g + v_td ω_n is a
+#: near-tangential zero of ẏ (a near-critically damped leg creeping to its equilibrium):
+#: DOP853's event time is then off by up to 1e-3 s (and erratic in atol) while the
+#: closed form is exact, so the reference declines (RuntimeError) [-]
+MAXC_TANGENTIAL = 1e-3
 #: a solver that gave up with a pitch beyond this has met an overflowing pitch [-]
 OVERFLOWING = 1e250
 
@@ -172,6 +177,10 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
     if s2.t_events[1].size:
         return RefStride("fell", fail, nan, s2.t_events[1][0])
     t_c = s2.t_events[0][0]
+    acc = k * (y_td - s2.y_events[0][0][0]) / p.m - p.g  # ÿ at maximum compression
+    if abs(acc) < MAXC_TANGENTIAL * (p.g + abs(q[1]) * p.omega_n):
+        raise RuntimeError("maximum compression is a near-tangential zero of ẏ (ÿ ~ 0): "
+                           "its time is ill-conditioned for the event finder")
     s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell])
     if s3.status == -1:
         return _gave_up(s3, fail, t_c + s3.t[-1])

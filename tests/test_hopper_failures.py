@@ -327,7 +327,7 @@ _STIFF_OR_FAST_PITCH = {  # fuzz (seed 0): integration_failed at the old bound o
 def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
     """These strides need 1700..10000 Magnus steps; the bound was 1000 per phase
     (integration_failed where the pitch is computable). The bound is now MAGNUS_MAX_STEPS
-    = 10000 per phase, and the strides agree with an independent scipy integration of
+    = 6000 per phase, and the strides agree with an independent scipy integration of
     the full ODE (Radau, implicit, for the stiff one; DOP853 for the oscillating one;
     pitch tolerances relative)."""
     import reference_hopper
@@ -370,3 +370,17 @@ def test_impulse_map_beyond_the_float_range_times_an_exact_zero():
     assert list(b.state[0]) == exact and b.code[0] == 0 and b.code[1] != 0
     assert abs(closed_form_impulse(p, [0.98, 1.0], 0.0)[1]) > 10.0 ** 300  # overflows
     assert h.stride([0.98, 1.0], [0.0]).failure == "integration_failed"
+
+
+def test_stance_pitch_growing_out_of_the_float_range_fails_fast():
+    """Fuzz (seed 0): kd < 0 makes the stance pitch grow like exp(∫ a |kd| dt) ~ e^11000;
+    the strides spent the whole step bound on trial steps that overflow (57-66 ms in the
+    fuzz, integration_failed). A pitch beyond PITCH_OVERFLOW now ends the phase at once."""
+    p = HopperParams(m=0.06484545104451923, I=1.5999224657505463e-05, g=10.529162335473583,
+                     f=0.0475322949686023, contact_time=0.1, vertical="spring",
+                     omega_n=7.672971463555186, zeta=0.11385007358612009,
+                     l0=0.73218722349911, pitch_control="continuous", kp=0.0,
+                     kd=-0.5293936763955621)
+    s = Hopper(p).stride([0.0, 2.8230941396389397, 2.3785981403915066], [0.14369470443106205])
+    assert s.failure == "integration_failed"
+    assert s.info["pitch_steps"] < MAGNUS_MAX_STEPS // 2

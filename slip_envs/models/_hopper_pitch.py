@@ -55,9 +55,13 @@ MAGNUS_FLOOR = 1e-100
 #: counts of ordinary strides) [-]
 MAGNUS_FLOOR_GAIN = 100.0
 #: Magnus steps: at most this many attempted (accepted + rejected) steps per stance phase
-#: [-]; beyond it the phase is integration_failed (bounded work, ~0.7 µs per step: at
-#: most ~15 ms per stride on a quiet machine)
-MAGNUS_MAX_STEPS = 10000
+#: [-]; beyond it the phase is integration_failed (bounded work, ~0.6 µs per step: at
+#: most ~8 ms per stride on a quiet machine)
+MAGNUS_MAX_STEPS = 6000
+#: a phase whose accepted pitch |θ| or |θ̇| exceeds this has overflowed for all
+#: purposes (its section energy ½ I θ̇² would not be finite): integration_failed at
+#: once, instead of spending the step bound on trial steps that overflow [rad, rad/s]
+PITCH_OVERFLOW = 1e300
 #: first step size, as a fraction of the phase duration [-]
 MAGNUS_FIRST_STEP = 0.25
 #: step-size control: safety factor, largest growth and largest shrink per step [-]
@@ -336,6 +340,8 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
             th = two.theta + d_th
             om = two.theta_dot + d_om
             t = t_new
+            if not (abs(th) < PITCH_OVERFLOW and abs(om) < PITCH_OVERFLOW):
+                return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
             grow = STEP_GROW_MAX
             if err > 0.0:
                 grow = min(STEP_GROW_MAX,

@@ -32,7 +32,8 @@ Events, the first in time decides the stride (docs/models.md failure vocabulary)
   overflows, as a huge action's can: the Magnus steps' exponentials scale by the pitch
   block alone, so such a stride ends in a few dozen steps), a Newton iteration that does
   not converge, or the pitch integrator's bounded refinement (continuous control,
-  MAGNUS_MAX_STEPS = 10000 steps per stance phase, ~7 ms) exhausted.
+  MAGNUS_MAX_STEPS = 6000 steps per stance phase, ~4 ms) exhausted, or a pitch beyond
+  1e300 in stance.
 
 Pitch, by class:
 
