@@ -384,3 +384,40 @@ def test_stance_pitch_growing_out_of_the_float_range_fails_fast():
     s = Hopper(p).stride([0.0, 2.8230941396389397, 2.3785981403915066], [0.14369470443106205])
     assert s.failure == "integration_failed"
     assert s.info["pitch_steps"] < MAGNUS_MAX_STEPS // 2
+
+
+def _bisect(fn, lo, hi, n=120):
+    """The sign change of fn in [lo, hi] (fn(lo) < 0 < fn(hi)) by n bisections."""
+    for _ in range(n):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if fn(mid) < 0 else (lo, mid)
+    return (lo + hi) / 2
+
+
+def test_near_critically_damped_maximum_compression_model_exact_reference_declines():
+    """Fuzz (seed 0, discrete and continuous): ζ = 0.9989 and a slow landing, so the leg
+    creeps to maximum compression at its equilibrium (ÿ ~ 0 there). DOP853's event time
+    for ẏ = 0 moved by up to 1e-3 s with its atol (θ' off by 4e-3 rad); the model's closed
+    form agrees with an mpmath solution of the leg ODE at 40 digits; the reference now
+    declines such a maximum compression."""
+    import mpmath as mp
+    p = HopperParams(m=0.13552240670394203, I=0.0013919762289046748, g=4.503544382279229,
+                     f=16.28907435108802, contact_time=0.1, vertical="spring",
+                     omega_n=130.4410871486895, zeta=0.9989131094382551,
+                     l0=0.4892587724731764, pitch_control="discrete")
+    v0 = 0.035750314326482104
+    vert = Hopper(p).vertical(v0, 0.0)
+    with mp.workdps(40):  # z'' + 2σ z' + ω² z = F_on/m − g by mpmath's ODE solver
+        m, g, wn, ze, f = (mp.mpf(x) for x in (p.m, p.g, p.omega_n, p.zeta, p.f))
+        sig = ze * wn
+        passive = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] - g],
+                            0, [mp.mpf(0), -mp.mpf(v0)])
+        t_c = _bisect(lambda t: passive(t)[1], mp.mpf(0.01), mp.mpf(0.5))  # ẏ's zero
+        z_c = passive(t_c)[0]
+        active = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] + f / m - g],
+                           0, [z_c, mp.mpf(0)])
+        t_r = _bisect(lambda t: active(t)[0], mp.mpf(1e-6), mp.mpf(0.1))
+    assert abs(vert.t_c - float(t_c)) < 1e-12
+    assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
+    with pytest.raises(RuntimeError, match="near-tangential"):
+        reference_spring(p, [-1.1528572707274012, 8.862408750499107, v0], 0.0)
