@@ -181,12 +181,22 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
     if abs(acc) < MAXC_TANGENTIAL * (p.g + abs(q[1]) * p.omega_n):
         raise RuntimeError("maximum compression is a near-tangential zero of ẏ (ÿ ~ 0): "
                            "its time is ill-conditioned for the event finder")
-    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell])
+    def ev_peak(t, q):  # the hip's first peak in the actuated phase
+        return q[1]
+    ev_peak.terminal, ev_peak.direction = True, -1
+
+    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell, ev_peak])
     if s3.status == -1:
         return _gave_up(s3, fail, t_c + s3.t[-1])
     if s3.t_events[1].size:
         return RefStride("fell", fail, nan, t_c + s3.t_events[1][0])
     if not s3.t_events[0].size:
+        if s3.t_events[2].size and s3.y_events[2][0][0] >= y_td:
+            # the hip rose above the touchdown height and fell back within one step: a
+            # grazing liftoff the event finder missed (fuzz, seed 0: v_lo = 3e-4 m/s)
+            raise RuntimeError("grazing liftoff: the hip peaks above the touchdown height "
+                               "but no liftoff event was found")
+        # the first peak is below the touchdown height, every later one lower
         return RefStride("no_liftoff", fail, nan, t_cap)
     q = s3.y_events[0][0]
     if not q[1] > 0.0:

@@ -421,3 +421,35 @@ def test_near_critically_damped_maximum_compression_model_exact_reference_declin
     assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
     with pytest.raises(RuntimeError, match="near-tangential"):
         reference_spring(p, [-1.1528572707274012, 8.862408750499107, v0], 0.0)
+
+
+def test_grazing_liftoff_model_exact_reference_declines():
+    """Fuzz (seed 0, discrete): a tiny actuator force lifts the hip off at 3e-4 m/s; the
+    reference's stance force keeps acting above the touchdown height, so the hip rose
+    above it and fell back within one DOP853 step, and the reference said no_liftoff.
+    The model's liftoff agrees with an mpmath solution of the leg ODE (40 digits); the
+    reference now declines when the hip peaks above the touchdown height unseen."""
+    import mpmath as mp
+    p = HopperParams(m=0.4950437159819354, I=0.0026374953931047884, g=0.5215653869110188,
+                     f=0.0072741565755287, contact_time=0.1, vertical="spring",
+                     omega_n=43.330364478484, zeta=0.1248202560468572, l0=5.909252084985054,
+                     pitch_control="discrete")
+    v0 = 0.01993614006935708
+    vert = Hopper(p).vertical(v0, 0.0)
+    assert vert.code == 0 and 0.0 < vert.v_lo < 1e-3
+    with mp.workdps(40):
+        m, g, wn, ze, f = (mp.mpf(x) for x in (p.m, p.g, p.omega_n, p.zeta, p.f))
+        sig = ze * wn
+        passive = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] - g],
+                            0, [mp.mpf(0), -mp.mpf(v0)])
+        t_c = _bisect(lambda t: passive(t)[1], mp.mpf(1e-4), mp.mpf(0.07))
+        active = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] + f / m - g],
+                           0, [passive(t_c)[0], mp.mpf(0)])
+        lo, hi = mp.mpf(vert.t_rise) * 0.999, mp.mpf(vert.t_rise) * 1.001
+        assert active(lo)[0] < 0 < active(hi)[0]  # z crosses rest length upward here
+        t_r = _bisect(lambda t: active(t)[0], lo, hi)
+        v_lo = active(t_r)[1]
+    assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
+    assert abs(vert.v_lo - float(v_lo)) < 1e-12 * math.sqrt(p.g * p.l0)
+    with pytest.raises(RuntimeError, match="grazing liftoff"):
+        reference_spring(p, [0.12405640137676976, -0.2872357028956748, v0], 0.0429484450147656)
