@@ -62,8 +62,9 @@ def test_every_spring_failure_reason_bit_identical():
 
 
 def test_continuous_spring_step_bound_failure_bit_identical():
+    # kp = 1e8: beyond the Magnus step bound (kp = 1e6 now succeeds in ~6300 steps)
     model = Hopper(HopperParams(vertical="spring", f=50.0, pitch_control="continuous",
-                                kp=1e6, kd=0.0))
+                                kp=1e8, kd=0.0))
     X = np.array([[0.1, -0.3, 5.0], [0.0, 0.0, 0.0]])
     got = assert_rows_match_strides(model, X, np.full((2, 1), 0.01), None)
     assert got == ["integration_failed", "no_flight"]
