@@ -1,7 +1,7 @@
 """Independent slow reference for the hopper (tests and benchmarks only, never the product).
 
 The full ODE (y, ẏ, θ, θ̇) of notes §2 is integrated with scipy's DOP853 at
-rtol = 1e-12, atol = 1e-12 for y, ẏ and 1e-100 (relative in effect) for θ, θ̇, every
+rtol = atol = 1e-12 (``pitch_atol`` of reference_spring: 1e-100 for the fuzz), every
 event located by its event finder, in world coordinates
 (the hip height y, the leg force F = k (y_td − y) − b ẏ + f_on), a different
 formulation from the model's closed forms and compiled pitch integrator. It knows the
@@ -21,11 +21,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 RTOL = ATOL = 1e-12
-#: absolute tolerance of the pitch components θ, θ̇ [rad, rad/s]: in effect relative
-#: (RTOL). A pitch damped by e^-300 in a stiff compression can grow again by 1e14 where
-#: the leg force turns negative before liftoff; an absolute 1e-12 would be amplified
-#: into an O(100) answer (fuzz, seed 0) while the exact one is ~1e-66.
-PITCH_ATOL = 1e-100
+#: absolute tolerance of the pitch components θ, θ̇ [rad, rad/s]: ATOL by default, and
+#: the fuzz's (``reference_spring(..., pitch_atol=RELATIVE_PITCH_ATOL)``): in
+#: effect relative (RTOL). A pitch damped by e^-300 in a stiff compression can grow
+#: again by 1e14 where the leg force turns negative before liftoff; an absolute 1e-12
+#: is then amplified into an O(100) answer (fuzz, seed 0) while the exact one is ~1e-66.
+#: Not the default: DOP853 can take minutes on such strides (the fuzz has a timeout).
+RELATIVE_PITCH_ATOL = 1e-100
 #: the leg collapses (``fell``) at this fraction of the rest length [-]
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
@@ -48,10 +50,10 @@ def _dx(p, u: float, th: float, om: float) -> float:
     return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
 
 
-def _solve(fun, t_end, q0, events=None, max_step=math.inf):
+def _solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
+    pa = ATOL if pitch_atol is None else pitch_atol
     sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
-                    atol=[ATOL, ATOL, PITCH_ATOL, PITCH_ATOL], events=events,
-                    max_step=max_step)
+                    atol=[ATOL, ATOL, pa, pa], events=events, max_step=max_step)
     q = sol.y[:, -1]
     if sol.status == -1 and abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING:
         # the relative pitch tolerance can stall DOP853 (e.g. a huge action acting on a
@@ -121,7 +123,8 @@ def closed_form_impulse(p, state, u: float, dps: int = 60) -> tuple:
         return +v[0], +v[1]
 
 
-def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
+def reference_spring(p, state, u: float, ground: float = 0.0,
+                     pitch_atol: float | None = None) -> RefStride:
     """Spring mode (notes §2.1, §4.1): flight to the ground, passive stance to maximum
     compression, actuated stance to rest length; fell / no_liftoff / no_flight /
     no_touchdown by events, the first in time."""
@@ -171,7 +174,7 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
                 max_step=above / FLIGHT_SAMPLES)
     t_f = s1.t_events[0][0]
     q = s1.y_events[0][0]
-    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])
+    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell], pitch_atol=pitch_atol)
     if s2.status == -1:  # DOP853 gave up: an overflowing pitch, or no outcome claimed
         return _gave_up(s2, fail, s2.t[-1])
     if s2.t_events[1].size:
@@ -185,7 +188,8 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
         return q[1]
     ev_peak.terminal, ev_peak.direction = True, -1
 
-    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell, ev_peak])
+    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell, ev_peak],
+                pitch_atol=pitch_atol)
     if s3.status == -1:
         return _gave_up(s3, fail, t_c + s3.t[-1])
     if s3.t_events[1].size:

@@ -290,7 +290,7 @@ def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
     assert s.failure is None
     assert abs(s.state[0]) < 1e-60 and abs(s.state[1]) < 1e-60
 
-    def tight(fun, t_end, q0, events=None, max_step=math.inf):
+    def tight(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
         return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=1e-12,
                          atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
                          max_step=max_step)
@@ -338,7 +338,7 @@ def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
     assert s.failure is None
     assert 1000 < s.info["pitch_steps"] <= 2 * MAGNUS_MAX_STEPS
 
-    def solve(fun, t_end, q0, events=None, max_step=math.inf):
+    def solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
         return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
                          atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
                          max_step=max_step)
@@ -426,7 +426,8 @@ def test_near_critically_damped_maximum_compression_model_exact_reference_declin
 def test_grazing_liftoff_model_exact_reference_declines():
     """Fuzz (seed 0, discrete): a tiny actuator force lifts the hip off at 3e-4 m/s; the
     reference's stance force keeps acting above the touchdown height, so the hip rose
-    above it and fell back within one DOP853 step, and the reference said no_liftoff.
+    above it and fell back within one DOP853 step (with the fuzz's relative pitch
+    tolerance), and the reference said no_liftoff.
     The model's liftoff agrees with an mpmath solution of the leg ODE (40 digits); the
     reference now declines when the hip peaks above the touchdown height unseen."""
     import mpmath as mp
@@ -451,5 +452,9 @@ def test_grazing_liftoff_model_exact_reference_declines():
         v_lo = active(t_r)[1]
     assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
     assert abs(vert.v_lo - float(v_lo)) < 1e-12 * math.sqrt(p.g * p.l0)
-    with pytest.raises(RuntimeError, match="grazing liftoff"):
-        reference_spring(p, [0.12405640137676976, -0.2872357028956748, v0], 0.0429484450147656)
+    import reference_hopper
+    x, u = [0.12405640137676976, -0.2872357028956748, v0], 0.0429484450147656
+    with pytest.raises(RuntimeError, match="grazing liftoff"):  # the fuzz's tolerances
+        reference_spring(p, x, u, pitch_atol=reference_hopper.RELATIVE_PITCH_ATOL)
+    ref = reference_spring(p, x, u)  # (with other steps DOP853 happens to see it)
+    assert ref.failure is None and abs(ref.state[2] - vert.v_lo) < 1e-9 * math.sqrt(p.g * p.l0)

@@ -377,8 +377,9 @@ def hopper_spring(model: Any, state: np.ndarray, action: np.ndarray,
         return undecided("stance longer than the adapter's horizon")
     if not (abs(th) < 1e150 and abs(om) < 1e150 and abs(float(action[0])) < 1e150):
         return undecided("state beyond the reference's range")
-    ref = _call(_module("reference_hopper").reference_spring, p, [th, om, v0],
-                float(action[0]), ground)
+    rh = _module("reference_hopper")
+    ref = _call(rh.reference_spring, p, [th, om, v0], float(action[0]), ground,
+                pitch_atol=rh.RELATIVE_PITCH_ATOL)  # θ, θ̇ relative (a decay then growth)
     if isinstance(ref, RefResult):
         return ref
     if ref.failure is not None:
