@@ -1,7 +1,8 @@
 """Independent slow reference for the hopper (tests and benchmarks only, never the product).
 
 The full ODE (y, ẏ, θ, θ̇) of notes §2 is integrated with scipy's DOP853 at
-rtol = atol = 1e-12, every event located by its event finder, in world coordinates
+rtol = atol = 1e-12 (``pitch_atol`` of reference_spring: 1e-100 for the fuzz), every
+event located by its event finder, in world coordinates
 (the hip height y, the leg force F = k (y_td − y) − b ẏ + f_on), a different
 formulation from the model's closed forms and compiled pitch integrator. It knows the
 failure vocabulary of docs/models.md: the first event in time decides the outcome.
@@ -20,6 +21,13 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 RTOL = ATOL = 1e-12
+#: absolute tolerance of the pitch components θ, θ̇ [rad, rad/s]: ATOL by default, and
+#: the fuzz's (``reference_spring(..., pitch_atol=RELATIVE_PITCH_ATOL)``): in
+#: effect relative (RTOL). A pitch damped by e^-300 in a stiff compression can grow
+#: again by 1e14 where the leg force turns negative before liftoff; an absolute 1e-12
+#: is then amplified into an O(100) answer (fuzz, seed 0) while the exact one is ~1e-66.
+#: Not the default: DOP853 can take minutes on such strides (the fuzz has a timeout).
+RELATIVE_PITCH_ATOL = 1e-100
 #: the leg collapses (``fell``) at this fraction of the rest length [-]
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
@@ -42,9 +50,36 @@ def _dx(p, u: float, th: float, om: float) -> float:
     return u + p.kp * th + p.kd * om if p.pitch_control == "continuous" else u
 
 
-def _solve(fun, t_end, q0, events=None, max_step=math.inf):
-    return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
-                     events=events, max_step=max_step)
+def _solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
+    pa = ATOL if pitch_atol is None else pitch_atol
+    sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
+                    atol=[ATOL, ATOL, pa, pa], events=events, max_step=max_step)
+    q = sol.y[:, -1]
+    if sol.status == -1 and abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING:
+        # the relative pitch tolerance can stall DOP853 (e.g. a huge action acting on a
+        # pitch rate that starts at 1e-36): fall back to the absolute ATOL
+        sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
+                        events=events, max_step=max_step)
+    return sol
+
+
+#: a maximum compression whose ÿ is below this fraction of g + v_td ω_n is a
+#: near-tangential zero of ẏ (a near-critically damped leg creeping to its equilibrium):
+#: DOP853's event time is then off by up to 1e-3 s (and erratic in atol) while the
+#: closed form is exact, so the reference declines (RuntimeError) [-]
+MAXC_TANGENTIAL = 1e-3
+#: a solver that gave up with a pitch beyond this has met an overflowing pitch [-]
+OVERFLOWING = 1e250
+
+
+def _gave_up(sol, fail: np.ndarray, t_stance: float) -> RefStride:
+    """The solver stopped short (status -1). With |θ| or |θ̇| beyond OVERFLOWING the pitch
+    is on its way out of the float range: integration_failed, the models' outcome for
+    non-finite numbers. Otherwise the reference cannot decide: RuntimeError."""
+    q = sol.y[:, -1]
+    if not (abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING):
+        return RefStride("integration_failed", fail, math.nan, t_stance)
+    raise RuntimeError(f"the reference solver gave up: {sol.message}")
 
 
 def reference_impulse(p, state, u: float) -> RefStride:
@@ -60,12 +95,36 @@ def reference_impulse(p, state, u: float) -> RefStride:
 
     th, om = state
     s1 = _solve(fun(0.0), T - alpha, [p.l0, v_lo, th, om])
+    if s1.status != 0:
+        return _gave_up(s1, np.full(2, math.nan), math.nan)
     s2 = _solve(fun(p.f), alpha, s1.y[:, -1])
+    if s2.status != 0:  # DOP853 gave up (e.g. a pitch that overflows): no success claimed
+        return _gave_up(s2, np.full(2, math.nan), alpha)
     q = s2.y[:, -1]
     return RefStride(None, np.array([q[2], q[3]]), T - alpha, alpha)
 
 
-def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
+def closed_form_impulse(p, state, u: float, dps: int = 60) -> tuple:
+    """Impulse mode in closed form at ``dps`` decimal digits (mpmath): the flight shear
+    θ += θ̇ (T − α), then the exact stance flow exp(α Â) of the augmented matrix
+    Â = [[0, 1, 0], [−a kp, −a kd, −a u], [0, 0, 0]], a = f/I (kp = kd = 0 for discrete
+    control). Returns (θ', θ̇') as mpmath numbers (they may exceed the float range)."""
+    import mpmath as mp
+    with mp.workdps(dps):
+        alpha = mp.mpf(p.contact_time)
+        T = mp.mpf(p.f) * alpha / (mp.mpf(p.m) * mp.mpf(p.g))
+        th = mp.mpf(state[0]) + mp.mpf(state[1]) * (T - alpha)
+        om = mp.mpf(state[1])
+        a = mp.mpf(p.f) / mp.mpf(p.I)
+        kp, kd = ((mp.mpf(p.kp), mp.mpf(p.kd)) if p.pitch_control == "continuous"
+                  else (mp.mpf(0), mp.mpf(0)))
+        gen = mp.matrix([[0, 1, 0], [-a * kp, -a * kd, -a * mp.mpf(u)], [0, 0, 0]]) * alpha
+        v = mp.expm(gen) * mp.matrix([th, om, 1])
+        return +v[0], +v[1]
+
+
+def reference_spring(p, state, u: float, ground: float = 0.0,
+                     pitch_atol: float | None = None) -> RefStride:
     """Spring mode (notes §2.1, §4.1): flight to the ground, passive stance to maximum
     compression, actuated stance to rest length; fell / no_liftoff / no_flight /
     no_touchdown by events, the first in time."""
@@ -115,14 +174,33 @@ def reference_spring(p, state, u: float, ground: float = 0.0) -> RefStride:
                 max_step=above / FLIGHT_SAMPLES)
     t_f = s1.t_events[0][0]
     q = s1.y_events[0][0]
-    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell])
+    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell], pitch_atol=pitch_atol)
+    if s2.status == -1:  # DOP853 gave up: an overflowing pitch, or no outcome claimed
+        return _gave_up(s2, fail, s2.t[-1])
     if s2.t_events[1].size:
         return RefStride("fell", fail, nan, s2.t_events[1][0])
     t_c = s2.t_events[0][0]
-    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell])
+    acc = k * (y_td - s2.y_events[0][0][0]) / p.m - p.g  # ÿ at maximum compression
+    if abs(acc) < MAXC_TANGENTIAL * (p.g + abs(q[1]) * p.omega_n):
+        raise RuntimeError("maximum compression is a near-tangential zero of ẏ (ÿ ~ 0): "
+                           "its time is ill-conditioned for the event finder")
+    def ev_peak(t, q):  # the hip's first peak in the actuated phase
+        return q[1]
+    ev_peak.terminal, ev_peak.direction = True, -1
+
+    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell, ev_peak],
+                pitch_atol=pitch_atol)
+    if s3.status == -1:
+        return _gave_up(s3, fail, t_c + s3.t[-1])
     if s3.t_events[1].size:
         return RefStride("fell", fail, nan, t_c + s3.t_events[1][0])
     if not s3.t_events[0].size:
+        if s3.t_events[2].size and s3.y_events[2][0][0] >= y_td:
+            # the hip rose above the touchdown height and fell back within one step: a
+            # grazing liftoff the event finder missed (fuzz, seed 0: v_lo = 3e-4 m/s)
+            raise RuntimeError("grazing liftoff: the hip peaks above the touchdown height "
+                               "but no liftoff event was found")
+        # the first peak is below the touchdown height, every later one lower
         return RefStride("no_liftoff", fail, nan, t_cap)
     q = s3.y_events[0][0]
     if not q[1] > 0.0:

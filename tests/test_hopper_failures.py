@@ -87,10 +87,12 @@ def test_stiff_continuous_spring_stride_is_bounded_and_accurate(kp, kd, f, v):
 
 
 def test_continuous_spring_beyond_the_step_bound_is_integration_failed():
-    """kp = 1e6 m/rad: the stance pitch oscillates at sqrt(F kp / I) ~ 3e4 rad/s, some
-    5000 radians per stance, more than MAGNUS_MAX_STEPS steps can follow to 1e-12. The
-    old RK4 capped its step count and returned a wrong success; now the stride fails."""
-    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", kp=1e6, kd=0.0)
+    """kp = 1e8 m/rad: the stance pitch oscillates at sqrt(F kp / I) ~ 3e5 rad/s, some
+    50 000 radians per stance, more than MAGNUS_MAX_STEPS steps can follow to 1e-12. The
+    old RK4 capped its step count and returned a wrong success; now the stride fails.
+    (kp = 1e6, the case of this test while the bound was 1000 steps, now succeeds in
+    ~6300 steps and agrees with the reference to 3e-10.)"""
+    p = HopperParams(vertical="spring", f=50.0, pitch_control="continuous", kp=1e8, kd=0.0)
     s = Hopper(p).stride(np.array([0.1, -0.3, 5.0]), [0.01])
     assert s.failure == "integration_failed"
     assert s.info["pitch_steps"] == MAGNUS_MAX_STEPS
@@ -239,3 +241,220 @@ def test_record_of_a_failed_stance_runs_to_the_failure_event(continuous):
     assert f.failure == "fell"
     assert f.trajectory["y"][-1] == pytest.approx(COLLAPSE_FRACTION * p.l0, abs=1e-12)
     assert Hopper(SPRING).stride([0.0, 0.0, -1.0], [0.0], record=True).trajectory is None
+
+
+def test_impulse_overflowing_pitch_is_integration_failed_as_the_closed_form_says():
+    """Fuzz (main, 79 strides): a growing stance pitch (kd a α ~ −2000) whose exact next
+    state is ~1e848 (mpmath closed form, 60 digits). The model's integration_failed is
+    right; DOP853 had given up near 1e300 and the fuzz adapter took its last step for a
+    success. Both references now say integration_failed."""
+    import mpmath as mp
+    from reference_hopper import closed_form_impulse, reference_impulse
+    g = G_FUZZ_OVERFLOW
+    p = HopperParams(**g["params"])
+    th, om = closed_form_impulse(p, g["state"], g["u"])
+    assert abs(th) > mp.mpf(10) ** 400
+    assert Hopper(p).stride(g["state"], [g["u"]]).failure == "integration_failed"
+    assert reference_impulse(p, g["state"], g["u"]).failure == "integration_failed"
+
+
+G_FUZZ_OVERFLOW = dict(
+    params=dict(m=0.30887683283960415, I=0.0001067701664816204, g=12.106725931247418,
+                f=18.43433118745641, contact_time=0.4919144102982541, vertical="impulse",
+                l0=0.7321205351479775, pitch_control="continuous",
+                kp=-0.023663455192221995, kd=-0.02306623258198753),
+    state=[-1.0190036338879018e+21, -12.081464440537653], u=-0.0024058249028699723)
+
+
+# --- fuzz regressions: a pitch that decays far below one unit, then grows ----------------
+G_DECAY_THEN_GROWTH = dict(
+    params=dict(m=62.41116066748257, I=0.4326367307645433, g=14.588023378323788,
+                f=1980.279078167431, contact_time=0.1, vertical="spring",
+                omega_n=14.498546484498618, zeta=0.35369565071171144, l0=3.5696493490388885,
+                pitch_control="continuous", kp=281.60758392266825, kd=0.3309188445375325),
+    state=[-8.906700466740543e-84, -3.059908665441411, 13.328930218823396], u=0.0)
+
+
+def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
+    """Fuzz (seed 0): a·kd ~ 7000 /s damps the pitch by ~e^-350 in stance, and where the
+    leg force turns negative before liftoff (a·kp ~ −1e6 /s²) it grows again by ~1e14.
+    The Magnus error test used to allow 1e-12 of a natural unit in absolute terms, so the
+    stride returned θ̇' = −292 /s (DOP853 at atol = 1e-12: +765 /s); the exact answer is
+    ~1e-66. The test now follows the state's own size below one unit. Checked against
+    DOP853 with a pitch atol of 1e-100 (relative, independent of the Magnus steps)."""
+    import reference_hopper
+    from scipy.integrate import solve_ivp
+    g = G_DECAY_THEN_GROWTH
+    p = HopperParams(**g["params"])
+    s = Hopper(p).stride(g["state"], [g["u"]])
+    assert s.failure is None
+    assert abs(s.state[0]) < 1e-60 and abs(s.state[1]) < 1e-60
+
+    def tight(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
+        return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=1e-12,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         max_step=max_step)
+    old = reference_hopper._solve
+    reference_hopper._solve = tight
+    try:
+        ref = reference_spring(p, g["state"], g["u"])
+    finally:
+        reference_hopper._solve = old
+    assert ref.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-12
+    # relative to the tiny state itself, too
+    assert np.all(np.abs(s.state[:2] - ref.state[:2]) <= 1e-8 * np.abs(ref.state[:2]))
+
+
+_STIFF_OR_FAST_PITCH = {  # fuzz (seed 0): integration_failed at the old bound of 1000 steps
+    # kp < 0, kd > 0: a·kd up to 1.4e5 /s in stance (stiff), a slowly growing pitch
+    "stiff": (dict(m=0.07284690834869216, I=1.656901932780643e-05, g=36.244186907624275,
+                   f=0.3356841690519474, omega_n=19.088584614236428, zeta=0.0,
+                   l0=0.3723810605887735, kp=-3.856903985350877, kd=0.4205188379681122),
+              [0.9886124161006953, -3.6060208753134693, 0.5485349157960435],
+              0.00020304960156637136, "Radau"),
+    # kp > 0 with a·kp up to 1.4e7 /s²: some 330 radians of pitch oscillation per stance
+    "oscillating": (dict(m=431.4164793151457, I=0.011147515786878432, g=15.586666816715672,
+                         f=69911.0648965169, omega_n=17.306865514716502,
+                         zeta=0.6897978962649444, l0=0.23864596690655185,
+                         kp=2.0026218094100634, kd=-4.184400816638442e-05),
+                    [0.6908093431887783, -15.57603033400161, 0.5018874792615655],
+                    -0.00014327782079875262, "DOP853"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_STIFF_OR_FAST_PITCH))
+def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
+    """These strides need 1700..10000 Magnus steps; the bound was 1000 per phase
+    (integration_failed where the pitch is computable). The bound is now MAGNUS_MAX_STEPS
+    = 6000 per phase, and the strides agree with an independent scipy integration of
+    the full ODE (Radau, implicit, for the stiff one; DOP853 for the oscillating one;
+    pitch tolerances relative)."""
+    import reference_hopper
+    from scipy.integrate import solve_ivp
+    kw, state, u, method = _STIFF_OR_FAST_PITCH[name]
+    p = HopperParams(**kw, contact_time=0.1, vertical="spring", pitch_control="continuous")
+    s = Hopper(p).stride(state, [u])
+    assert s.failure is None
+    assert 1000 < s.info["pitch_steps"] <= 2 * MAGNUS_MAX_STEPS
+
+    def solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
+        return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         max_step=max_step)
+    old = reference_hopper._solve
+    reference_hopper._solve = solve
+    try:
+        ref = reference_spring(p, state, u)
+    finally:
+        reference_hopper._solve = old
+    assert ref.failure is None
+    assert rel_error(p, s.state, ref.state) < 1e-9
+
+
+def test_impulse_map_beyond_the_float_range_times_an_exact_zero():
+    """kp = 0, kd = −0.98, a α ~ 1e3: the stance flow grows like e^980, beyond the float
+    range, so the precomputed pitch map has infinite entries (and its squarings gave
+    m11 = 1 + inf·0 = NaN). With θ̇ = 0 and Δx = 0 the pitch never moves: the exact
+    next state is (θ, 0) (mpmath closed form); the stride was integration_failed (inf·0 =
+    NaN). A nonzero θ̇ still overflows: integration_failed."""
+    from reference_hopper import closed_form_impulse
+    p = HopperParams(vertical="impulse", f=100.0, I=0.01, contact_time=0.1,
+                     pitch_control="continuous", kp=0.0, kd=-0.98)
+    h = Hopper(p)
+    assert h.pitch_map.m11 == 1.0 and h.pitch_map.m21 == 0.0
+    exact = [float(v) for v in closed_form_impulse(p, [0.98, 0.0], 0.0)]
+    s = h.stride([0.98, 0.0], [0.0])
+    assert s.failure is None and list(s.state) == exact == [0.98, 0.0]
+    b = h.stride_batch(np.array([[0.98, 0.0], [0.98, 1.0]]), np.zeros((2, 1)))
+    assert list(b.state[0]) == exact and b.code[0] == 0 and b.code[1] != 0
+    assert abs(closed_form_impulse(p, [0.98, 1.0], 0.0)[1]) > 10.0 ** 300  # overflows
+    assert h.stride([0.98, 1.0], [0.0]).failure == "integration_failed"
+
+
+def test_stance_pitch_growing_out_of_the_float_range_fails_fast():
+    """Fuzz (seed 0): kd < 0 makes the stance pitch grow like exp(∫ a |kd| dt) ~ e^11000;
+    the strides spent the whole step bound on trial steps that overflow (57-66 ms in the
+    fuzz, integration_failed). A pitch beyond PITCH_OVERFLOW now ends the phase at once."""
+    p = HopperParams(m=0.06484545104451923, I=1.5999224657505463e-05, g=10.529162335473583,
+                     f=0.0475322949686023, contact_time=0.1, vertical="spring",
+                     omega_n=7.672971463555186, zeta=0.11385007358612009,
+                     l0=0.73218722349911, pitch_control="continuous", kp=0.0,
+                     kd=-0.5293936763955621)
+    s = Hopper(p).stride([0.0, 2.8230941396389397, 2.3785981403915066], [0.14369470443106205])
+    assert s.failure == "integration_failed"
+    assert s.info["pitch_steps"] < MAGNUS_MAX_STEPS // 2
+
+
+def _bisect(fn, lo, hi, n=120):
+    """The sign change of fn in [lo, hi] (fn(lo) < 0 < fn(hi)) by n bisections."""
+    for _ in range(n):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if fn(mid) < 0 else (lo, mid)
+    return (lo + hi) / 2
+
+
+def test_near_critically_damped_maximum_compression_model_exact_reference_declines():
+    """Fuzz (seed 0, discrete and continuous): ζ = 0.9989 and a slow landing, so the leg
+    creeps to maximum compression at its equilibrium (ÿ ~ 0 there). DOP853's event time
+    for ẏ = 0 moved by up to 1e-3 s with its atol (θ' off by 4e-3 rad); the model's closed
+    form agrees with an mpmath solution of the leg ODE at 40 digits; the reference now
+    declines such a maximum compression."""
+    import mpmath as mp
+    p = HopperParams(m=0.13552240670394203, I=0.0013919762289046748, g=4.503544382279229,
+                     f=16.28907435108802, contact_time=0.1, vertical="spring",
+                     omega_n=130.4410871486895, zeta=0.9989131094382551,
+                     l0=0.4892587724731764, pitch_control="discrete")
+    v0 = 0.035750314326482104
+    vert = Hopper(p).vertical(v0, 0.0)
+    with mp.workdps(40):  # z'' + 2σ z' + ω² z = F_on/m − g by mpmath's ODE solver
+        m, g, wn, ze, f = (mp.mpf(x) for x in (p.m, p.g, p.omega_n, p.zeta, p.f))
+        sig = ze * wn
+        passive = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] - g],
+                            0, [mp.mpf(0), -mp.mpf(v0)])
+        t_c = _bisect(lambda t: passive(t)[1], mp.mpf(0.01), mp.mpf(0.5))  # ẏ's zero
+        z_c = passive(t_c)[0]
+        active = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] + f / m - g],
+                           0, [z_c, mp.mpf(0)])
+        t_r = _bisect(lambda t: active(t)[0], mp.mpf(1e-6), mp.mpf(0.1))
+    assert abs(vert.t_c - float(t_c)) < 1e-12
+    assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
+    with pytest.raises(RuntimeError, match="near-tangential"):
+        reference_spring(p, [-1.1528572707274012, 8.862408750499107, v0], 0.0)
+
+
+def test_grazing_liftoff_model_exact_reference_declines():
+    """Fuzz (seed 0, discrete): a tiny actuator force lifts the hip off at 3e-4 m/s; the
+    reference's stance force keeps acting above the touchdown height, so the hip rose
+    above it and fell back within one DOP853 step (with the fuzz's relative pitch
+    tolerance), and the reference said no_liftoff.
+    The model's liftoff agrees with an mpmath solution of the leg ODE (40 digits); the
+    reference now declines when the hip peaks above the touchdown height unseen."""
+    import mpmath as mp
+    p = HopperParams(m=0.4950437159819354, I=0.0026374953931047884, g=0.5215653869110188,
+                     f=0.0072741565755287, contact_time=0.1, vertical="spring",
+                     omega_n=43.330364478484, zeta=0.1248202560468572, l0=5.909252084985054,
+                     pitch_control="discrete")
+    v0 = 0.01993614006935708
+    vert = Hopper(p).vertical(v0, 0.0)
+    assert vert.code == 0 and 0.0 < vert.v_lo < 1e-3
+    with mp.workdps(40):
+        m, g, wn, ze, f = (mp.mpf(x) for x in (p.m, p.g, p.omega_n, p.zeta, p.f))
+        sig = ze * wn
+        passive = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] - g],
+                            0, [mp.mpf(0), -mp.mpf(v0)])
+        t_c = _bisect(lambda t: passive(t)[1], mp.mpf(1e-4), mp.mpf(0.07))
+        active = mp.odefun(lambda t, y: [y[1], -wn ** 2 * y[0] - 2 * sig * y[1] + f / m - g],
+                           0, [passive(t_c)[0], mp.mpf(0)])
+        lo, hi = mp.mpf(vert.t_rise) * 0.999, mp.mpf(vert.t_rise) * 1.001
+        assert active(lo)[0] < 0 < active(hi)[0]  # z crosses rest length upward here
+        t_r = _bisect(lambda t: active(t)[0], lo, hi)
+        v_lo = active(t_r)[1]
+    assert abs(vert.t_stance - float(t_c + t_r)) < 1e-12
+    assert abs(vert.v_lo - float(v_lo)) < 1e-12 * math.sqrt(p.g * p.l0)
+    import reference_hopper
+    x, u = [0.12405640137676976, -0.2872357028956748, v0], 0.0429484450147656
+    with pytest.raises(RuntimeError, match="grazing liftoff"):  # the fuzz's tolerances
+        reference_spring(p, x, u, pitch_atol=reference_hopper.RELATIVE_PITCH_ATOL)
+    ref = reference_spring(p, x, u)  # (with other steps DOP853 happens to see it)
+    assert ref.failure is None and abs(ref.state[2] - vert.v_lo) < 1e-9 * math.sqrt(p.g * p.l0)

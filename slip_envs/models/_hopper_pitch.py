@@ -15,10 +15,13 @@ stored as :class:`Affine` named tuples (b11, b12, b21, b22, c1, c2).
 * :func:`pitch_phase`: the spring model's stance, where F(t) varies. Sixth-order Magnus
   steps (three Gauss-Legendre nodes; Blanes, Casas & Ros, BIT 40, 2000) with step
   doubling: each step is compared with two half steps, the difference estimates the
-  error (relative to max(|x|, unit)), the result is Richardson-extrapolated, and the
+  error (relative to max(|x|, unit), or to the state itself when it is far below one
+  unit: see :data:`MAGNUS_FLOOR`), the result is Richardson-extrapolated, and the
   step size adapts. Each Magnus step is an exact matrix exponential, so the stiff
   decay of θ̇ when a·kd is large (the foot-placement derivative gain times a stance
-  force of hundreds of newtons) costs no stability limit, unlike an explicit scheme.
+  force of hundreds of newtons) costs no stability limit, unlike an explicit scheme;
+  but the truncated Magnus series is accurate only while h·a·kd is moderate, so a
+  very stiff stance (∫a·kd dt ~ 1e4) takes thousands of steps (~0.7 µs each).
   The work is bounded: beyond :data:`MAGNUS_MAX_STEPS` attempted steps per phase the
   phase fails (``integration_failed``), never a silent inaccurate success. A trial
   step whose numbers overflow is rejected and shrunk like any other.
@@ -39,12 +42,26 @@ from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK
 EXPM_SCALE_NORM = 0.5
 #: ... then sum this many Taylor terms (error < 0.5**15/15! ~ 2e-17 relative) [-]
 EXPM_TAYLOR_TERMS = 14
-#: Magnus steps: local error tolerance, relative to max(|θ|, 1 rad) and
-#: max(|θ̇|, sqrt(g/l0)) [-]
+#: Magnus steps: local error tolerance, relative to max(|θ|, s rad) and
+#: max(|θ̇|, s sqrt(g/l0)), s = min(1, max(MAGNUS_FLOOR_GAIN max(|θ|, |θ̇|/sqrt(g/l0)),
+#: MAGNUS_FLOOR)) [-]
 MAGNUS_TOL = 1e-12
+#: smallest state size s of the error test [-]: below one natural unit the test is
+#: relative to the state itself (a pitch that decays by e^-300 in a stiff compression
+#: and grows again by 1e14 where F < 0 near liftoff must not carry a 1e-12 absolute error)
+MAGNUS_FLOOR = 1e-100
+#: ... the floor is this multiple of the state's size (in natural units), at most one
+#: unit: states down to 1/MAGNUS_FLOOR_GAIN of a unit keep the unit floor (and the step
+#: counts of ordinary strides) [-]
+MAGNUS_FLOOR_GAIN = 100.0
 #: Magnus steps: at most this many attempted (accepted + rejected) steps per stance phase
-#: [-]; beyond it the phase is integration_failed (bounded work, ~1 µs per step)
-MAGNUS_MAX_STEPS = 1000
+#: [-]; beyond it the phase is integration_failed (bounded work, ~0.6 µs per step: at
+#: most ~8 ms per stride on a quiet machine)
+MAGNUS_MAX_STEPS = 6000
+#: a phase whose accepted pitch |θ| or |θ̇| exceeds this has overflowed for all
+#: purposes (its section energy ½ I θ̇² would not be finite): integration_failed at
+#: once, instead of spending the step bound on trial steps that overflow [rad, rad/s]
+PITCH_OVERFLOW = 1e300
 #: first step size, as a fraction of the phase duration [-]
 MAGNUS_FIRST_STEP = 0.25
 #: step-size control: safety factor, largest growth and largest shrink per step [-]
@@ -133,13 +150,19 @@ def expm_affine(o: Affine) -> Affine:
     """e^Ω for Ω = [[B, c], [0, 0]] (2×2 B, 2-vector c): the 2×2 block e^B and the last
     column ∫_0^1 e^{sB} ds c.
 
-    Taylor series (Horner form) after scaling Ω by 2^-j to inf-norm <= 0.5, then j
+    Taylor series (Horner form) after scaling Ω by 2^-j until B's inf-norm is <= 0.5
+    (c does not enter the choice of j), then j
     squarings: exact to round-off (relative error ~ 2^j eps, the usual growth of
-    squaring); non-finite input gives NaN.
+    squaring); non-finite input gives NaN. If an entry overflows, the squarings are
+    redone with :func:`mul0`, so exact zeros stay zero (entries that overflow are inf).
     """
     nan = math.nan
-    norm = max(abs(o.b11) + abs(o.b12) + abs(o.c1), abs(o.b21) + abs(o.b22) + abs(o.c2))
-    if not norm < math.inf:  # inf or NaN entries
+    # the scaling follows B alone: the series of [[B, c], [0, 0]] is [[Σ B^k/k!,
+    # Σ B^k/(k+1)! c], [0, 1]], whose convergence and squarings do not depend on c (c
+    # enters linearly); a norm that included c would square a huge action's flow hundreds
+    # of times and lose B to round-off
+    norm = max(abs(o.b11) + abs(o.b12), abs(o.b21) + abs(o.b22))
+    if not (norm < math.inf and abs(o.c1) + abs(o.c2) < math.inf):  # inf or NaN entries
         return Affine(nan, nan, nan, nan, nan, nan)
     j = 0
     if norm > EXPM_SCALE_NORM:
@@ -157,6 +180,7 @@ def expm_affine(o: Affine) -> Affine:
         g1 = (b11 * f1 + b12 * f2 + c1) * r
         g2 = (b21 * f1 + b22 * f2 + c2) * r
         e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    t11, t12, t21, t22, t1, t2 = e11, e12, e21, e22, f1, f2  # the scaled exponential
     for _ in range(j):
         n11 = e11 * e11 + e12 * e21
         n12 = e11 * e12 + e12 * e22
@@ -164,6 +188,36 @@ def expm_affine(o: Affine) -> Affine:
         n22 = e21 * e12 + e22 * e22
         g1 = e11 * f1 + e12 * f2 + f1
         g2 = e21 * f1 + e22 * f2 + f2
+        e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
+    total = e11 + e12 + e21 + e22 + f1 + f2
+    if not total - total == 0.0:  # an entry overflowed: redo the squarings zero-safe
+        return _square_zero_safe(t11, t12, t21, t22, t1, t2, j)
+    return Affine(e11, e12, e21, e22, f1, f2)
+
+
+@njit(cache=True)
+def mul0(x: float, y: float) -> float:
+    """x·y, and 0 if either factor is exactly 0 (also 0·inf: an overflowed entry of an
+    exact flow times an exact zero is an exact zero, not NaN)."""
+    if x == 0.0 or y == 0.0:
+        return 0.0
+    return x * y
+
+
+@njit(cache=True)
+def _square_zero_safe(e11: float, e12: float, e21: float, e22: float, f1: float, f2: float,
+                      j: int) -> Affine:
+    """j squarings of [[E, f], [0, 1]] with :func:`mul0` (the slow path of
+    :func:`expm_affine` once an entry overflows): entries that are exactly 0 stay 0
+    (e.g. e21 of a triangular B, kp = 0, or f of a zero action), instead of inf·0 = NaN
+    spreading to the finite ones."""
+    for _ in range(j):
+        n11 = mul0(e11, e11) + mul0(e12, e21)
+        n12 = mul0(e11, e12) + mul0(e12, e22)
+        n21 = mul0(e21, e11) + mul0(e22, e21)
+        n22 = mul0(e21, e12) + mul0(e22, e22)
+        g1 = mul0(e11, f1) + mul0(e12, f2) + f1
+        g2 = mul0(e21, f1) + mul0(e22, f2) + f2
         e11, e12, e21, e22, f1, f2 = n11, n12, n21, n22, g1, g2
     return Affine(e11, e12, e21, e22, f1, f2)
 
@@ -265,9 +319,15 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         two = magnus6_step(t + 0.5 * h, 0.5 * h, half.theta, half.theta_dot, fp, law)
         d_th = (two.theta - big.theta) / RICHARDSON
         d_om = (two.theta_dot - big.theta_dot) / RICHARDSON
-        err = max(abs(d_th) / max(1.0, abs(two.theta)),
-                  abs(d_om) / max(law.unit_rate, abs(two.theta_dot)))
-        if not err < math.inf:  # NaN or inf: the trial step overflowed: shrink it
+        # per component relative to max(|x_i|, s unit_i); the floor s is one natural
+        # unit, or MAGNUS_FLOOR_GAIN times the state's size (in units) if that is less
+        s_unit = min(1.0, max(MAGNUS_FLOOR_GAIN * max(abs(two.theta),
+                                                      abs(two.theta_dot) / law.unit_rate),
+                              MAGNUS_FLOOR))
+        err = max(abs(d_th) / max(s_unit, abs(two.theta)),
+                  abs(d_om) / max(s_unit * law.unit_rate, abs(two.theta_dot)))
+        if not (err < math.inf and d_th - d_th == 0.0 and d_om - d_om == 0.0):
+            # NaN or inf: the trial step overflowed: shrink it
             h *= STEP_SHRINK_MIN
             continue
         if err <= MAGNUS_TOL:
@@ -280,6 +340,8 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
             th = two.theta + d_th
             om = two.theta_dot + d_om
             t = t_new
+            if not (abs(th) < PITCH_OVERFLOW and abs(om) < PITCH_OVERFLOW):
+                return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
             grow = STEP_GROW_MAX
             if err > 0.0:
                 grow = min(STEP_GROW_MAX,
