@@ -272,3 +272,31 @@ def test_a_reversal_whose_time_underflows_is_after_touchdown_all_the_same():
     assert vxc > 0.0 and ax < 0.0
     assert math.log10(vxc) - math.log10(-ax) < -324.0  # t* < 1e-324: rounds to 0
     assert s.failure == "reversed" and s.t_stance == 5e-324
+
+
+def test_a_stance_whose_event_values_overflow_fails_instead_of_hanging():
+    """The full fuzz (block 66 of SLIPPER/apex/constant) hung both workers: a grazing leg
+    (beta = 2.7e-4) and vx = 1.8e154 m/s, a speed whose square overflows. Once the hip
+    speed was computed without overflow (hypot) the stance ran, its event rates
+    overflowed to inf - inf = NaN, and the Bernstein root isolation subdivided NaN
+    coefficients down to 2^40 leaves. A stance whose event values are not finite is
+    integration_failed (a number became infinite); it ends at once."""
+    p = SLIPPERParams(m_f=0.003324684875814162, m_b=0.015257278687567424,
+                      r_c=0.20801279500161815, I=2.6039795747622024e-05, k=15.88134405074648,
+                      l0=0.3296936336499842, g=8.57913907253982, hip_mode="constant",
+                      hip_torque=0.0036305373712250577)
+    state = np.array([28.775989962408083, 1.7938908283238125e+154, -2.9829977497376894,
+                      -7.292783536041758])
+    action = np.array([0.0002699139808223385])
+    with np.errstate(over="ignore"):
+        assert state[1] ** 2 == np.inf  # the squares of the speed are beyond float64
+    model = SLIPPER(p)
+    model.stride(state, action, ground=0.041293681352302616)  # warm
+    t0 = time.thread_time()
+    s = model.stride(state, action, ground=0.041293681352302616)
+    assert time.thread_time() - t0 < 0.05
+    assert s.failure == "integration_failed"
+    # bisection and the explicit bound: the same stride at an ordinary speed is decided
+    s = model.stride(np.array([state[0], 3.0, state[2], state[3]]), action,
+                     ground=0.041293681352302616)
+    assert s.failure in FAILURES or s.failure is None

@@ -754,6 +754,9 @@ def bernstein_first_root(b, n):  # pragma: no cover
     b_0 > 0 is expected. Subdivision at 1/2 (de Casteljau), left half first: an interval
     whose coefficients are all positive holds no root (convex hull); one with a single
     sign change and a non-positive end holds exactly one, found by bisection."""
+    for i in range(n + 1):
+        if not math.isfinite(b[i]):  # (callers check; NaN would subdivide to 2^40 leaves)
+            return 0.0
     mn = b[0]
     changes = 0
     for i in range(1, n + 1):
@@ -1072,6 +1075,12 @@ def _run_stance(y0, f0, h0, t_cap, units, relative, per_unit, c0, kp, cfg, d, wo
                 return CODE_INTEGRATION_FAILED, t, steps, nrec
         # events inside (t, t + hs]: the interpolants' first roots
         _jets(yn, fn, l0, r_c, rho_f, vx_off, j1)
+        for e in range(6):
+            # a finite state whose event values or rates overflow (speeds of 1e154 m/s
+            # squared): no event can be located on them
+            if not (math.isfinite(j1[e, 0]) and math.isfinite(j1[e, 1])
+                    and math.isfinite(j1[e, 2])):
+                return CODE_INTEGRATION_FAILED, t, steps, nrec
         s_min = 2.0
         mask = _screen(j0, j1, hs)
         if mask != 0:
