@@ -458,3 +458,30 @@ def test_grazing_liftoff_model_exact_reference_declines():
         reference_spring(p, x, u, pitch_atol=reference_hopper.RELATIVE_PITCH_ATOL)
     ref = reference_spring(p, x, u)  # (with other steps DOP853 happens to see it)
     assert ref.failure is None and abs(ref.state[2] - vert.v_lo) < 1e-9 * math.sqrt(p.g * p.l0)
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 10): a stiff pitch decay followed by an "
+                   "anti-damped end of stance amplifies round-off in (θ, θ̇) by ~1e11; the "
+                   "stride succeeds 4e-6 off (found by the full fuzz on the final code)")
+def test_stiff_decay_then_growth_with_kp_zero_matches_the_closed_form():
+    """With kp = 0 the stance pitch rate obeys ω' = −a(t) (u + kd ω), so s = u + kd ω
+    decays as s(T) = s(0) exp(−kd J/I), J the stance's impulse: here kd J/I ≈ 1088 and the
+    liftoff rate is −u/kd to round-off. The damping term makes the leg force strongly
+    negative before liftoff, where the pitch equation is anti-damped and multiplies any
+    deviation in ω (round-off included) by about e^25: the model's θ̇ is 1.75e-6 rad/s off
+    (the DOP853 reference 2e-3 off). It should be either right to 1e-9 or
+    integration_failed."""
+    p = HopperParams(m=86.79564015928173, I=0.2083378438736069, g=15.32994418057331,
+                     f=414.17298519462355, contact_time=0.1, vertical="spring",
+                     omega_n=85.05014437109206, zeta=0.1769536629077763,
+                     l0=0.2740724356675366, pitch_control="continuous", kp=0.0,
+                     kd=0.13625264259626269)
+    x, u = [-0.05547946893828848, 0.0, 11.880391844272944], -0.05656342885523013
+    s = Hopper(p).stride(x, [u])
+    v_unit = math.sqrt(p.g / p.l0)
+    impulse = p.m * (s.state[2] + x[2]) + p.m * p.g * s.t_stance  # J [N s]
+    assert p.kd * impulse / p.I > 1000.0  # the decay is complete: ω = −u/kd
+    if s.failure is None:
+        assert abs(s.state[1] - (-u / p.kd)) <= 1e-9 * max(abs(u / p.kd), v_unit)
+    else:
+        assert s.failure == "integration_failed"
