@@ -71,6 +71,32 @@ def _cartesian(s):
             ld * math.sin(th) + l * thd * math.cos(th))
 
 
+def _brief_crossing(sol, value, rate, t_end, inclusive):
+    """The time of a crossing of ``value`` from < 0 to >= 0 that came back within one
+    solver step (missed by the event finder), before ``t_end``, or None.
+
+    Such a crossing leaves a maximum of ``value`` inside the step: ``rate`` (its time
+    derivative) changes sign from + to - across it. If ``value`` has passed 0 at that
+    maximum (``inclusive``: or reached it), the crossing lies between the step's start
+    and the maximum. Only the first such step counts."""
+    d = np.array([rate(sol.y[:, j]) for j in range(sol.t.size)])
+    for j in np.flatnonzero((d[:-1] > 0.0) & (d[1:] <= 0.0)):
+        a, b = sol.t[j], sol.t[j + 1]
+        if a >= t_end:
+            return None
+        if value(sol.y[:, j]) >= 0.0:
+            continue
+        t_x = brentq(lambda t: rate(sol.sol(t)), a, b, xtol=1e-15,
+                     rtol=4 * np.finfo(float).eps)
+        v_x = value(sol.sol(t_x))
+        if v_x > 0.0 or (inclusive and v_x == 0.0):
+            t_ev = brentq(lambda t: value(sol.sol(t)), a, t_x, xtol=1e-15,
+                          rtol=4 * np.finfo(float).eps)
+            return t_ev if t_ev < t_end else None
+        return None
+    return None
+
+
 def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
     """Stance from touchdown (leg l0 at angle beta) with velocity (vx, vy).
 
@@ -133,49 +159,24 @@ def stance_outcome(beta, vx, vy, m, k, l0, g, t_max=T_MAX_DEFAULT):
                                   rtol=4 * np.finfo(float).eps)
                     found = [f for f in found if f[0] < t_ev] + [(t_ev, i)]
     # A grazing liftoff can be shorter than the scan's spacing (the leg stretching 2e-6 l0
-    # past its rest length for 1 ms inside a 90 ms step). It still leaves a trace at the
-    # steps' ends: l' changes sign from + to - across the step (a maximum of l). If l
-    # exceeds l0 at that maximum, the liftoff lies between the step's start and it.
-    t_end = min(found)[0] if found else t_max
-    for j in np.flatnonzero((sol.y[2, :-1] > 0.0) & (sol.y[2, 1:] <= 0.0)):
-        a, b = sol.t[j], sol.t[j + 1]
-        if a >= t_end:
-            break
-        if sol.y[0, j] >= l0:
-            continue
-        t_x = brentq(lambda t: sol.sol(t)[2], a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps)
-        if sol.sol(t_x)[0] > l0:
-            t_ev = brentq(lambda t: sol.sol(t)[0] - l0, a, t_x, xtol=1e-15,
-                          rtol=4 * np.finfo(float).eps)
-            if t_ev < t_end:
-                found = [f for f in found if f[0] < t_ev] + [(t_ev, 3)]
-            break
-    # Likewise a brief reversal: vx dips to <= 0 and (with the leg pulling after a liftoff
-    # the solver's step carried past) rises again inside one step. The horizontal
-    # acceleration -k/m (l0 - l) cos(theta) then changes sign from - to + across the step
-    # (a minimum of vx); if vx <= 0 there, the reversal lies between the step's start and
-    # that minimum.
+    # past its rest length for 1 ms inside a 90 ms step), and so can a brief reversal (vx
+    # dipping to <= 0 and, with the leg pulling after a liftoff the solver's step carried
+    # past, rising again). Both leave a trace at the steps' ends: the rate of the event's
+    # quantity changes sign across the step (a maximum of l: l' from + to -; a minimum of
+    # vx: a_x = -k/m (l0 - l) cos(theta) from - to +).
     def vx_of(y):
         return -y[2] * np.cos(y[1]) + y[0] * y[3] * np.sin(y[1])
 
     def ax_of(y):
         return -(k / m) * (l0 - y[0]) * np.cos(y[1])
 
-    t_end = min(found)[0] if found else t_max
-    ax = ax_of(sol.y)
-    for j in np.flatnonzero((ax[:-1] < 0.0) & (ax[1:] >= 0.0)):
-        a, b = sol.t[j], sol.t[j + 1]
-        if a >= t_end:
-            break
-        if vx_of(sol.y[:, j]) <= 0.0:
-            continue
-        t_x = brentq(lambda t: ax_of(sol.sol(t)), a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps)
-        if vx_of(sol.sol(t_x)) <= 0.0:
-            t_ev = brentq(lambda t: vx_of(sol.sol(t)), a, t_x, xtol=1e-15,
-                          rtol=4 * np.finfo(float).eps)
-            if t_ev < t_end:
-                found = [f for f in found if f[0] < t_ev] + [(t_ev, 2)]
-            break
+    for i, value, rate, inclusive in (
+            (3, lambda y: y[0] - l0, lambda y: y[2], False),  # liftoff: l - l0 up through 0
+            (2, lambda y: -vx_of(y), lambda y: -ax_of(y), True)):  # reversed: vx down to 0
+        t_ev = _brief_crossing(sol, value, rate, min(found)[0] if found else t_max,
+                               inclusive)
+        if t_ev is not None:
+            found = [f for f in found if f[0] < t_ev] + [(t_ev, i)]
     if not found:
         return "no_liftoff", t_max, _cartesian(sol.y[:, -1])
     t, i = min(found)

@@ -219,6 +219,28 @@ def test_a_touchdown_section_stride_ending_with_the_hip_moving_away_is_no_touchd
     assert apex.failure == "no_touchdown"
 
 
+def _short_step_stance(p, apex, beta, event, direction, t_end, atol, max_step):
+    """An independent stance for the regressions below: Cartesian equations about the
+    foot from the touchdown after a fall from ``apex``, DOP853 at rtol 1e-13 with steps of
+    at most ``max_step`` (so that brief events are not stepped over), to the first
+    ``event(z)`` crossing in ``direction``."""
+    from scipy.integrate import solve_ivp
+    w2 = p.k / p.m
+
+    def rhs(t, z):
+        r = math.hypot(z[0], z[1])
+        a = w2 * (p.l0 - r) / r
+        return [z[2], z[3], a * z[0], a * z[1] - p.g]
+
+    def ev(t, z):
+        return event(z)
+    ev.terminal, ev.direction = True, direction
+    vy = -math.sqrt(2 * p.g * (apex[0] - p.l0 * math.sin(beta)))
+    return solve_ivp(rhs, (0.0, t_end), [-p.l0 * math.cos(beta), p.l0 * math.sin(beta),
+                                         apex[1], vy],
+                     method="DOP853", rtol=1e-13, atol=atol, events=ev, max_step=max_step)
+
+
 def test_a_grazing_liftoff_inside_one_reference_step_is_found():
     """Fuzz finding, against the reference: a nearly vertical leg (beta = pi/2 - 6e-14)
     on a soft spring after a 1e-7 m drop. After one bounce the leg stretches back to l0
@@ -236,21 +258,8 @@ def test_a_grazing_liftoff_inside_one_reference_step_is_found():
     units = np.array([p.l0, math.sqrt(p.g * p.l0)])
     assert np.max(np.abs(s.state - ref.state) / np.maximum(np.abs(ref.state), units)) < REL
     # independent: Cartesian stance with steps of at most 1 ms, liftoff at l = l0 rising
-    from scipy.integrate import solve_ivp
-    w2 = p.k / p.m
-
-    def rhs(t, z):
-        r = math.hypot(z[0], z[1])
-        a = w2 * (p.l0 - r) / r
-        return [z[2], z[3], a * z[0], a * z[1] - p.g]
-
-    def liftoff(t, z):
-        return math.hypot(z[0], z[1]) - p.l0
-    liftoff.terminal, liftoff.direction = True, 1
-    vy = -math.sqrt(2 * p.g * (x[0] - p.l0 * math.sin(beta)))
-    sol = solve_ivp(rhs, (0.0, 100.0), [-p.l0 * math.cos(beta), p.l0 * math.sin(beta), x[1],
-                                        vy], method="DOP853", rtol=1e-13, atol=1e-15,
-                    events=liftoff, max_step=1e-3)
+    sol = _short_step_stance(p, x, beta, lambda z: math.hypot(z[0], z[1]) - p.l0, 1,
+                             t_end=100.0, atol=1e-15, max_step=1e-3)
     xl, yl, vxl, vyl = sol.y_events[0][0]
     apex = np.array([yl + 0.5 * vyl ** 2 / p.g, vxl])
     assert s.t_stance == pytest.approx(sol.t_events[0][0], rel=1e-9)
@@ -272,20 +281,8 @@ def test_a_reversal_just_before_liftoff_is_reversed():
     ref = reference_apex(x, beta, p.m, p.k, p.l0, p.g)
     assert s.failure == ref.failure == "reversed"
     assert s.t_stance == pytest.approx(ref.t_stance, rel=1e-9)
-    from scipy.integrate import solve_ivp
-    w2 = p.k / p.m
-
-    def rhs(t, z):
-        r = math.hypot(z[0], z[1])
-        a = w2 * (p.l0 - r) / r
-        return [z[2], z[3], a * z[0], a * z[1] - p.g]
-
-    def backwards(t, z):
-        return z[2]
-    backwards.terminal, backwards.direction = True, -1
-    vy = -math.sqrt(2 * p.g * (x[0] - p.l0 * math.sin(beta)))
-    sol = solve_ivp(rhs, (0.0, 1.0), [-p.l0 * math.cos(beta), p.l0 * math.sin(beta), x[1], vy],
-                    method="DOP853", rtol=1e-13, atol=1e-16, events=backwards, max_step=1e-5)
+    sol = _short_step_stance(p, x, beta, lambda z: z[2], -1, t_end=1.0, atol=1e-16,
+                             max_step=1e-5)
     xs, ys = sol.y_events[0][0][:2]
     assert math.hypot(xs, ys) < p.l0  # still in stance when vx reaches 0
     assert s.t_stance == pytest.approx(sol.t_events[0][0], rel=1e-9)
