@@ -6,6 +6,11 @@ event located by its event finder, in world coordinates
 (the hip height y, the leg force F = k (y_td − y) − b ẏ + f_on), a different
 formulation from the model's closed forms and compiled pitch integrator. It knows the
 failure vocabulary of docs/models.md: the first event in time decides the outcome.
+A spring stance whose ∫|F| |kd| / I dt (a fifth, monitored component) exceeds
+FOOT_STIFFNESS is integrated again on (y, ẏ, θ, Δx), Δx = u + kp θ + kd θ̇: there the
+relative tolerance holds Δx to its own size through a stiff decay and the growth a
+negative leg force gives it before liftoff (on θ̇ that growth amplifies errors of the
+size of kd θ̇ instead).
 
 ``reference_stride(params, state, u, ground)`` returns a :class:`RefStride`.
 ``rel_error(params, x, x_ref)`` is the accuracy measure of the project's contract:
@@ -28,6 +33,9 @@ RTOL = ATOL = 1e-12
 #: is then amplified into an O(100) answer (fuzz, seed 0) while the exact one is ~1e-66.
 #: Not the default: DOP853 can take minutes on such strides (the fuzz has a timeout).
 RELATIVE_PITCH_ATOL = 1e-100
+#: spring mode with continuous control: a stance whose ∫|F| |kd| / I dt exceeds this is
+#: integrated again on (θ, Δx), Δx = u + kp θ + kd θ̇ the foot placement [-]
+FOOT_STIFFNESS = 20.0
 #: the leg collapses (``fell``) at this fraction of the rest length [-]
 COLLAPSE_FRACTION = 0.05
 #: the stance time cap of spring mode, in damped leg periods [-] (as the model's)
@@ -52,14 +60,16 @@ def _dx(p, u: float, th: float, om: float) -> float:
 
 def _solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
     pa = ATOL if pitch_atol is None else pitch_atol
+    # a fifth component (spring mode's stiffness monitor) is left out of the error control
+    atol = [ATOL, ATOL, pa, pa] + [math.inf] * (len(q0) - 4)
     sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
-                    atol=[ATOL, ATOL, pa, pa], events=events, max_step=max_step)
+                    atol=atol, events=events, max_step=max_step)
     q = sol.y[:, -1]
     if sol.status == -1 and abs(q[2]) < OVERFLOWING and abs(q[3]) < OVERFLOWING:
         # the relative pitch tolerance can stall DOP853 (e.g. a huge action acting on a
         # pitch rate that starts at 1e-36): fall back to the absolute ATOL
-        sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL, atol=ATOL,
-                        events=events, max_step=max_step)
+        sol = solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=RTOL,
+                        atol=[ATOL] * 4 + atol[4:], events=events, max_step=max_step)
     return sol
 
 
@@ -139,10 +149,18 @@ def reference_spring(p, state, u: float, ground: float = 0.0,
     t_cap = STANCE_CAP_DAMPED_PERIODS * 2.0 * math.pi / (
         p.omega_n * math.sqrt(1.0 - p.zeta ** 2))
 
-    def rhs(f_on, stance):
+    kd = p.kd if p.pitch_control == "continuous" else 0.0
+
+    def rhs(f_on, stance, foot=False):
+        # q = (y, ẏ, θ, θ̇ or Δx, ∫|F| |kd| / I dt); with ``foot`` the fourth component is
+        # the foot placement Δx = u + kp θ + kd θ̇: Δx' = kp θ̇ − F kd Δx / I
         def fun(t, q):
             F = k * (y_td - q[0]) - b * q[1] + f_on if stance else 0.0
-            return [q[1], F / p.m - p.g, q[3], -F * _dx(p, u, q[2], q[3]) / p.I]
+            stiff = abs(F) * abs(kd) / p.I
+            if foot:
+                om = (q[3] - u - p.kp * q[2]) / p.kd
+                return [q[1], F / p.m - p.g, om, p.kp * om - F * p.kd * q[3] / p.I, stiff]
+            return [q[1], F / p.m - p.g, q[3], -F * _dx(p, u, q[2], q[3]) / p.I, stiff]
         return fun
 
     def ev_touch(t, q):
@@ -163,6 +181,10 @@ def reference_spring(p, state, u: float, ground: float = 0.0,
         return q[0] - y_fell
     ev_fell.terminal, ev_fell.direction = True, -1
 
+    def ev_peak(t, q):  # the hip's first peak in the actuated phase
+        return q[1]
+    ev_peak.terminal, ev_peak.direction = True, -1
+
     apex = p.l0 + 0.5 * v0 * v0 / p.g
     if not apex > y_td:  # the foot would start below the ground, or touch at rest
         return RefStride("no_touchdown", fail, nan, nan)
@@ -170,42 +192,54 @@ def reference_spring(p, state, u: float, ground: float = 0.0,
     # arc is integrated exactly by any step, so the event finder needs the sampling): a
     # few steps in the time the hip spends above the touchdown height around the apex
     above = 2.0 * math.sqrt(2.0 * (apex - y_td) / p.g) if ground > 0.0 else math.inf
-    s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om], ev_touch,
+    s1 = _solve(rhs(0.0, False), 2.0 * v0 / p.g + 10.0, [p.l0, v0, th, om, 0.0], ev_touch,
                 max_step=above / FLIGHT_SAMPLES)
     t_f = s1.t_events[0][0]
-    q = s1.y_events[0][0]
-    s2 = _solve(rhs(0.0, True), t_cap, q, [ev_maxc, ev_fell], pitch_atol=pitch_atol)
-    if s2.status == -1:  # DOP853 gave up: an overflowing pitch, or no outcome claimed
-        return _gave_up(s2, fail, s2.t[-1])
-    if s2.t_events[1].size:
-        return RefStride("fell", fail, nan, s2.t_events[1][0])
-    t_c = s2.t_events[0][0]
-    acc = k * (y_td - s2.y_events[0][0][0]) / p.m - p.g  # ÿ at maximum compression
-    if abs(acc) < MAXC_TANGENTIAL * (p.g + abs(q[1]) * p.omega_n):
-        raise RuntimeError("maximum compression is a near-tangential zero of ẏ (ÿ ~ 0): "
-                           "its time is ill-conditioned for the event finder")
-    def ev_peak(t, q):  # the hip's first peak in the actuated phase
-        return q[1]
-    ev_peak.terminal, ev_peak.direction = True, -1
+    q_td = s1.y_events[0][0]
 
-    s3 = _solve(rhs(p.f, True), t_cap - t_c, s2.y_events[0][0], [ev_lift, ev_fell, ev_peak],
-                pitch_atol=pitch_atol)
-    if s3.status == -1:
-        return _gave_up(s3, fail, t_c + s3.t[-1])
-    if s3.t_events[1].size:
-        return RefStride("fell", fail, nan, t_c + s3.t_events[1][0])
-    if not s3.t_events[0].size:
-        if s3.t_events[2].size and s3.y_events[2][0][0] >= y_td:
-            # the hip rose above the touchdown height and fell back within one step: a
-            # grazing liftoff the event finder missed (fuzz, seed 0: v_lo = 3e-4 m/s)
-            raise RuntimeError("grazing liftoff: the hip peaks above the touchdown height "
-                               "but no liftoff event was found")
-        # the first peak is below the touchdown height, every later one lower
-        return RefStride("no_liftoff", fail, nan, t_cap)
-    q = s3.y_events[0][0]
-    if not q[1] > 0.0:
-        return RefStride("no_flight", fail, nan, t_c + s3.t_events[0][0])
-    return RefStride(None, np.array([q[2], q[3], q[1]]), t_f, t_c + s3.t_events[0][0])
+    def stance(foot):
+        """(RefStride, the stiffness ∫|F| |kd| / I dt reached)."""
+        q = q_td.copy()
+        if foot:
+            q[3] = u + p.kp * q[2] + p.kd * q[3]
+        s2 = _solve(rhs(0.0, True, foot), t_cap, q, [ev_maxc, ev_fell], pitch_atol=pitch_atol)
+        if s2.status == -1:  # DOP853 gave up: an overflowing pitch, or no outcome claimed
+            return _gave_up(s2, fail, s2.t[-1]), s2.y[4, -1]
+        if s2.t_events[1].size:
+            return RefStride("fell", fail, nan, s2.t_events[1][0]), s2.y[4, -1]
+        t_c = s2.t_events[0][0]
+        acc = k * (y_td - s2.y_events[0][0][0]) / p.m - p.g  # ÿ at maximum compression
+        if abs(acc) < MAXC_TANGENTIAL * (p.g + abs(q[1]) * p.omega_n):
+            raise RuntimeError("maximum compression is a near-tangential zero of ẏ (ÿ ~ 0): "
+                               "its time is ill-conditioned for the event finder")
+        s3 = _solve(rhs(p.f, True, foot), t_cap - t_c, s2.y_events[0][0],
+                    [ev_lift, ev_fell, ev_peak], pitch_atol=pitch_atol)
+        stiff = s3.y[4, -1]
+        if s3.status == -1:
+            return _gave_up(s3, fail, t_c + s3.t[-1]), stiff
+        if s3.t_events[1].size:
+            return RefStride("fell", fail, nan, t_c + s3.t_events[1][0]), stiff
+        if not s3.t_events[0].size:
+            if s3.t_events[2].size and s3.y_events[2][0][0] >= y_td:
+                # the hip rose above the touchdown height and fell back within one step: a
+                # grazing liftoff the event finder missed (fuzz, seed 0: v_lo = 3e-4 m/s)
+                raise RuntimeError("grazing liftoff: the hip peaks above the touchdown "
+                                   "height but no liftoff event was found")
+            # the first peak is below the touchdown height, every later one lower
+            return RefStride("no_liftoff", fail, nan, t_cap), stiff
+        q = s3.y_events[0][0]
+        if not q[1] > 0.0:
+            return RefStride("no_flight", fail, nan, t_c + s3.t_events[0][0]), stiff
+        om_lo = (q[3] - u - p.kp * q[2]) / p.kd if foot else q[3]
+        return RefStride(None, np.array([q[2], om_lo, q[1]]), t_f,
+                         t_c + s3.t_events[0][0]), stiff
+
+    ref, stiff = stance(False)
+    if kd != 0.0 and stiff > FOOT_STIFFNESS:
+        # stiff: θ̇'s round-off, relative to θ̇, is amplified by e^{∫|F| kd / I} where the
+        # leg force is negative; on (θ, Δx) the stiff decay acts on Δx alone
+        ref, _ = stance(True)
+    return ref
 
 
 def reference_stride(p, state, u: float, ground: float = 0.0) -> RefStride:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from reference_hopper import reference_spring, rel_error
+from reference_hopper import RELATIVE_PITCH_ATOL, reference_spring, rel_error
 
 from slip_envs.models import Hopper, HopperParams
 from slip_envs.models._hopper_pitch import MAGNUS_MAX_STEPS
@@ -292,7 +292,8 @@ def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
 
     def tight(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
         return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=1e-12,
-                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100] + [math.inf] * (len(q0) - 4),
+                         events=events,
                          max_step=max_step)
     old = reference_hopper._solve
     reference_hopper._solve = tight
@@ -340,7 +341,8 @@ def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
 
     def solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
         return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
-                         atol=[1e-12, 1e-12, 1e-100, 1e-100], events=events,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100] + [math.inf] * (len(q0) - 4),
+                         events=events,
                          max_step=max_step)
     old = reference_hopper._solve
     reference_hopper._solve = solve
@@ -460,17 +462,15 @@ def test_grazing_liftoff_model_exact_reference_declines():
     assert ref.failure is None and abs(ref.state[2] - vert.v_lo) < 1e-9 * math.sqrt(p.g * p.l0)
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 10): a stiff pitch decay followed by an "
-                   "anti-damped end of stance amplifies round-off in (θ, θ̇) by ~1e11; the "
-                   "stride succeeds 4e-6 off (found by the full fuzz on the final code)")
 def test_stiff_decay_then_growth_with_kp_zero_matches_the_closed_form():
     """With kp = 0 the stance pitch rate obeys ω' = −a(t) (u + kd ω), so s = u + kd ω
     decays as s(T) = s(0) exp(−kd J/I), J the stance's impulse: here kd J/I ≈ 1088 and the
     liftoff rate is −u/kd to round-off. The damping term makes the leg force strongly
     negative before liftoff, where the pitch equation is anti-damped and multiplies any
-    deviation in ω (round-off included) by about e^25: the model's θ̇ is 1.75e-6 rad/s off
-    (the DOP853 reference 2e-3 off). It should be either right to 1e-9 or
-    integration_failed."""
+    deviation in ω (round-off included) by about e^25. Integrated on (θ, θ̇) the model's θ̇
+    was 1.75e-6 rad/s off (the DOP853 reference 2e-3 off: found by the full fuzz); on
+    (θ, Δx), where the round-off of the decay is relative to Δx, it is right to 1e-9 (or
+    the stride must be integration_failed)."""
     p = HopperParams(m=86.79564015928173, I=0.2083378438736069, g=15.32994418057331,
                      f=414.17298519462355, contact_time=0.1, vertical="spring",
                      omega_n=85.05014437109206, zeta=0.1769536629077763,
@@ -485,3 +485,59 @@ def test_stiff_decay_then_growth_with_kp_zero_matches_the_closed_form():
         assert abs(s.state[1] - (-u / p.kd)) <= 1e-9 * max(abs(u / p.kd), v_unit)
     else:
         assert s.failure == "integration_failed"
+    # the reference too (it was 2e-3 off on (θ, θ̇); it now redoes such a stance on Δx)
+    ref = reference_spring(p, x, u, pitch_atol=RELATIVE_PITCH_ATOL)
+    assert ref.failure is None
+    assert abs(ref.state[1] - (-u / p.kd)) <= 1e-9 * max(abs(u / p.kd), v_unit)
+
+
+_DECAY_THEN_GROWTH_WITH_KP = [  # full-length fuzz (seed 0, 1,600 reference strides)
+    # (params, state, u, ground): a stiff stance (∫|a| kd dt ~ 600-10,000) whose leg force
+    # turns negative before liftoff, where the pitch grows by up to e^300 (θ̇' ~ 1e136)
+    (dict(m=0.06111973274722485, I=0.006242246056054753, g=14.228200673301657,
+          f=0.9945113952795308, omega_n=77.7763698626996, zeta=0.4298744141670552,
+          l0=3.709493665292651, kp=0.2847611523996184, kd=63.578390208998805),
+     [-0.19190320834506314, 0.0, 4.6063188072624195], -1.5558796739399443,
+     -0.47540943896180443),
+    (dict(m=0.9054982108920951, I=3.7046290898582773e-05, g=15.673343366413842, f=0.0,
+          omega_n=1638.829318207006, zeta=0.3605526487366421, l0=0.2065556087872834,
+          kp=-6.293614843075355e-05, kd=0.17029842308989124),
+     [-0.9148706410129688, 7.142588194985929, 0.644776262666809], -0.02040840046377232, 0.0),
+    (dict(m=0.9054982108920951, I=3.7046290898582773e-05, g=15.673343366413842, f=0.0,
+          omega_n=1638.829318207006, zeta=0.3605526487366421, l0=0.2065556087872834,
+          kp=-6.293614843075355e-05, kd=0.17029842308989124),
+     [-3.570167967829128e-103, 12.811497710557198, 0.08012733259241335],
+     -0.03711973603652728, 0.0),
+    (dict(m=0.08734237072801454, I=0.00011977806147503275, g=17.441659638965437,
+          f=1.842617630186725, omega_n=1868.8300955860075, zeta=0.42290002803093035,
+          l0=0.41601694623863794, kp=0.07901642057399931, kd=0.5480097839755066),
+     [4.2863323942136636e-119, -28.378438663453657, 4.479976348513118], 0.0, 0.0),
+    (dict(m=0.012813151924418417, I=0.0023949164114247, g=1.7150063356712832,
+          f=2.2080937667111164e-05, omega_n=36.770193607021305, zeta=0.25319100913501214,
+          l0=1.6522519275062526, kp=-0.001113888167565498, kd=3.608929870783575),
+     [0.48904140464301604, 601.2929210123126, 13.900148628937663], 0.0022862248767831286,
+     -0.4272220140571509),
+    (dict(m=286.2327426704838, I=390.21772857951464, g=1.184608979360155, f=0.376734428883037,
+          omega_n=80.26618213300333, zeta=0.4829981555579249, l0=1.4375610551665263,
+          kp=0.0004035724898424409, kd=110.10966430167123),
+     [-0.19274813609022856, 1.046301189938412e-238, 6.443931296252179],
+     0.0012028628483793835, 5.931533404662064e-05),
+]
+
+
+@pytest.mark.parametrize("case", range(len(_DECAY_THEN_GROWTH_WITH_KP)))
+def test_stiff_decay_then_growth_with_kp_agrees_with_the_reference(case):
+    """kp ≠ 0, so no closed form: the model against DOP853 on (y, ẏ, θ, Δx) with a relative
+    pitch tolerance (reference_spring integrates a stance again on the foot placement when
+    its ∫|F| |kd| / I dt exceeds 20). The model was 2e-8 to 2e-2 off (natural units,
+    relative): its error test held Δx's error to 1e-12 of kd θ̇ while Δx sat on the slow
+    manifold far below it, and the negative leg force before liftoff then amplified that
+    error by up to e^300. The test now also holds Δx to its own size where the rest of
+    the stance can amplify it."""
+    params, state, u, ground = _DECAY_THEN_GROWTH_WITH_KP[case]
+    p = HopperParams(vertical="spring", pitch_control="continuous", **params)
+    s = Hopper(p).stride(state, [u], ground=ground)
+    ref = reference_spring(p, state, u, ground, pitch_atol=RELATIVE_PITCH_ATOL)
+    assert s.failure is None and ref.failure is None
+    assert s.info["pitch_steps"] < 2 * MAGNUS_MAX_STEPS
+    assert rel_error(p, s.state, ref.state) < 1e-9

@@ -18,7 +18,10 @@ from slip_envs.models._hopper_pitch import (
     constant_stance_flow,
     expm_affine,
     force,
+    growth_potential,
+    impulse,
     pitch_phase,
+    uses_foot_coordinates,
 )
 from slip_envs.models.base import CODE_INTEGRATION_FAILED, CODE_OK
 
@@ -65,7 +68,7 @@ def _scipy_pitch(th, om, duration, fp, law, t_eval=None):
 def test_constant_force_phase_equals_the_exact_flow():
     """F = f_on constant (no spring motion): Magnus steps are exact exponentials."""
     fp = _profile(0.0, 0.0, 0.0, 25.0)
-    law = PitchLaw(0.5, 0.02, 1.5, 0.3, UNIT_RATE)
+    law = PitchLaw(0.5, 0.02, 1.5, 0.3, UNIT_RATE, 9.81)
     e = constant_stance_flow(0.12, 25.0 / 0.5, law.u, law.kp, law.kd)
     th_ref = e.b11 * 0.1 + e.b12 * -0.4 + e.c1
     om_ref = e.b21 * 0.1 + e.b22 * -0.4 + e.c2
@@ -85,7 +88,7 @@ def test_varying_force_phase_agrees_with_scipy(kp, kd, amp, f_on):
     actuator that is e^160, and round-off alone decides the result in any code.)"""
     fp = _profile(z_rest=(f_on - 9.81) / 900.0, amp_cos=amp,
                   amp_sin=0.15 / math.sqrt(1 - 0.15 ** 2) * amp, f_on=f_on)
-    law = PitchLaw(0.5, 0.01, kp, kd, UNIT_RATE)
+    law = PitchLaw(0.5, 0.01, kp, kd, UNIT_RATE, 9.81)
     duration = 0.035  # F > 0 throughout, as in a stance up to liftoff
     assert min(force(t, fp) for t in np.linspace(0.0, duration, 50)) > 0.0
     r = pitch_phase(0.1, -0.3, duration, fp, law, np.empty(0), np.empty(0), np.empty(0))
@@ -98,7 +101,7 @@ def test_varying_force_phase_agrees_with_scipy(kp, kd, amp, f_on):
 
 def test_dense_output_at_sample_times_and_unchanged_end_state():
     fp = _profile(-0.0109, 0.0109, -0.05, 0.0)
-    law = PitchLaw(0.5, 0.02, 1.0, 0.2, UNIT_RATE)
+    law = PitchLaw(0.5, 0.02, 1.0, 0.2, UNIT_RATE, 9.81)
     duration = 0.05
     ts = np.linspace(0.0, duration, 17)
     a, b = np.empty(ts.size), np.empty(ts.size)
@@ -116,7 +119,7 @@ def test_constant_force_is_exact_in_one_step_whatever_the_rate():
     the error estimate is round-off, so even ~90 rad of pitch oscillation take a few
     steps (the impulse model's stance)."""
     fp = _profile(0.0, 0.0, 0.0, 100.0)
-    law = PitchLaw(0.5, 0.0, 1e3, 0.0, UNIT_RATE)  # sqrt(2e5) rad/s for 0.2 s: ~90 rad
+    law = PitchLaw(0.5, 0.0, 1e3, 0.0, UNIT_RATE, 9.81)  # sqrt(2e5) rad/s for 0.2 s: ~90 rad
     r = pitch_phase(0.1, 0.0, 0.2, fp, law, np.empty(0), np.empty(0), np.empty(0))
     e = constant_stance_flow(0.2, 200.0, 0.0, 1e3, 0.0)
     assert r.code == CODE_OK and r.steps < 10
@@ -125,7 +128,7 @@ def test_constant_force_is_exact_in_one_step_whatever_the_rate():
 
 def test_step_bound_gives_integration_failed():
     fp = _profile(0.01, -0.1, -0.02, 100.0)  # a varying force, ~100-200 N
-    law = PitchLaw(0.5, 0.0, 1e7, 0.0, UNIT_RATE)  # ~5e4 rad/s for 0.2 s: ~1e4 rad
+    law = PitchLaw(0.5, 0.0, 1e7, 0.0, UNIT_RATE, 9.81)  # ~5e4 rad/s for 0.2 s: ~1e4 rad
     r = pitch_phase(0.1, 0.0, 0.2, fp, law, np.empty(0), np.empty(0), np.empty(0))
     assert r.code == CODE_INTEGRATION_FAILED and r.steps == MAGNUS_MAX_STEPS
     assert math.isnan(r.theta) and 0.0 < r.t_reached < 0.2
@@ -157,3 +160,55 @@ def test_expm_affine_huge_affine_column_general_b():
     col = np.linalg.solve(b, (eb - np.eye(2)) @ c)
     np.testing.assert_allclose([[e.b11, e.b12], [e.b21, e.b22]], eb, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose([e.c1, e.c2], col, rtol=1e-12)
+
+
+@pytest.mark.parametrize("amp, f_on", [(-0.05, 30.0), (-0.4, 300.0), (0.02, 0.0)])
+def test_phase_impulse_equals_the_quadrature_of_the_force(amp, f_on):
+    """J(t) = m (ż(t) − ż(0) + g t) against scipy's quad of F(t) (the profile's z_rest is
+    the phase's equilibrium (f_on/m − g)/ω², as in the model)."""
+    from scipy.integrate import quad
+    g = 9.81
+    fp = _profile(z_rest=(f_on - g) / 900.0, amp_cos=amp, amp_sin=0.3 * amp, f_on=f_on)
+    for t in (0.0, 0.01, 0.037, 0.2):
+        ref = quad(lambda s: force(s, fp), 0.0, t, epsabs=0.0, epsrel=1e-13, limit=200)[0]
+        assert impulse(t, fp, g) == pytest.approx(ref, rel=1e-11, abs=1e-13)
+    # the growth potential: the largest drop of J over the phase (kd > 0) or rise (kd < 0)
+    ts = np.linspace(0.0, 0.2, 4001)
+    j = np.array([impulse(t, fp, g) for t in ts])
+    tol = 1e-3 * np.ptp(j)
+    assert growth_potential(0.2, fp, g, 1.0) == pytest.approx(max(0.0, -j.min()), abs=tol)
+    assert growth_potential(0.2, fp, g, -1.0) == pytest.approx(max(0.0, j.max()), abs=tol)
+
+
+def test_stiff_decay_then_negative_force_agrees_with_scipy_on_the_foot_placement():
+    """kd F/I up to ~1e4 /s (a decay by ~e^-2000), then the leg force turns negative and the
+    deviation of Δx = u + kp θ + kd θ̇ from its slow manifold grows by e^{kd/I ∫|F|} ~
+    e^360. On (θ, θ̇) round-off and step errors measured against θ̇ are amplified alike
+    (3e-8 relative); the phase is integrated on (θ, Δx) and Δx held to its own size where
+    it will grow (3e-12). Reference: DOP853 on (θ, Δx) with a relative tolerance."""
+    f_on = 300.0
+    fp = _profile(z_rest=(f_on - 9.81) / 900.0, amp_cos=-0.6,
+                  amp_sin=0.15 / math.sqrt(1 - 0.15 ** 2) * -0.6, f_on=f_on)
+    law = PitchLaw(0.5, 0.01, 0.7, 8.0, UNIT_RATE, 9.81)
+    ts = np.linspace(0.0, 0.4, 4001)
+    f = np.array([force(t, fp) for t in ts])
+    i0 = int(np.argmax(f < 0.0))
+    i1 = i0 + int(np.argmax(f[i0:] >= 0.0))
+    duration = float(ts[i1])  # to the end of the negative-force stretch
+    j = np.array([impulse(t, fp, 9.81) for t in ts])
+    assert law.kd / law.inertia * (j[i0] - j[i1]) > 300.0  # the growth exponent
+    assert uses_foot_coordinates(duration, fp, law)
+    th, om = 0.1, -0.3
+
+    def rhs(t, q):
+        a = force(t, fp) / law.inertia
+        w = (q[1] - law.u - law.kp * q[0]) / law.kd
+        return [w, law.kp * w - a * law.kd * q[1]]
+    sol = solve_ivp(rhs, (0.0, duration), [th, law.u + law.kp * th + law.kd * om],
+                    method="DOP853", rtol=1e-13, atol=1e-300)
+    ref_th = sol.y[0, -1]
+    ref_om = (sol.y[1, -1] - law.u - law.kp * ref_th) / law.kd
+    r = pitch_phase(th, om, duration, fp, law, np.empty(0), np.empty(0), np.empty(0))
+    assert r.code == CODE_OK
+    assert r.theta == pytest.approx(ref_th, rel=1e-10)
+    assert r.theta_dot == pytest.approx(ref_om, rel=1e-10)

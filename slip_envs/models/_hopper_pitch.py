@@ -24,7 +24,11 @@ stored as :class:`Affine` named tuples (b11, b12, b21, b22, c1, c2).
   very stiff stance (∫a·kd dt ~ 1e4) takes thousands of steps (~0.7 µs each).
   The work is bounded: beyond :data:`MAGNUS_MAX_STEPS` attempted steps per phase the
   phase fails (``integration_failed``), never a silent inaccurate success. A trial
-  step whose numbers overflow is rejected and shrunk like any other.
+  step whose numbers overflow is rejected and shrunk like any other. A stiff phase
+  (:data:`FOOT_COORDINATES_STIFFNESS`) is integrated on (θ, Δx), the foot placement
+  Δx = u + kp θ + kd θ̇ in place of θ̇: the stiff term then acts on Δx alone, and
+  Δx's error is held to its own size where the rest of the stance (its impulse J(t):
+  :func:`impulse`) can amplify it, as a negative leg force before liftoff does.
 
 Results are named tuples (:class:`PitchPhase`).
 """
@@ -62,6 +66,19 @@ MAGNUS_MAX_STEPS = 6000
 #: purposes (its section energy ½ I θ̇² would not be finite): integration_failed at
 #: once, instead of spending the step bound on trial steps that overflow [rad, rad/s]
 PITCH_OVERFLOW = 1e300
+#: a stance phase whose stiffness bound ∫|a kd| dt (:func:`stance_stiffness`) exceeds
+#: this is integrated on (θ, Δx), Δx = u + kp θ + kd θ̇ the foot placement, instead of
+#: (θ, θ̇) [-]. Δx obeys Δx' = kp θ̇ − a kd Δx: the stiff decay acts on Δx alone and its
+#: round-off stays relative to Δx. On (θ, θ̇), θ̇ relaxes to −(u + kp θ)/kd with a
+#: round-off relative to θ̇ itself, which an anti-damped end of stance (a < 0: the
+#: damper pulls the foot) then amplifies by e^{∫|a| kd dt}.
+FOOT_COORDINATES_STIFFNESS = 20.0
+#: on (θ, Δx), where the rest of the stance can amplify a Δx error by e^G > 1, the error
+#: test also holds Δx to MAGNUS_TOL relative to the larger of |Δx| and its scale
+#: (|kp| max(s, |θ|) + |kd| max(s sqrt(g/l0), |θ̇|)) times e^{-G - FOOT_GROWTH_MARGIN};
+#: G is estimated on a grid of FOOT_GRID intervals per phase [-]
+FOOT_GRID = 64
+FOOT_GROWTH_MARGIN = 2.0
 #: first step size, as a fraction of the phase duration [-]
 MAGNUS_FIRST_STEP = 0.25
 #: step-size control: safety factor, largest growth and largest shrink per step [-]
@@ -102,6 +119,7 @@ class PitchLaw(NamedTuple):
     kp: float  #: [m/rad]
     kd: float  #: [m s/rad]
     unit_rate: float  #: the natural unit of θ̇ in the error test, sqrt(g/l0) [1/s]
+    g: float  #: gravity [m/s²] (a phase's impulse J = m (ż(t) − ż(0) + g t))
 
 
 class PitchPhase(NamedTuple):
@@ -143,6 +161,35 @@ def force(t: float, fp: ForceProfile) -> float:
     zd = e * ((fp.amp_sin * fp.omega_d - fp.sigma * fp.amp_cos) * c
               - (fp.amp_cos * fp.omega_d + fp.sigma * fp.amp_sin) * s)
     return fp.mass * (-fp.omega2 * z - 2.0 * fp.sigma * zd) + fp.f_on
+
+
+@njit(cache=True)
+def impulse(t: float, fp: ForceProfile, g: float) -> float:
+    """J(t) = ∫_0^t F dt [N s] of one stance phase: F = m (z̈ + g), so J = m (ż(t) − ż(0) +
+    g t) (the profile's z obeys z̈ = F/m − g: the hip's height, up to a constant)."""
+    e = math.exp(-fp.sigma * t)
+    a = fp.amp_sin * fp.omega_d - fp.sigma * fp.amp_cos
+    b = fp.amp_cos * fp.omega_d + fp.sigma * fp.amp_sin
+    zd = e * (a * math.cos(fp.omega_d * t) - b * math.sin(fp.omega_d * t))
+    return fp.mass * (zd - a + g * t)
+
+
+@njit(cache=True)
+def _impulse_grid(duration: float, fp: ForceProfile, g: float, sign: float) -> np.ndarray:
+    """−sign J(t) at FOOT_GRID + 1 equally spaced times of the phase [N s]."""
+    w = np.empty(FOOT_GRID + 1)
+    for i in range(FOOT_GRID + 1):
+        w[i] = -sign * impulse(duration * i / FOOT_GRID, fp, g)
+    return w
+
+
+@njit(cache=True)
+def growth_potential(duration: float, fp: ForceProfile, g: float, kd: float) -> float:
+    """max over the phase of −sign(kd) J(t) [N s] (≥ 0, J(0) = 0), on the grid of
+    :func:`_impulse_grid`: how far the leg force can amplify a deviation of Δx once the
+    phase has started (Δx' = −a kd Δx + ...: the factor is e^{|kd| / I times this})."""
+    w = _impulse_grid(duration, fp, g, 1.0 if kd > 0.0 else -1.0)
+    return max(0.0, np.max(w))
 
 
 @njit(cache=True)
@@ -239,10 +286,28 @@ def constant_stance_flow(duration: float, accel: float, law_u: float, kp: float,
 
 
 @njit(cache=True)
-def _scaled_generator(t: float, h: float, fp: ForceProfile, law: PitchLaw) -> Affine:
-    """h Â(t)."""
+def _scaled_generator(t: float, h: float, fp: ForceProfile, law: PitchLaw, foot: bool
+                      ) -> Affine:
+    """h Â(t) on (θ, θ̇, 1), or with ``foot`` on (θ, Δx, 1), Δx = u + kp θ + kd θ̇ (needs
+    kd ≠ 0): θ' = (Δx − u − kp θ)/kd and Δx' = kp θ' − a kd Δx."""
     a = force(t, fp) / law.inertia
+    if foot:
+        r = h / law.kd
+        kp_r = law.kp * r
+        return Affine(-kp_r, r, -law.kp * kp_r, kp_r - h * a * law.kd, -law.u * r,
+                      -law.u * kp_r)
     return Affine(0.0, h, -h * a * law.kp, -h * a * law.kd, 0.0, -h * a * law.u)
+
+
+@njit(cache=True)
+def stance_stiffness(duration: float, fp: ForceProfile, law: PitchLaw) -> float:
+    """An upper bound of ∫|a| |kd| dt over the phase [-]: |F| <= m (ω_n² (|z_rest| + r) +
+    2σ ω_n r) + |f_on| with r the amplitude of the compression's oscillation."""
+    r = math.hypot(fp.amp_cos, fp.amp_sin)
+    omega_n = math.sqrt(fp.omega2)
+    f_max = fp.mass * (fp.omega2 * (abs(fp.z_rest) + r) + 2.0 * fp.sigma * omega_n * r) \
+        + abs(fp.f_on)
+    return f_max / law.inertia * abs(law.kd) * duration
 
 
 @njit(cache=True)
@@ -266,11 +331,13 @@ def _lin(x: Affine, a: float, y: Affine, b: float) -> Affine:
 
 @njit(cache=True)
 def magnus6_step(t: float, h: float, theta: float, theta_dot: float, fp: ForceProfile,
-                 law: PitchLaw) -> Pitch:
-    """One sixth-order Magnus step from time t over h (three Gauss-Legendre nodes)."""
-    a_1 = _scaled_generator(t + GAUSS_1 * h, h, fp, law)
-    a_2 = _scaled_generator(t + 0.5 * h, h, fp, law)
-    a_3 = _scaled_generator(t + GAUSS_3 * h, h, fp, law)
+                 law: PitchLaw, foot: bool) -> Pitch:
+    """One sixth-order Magnus step from time t over h (three Gauss-Legendre nodes), on
+    (θ, θ̇) or with ``foot`` on (θ, Δx) (see :func:`_scaled_generator`; the second field
+    of the result is then Δx)."""
+    a_1 = _scaled_generator(t + GAUSS_1 * h, h, fp, law, foot)
+    a_2 = _scaled_generator(t + 0.5 * h, h, fp, law, foot)
+    a_3 = _scaled_generator(t + GAUSS_3 * h, h, fp, law, foot)
     # the Magnus expansion in the Legendre basis of the generator on the step
     alpha1 = a_2
     alpha2 = _lin(a_3, _SQRT15 / 3.0, a_1, -_SQRT15 / 3.0)
@@ -284,28 +351,57 @@ def magnus6_step(t: float, h: float, theta: float, theta_dot: float, fp: ForcePr
 
 
 @njit(cache=True)
+def uses_foot_coordinates(duration: float, fp: ForceProfile, law: PitchLaw) -> bool:
+    """Whether :func:`pitch_phase` integrates this phase on (θ, Δx)."""
+    return law.kd != 0.0 and stance_stiffness(duration, fp, law) > FOOT_COORDINATES_STIFFNESS
+
+
+@njit(cache=True)
+def _rate(theta: float, x2: float, law: PitchLaw, foot: bool) -> float:
+    """θ̇ from the integrated second coordinate (θ̇ itself, or Δx with ``foot``)."""
+    if foot:
+        return (x2 - law.u - law.kp * theta) / law.kd
+    return x2
+
+
+@njit(cache=True)
 def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfile,
                 law: PitchLaw, sample_t: np.ndarray, out_theta: np.ndarray,
-                out_theta_dot: np.ndarray) -> PitchPhase:
+                out_theta_dot: np.ndarray, growth_after: float = 0.0) -> PitchPhase:
     """Integrate the stance pitch ODE over one phase of ``duration`` [s].
 
-    Adaptive sixth-order Magnus steps with step doubling (module docstring). If
+    Adaptive sixth-order Magnus steps with step doubling (module docstring). A stiff
+    phase (:func:`stance_stiffness` above :data:`FOOT_COORDINATES_STIFFNESS`) is
+    integrated on (θ, Δx) instead of (θ, θ̇); the error test is on (θ, θ̇) either way. If
     ``sample_t`` (sorted times in [0, duration]) is non-empty, (θ, θ̇) at those times
     are written to ``out_theta``/``out_theta_dot`` (dense output: one extra Magnus step
     from the last accepted point, so the step sequence and the end state do not
-    depend on the samples).
+    depend on the samples). ``growth_after`` [N s] is :func:`growth_potential` of the
+    stance phases after this one (0 for the last).
     """
     nan = math.nan
+    foot = uses_foot_coordinates(duration, fp, law)
+    # on (θ, Δx): the largest amplification of a Δx error from a time t on, e^G, G =
+    # |kd| / I (max over [t, end of stance] of −sign(kd) J, minus its value at t); the
+    # future's maximum from the grid points after t (suffix maxima; the last entry
+    # holds the later phases)
+    suffix = np.zeros(FOOT_GRID + 2)
+    sign = 1.0 if law.kd > 0.0 else -1.0
+    if foot:
+        w = _impulse_grid(duration, fp, law.g, sign)
+        suffix[FOOT_GRID + 1] = w[FOOT_GRID] + growth_after
+        for i in range(FOOT_GRID, -1, -1):
+            suffix[i] = max(w[i], suffix[i + 1])
     t = 0.0
     th = theta
-    om = theta_dot
+    x2 = law.u + law.kp * theta + law.kd * theta_dot if foot else theta_dot
     h = duration * MAGNUS_FIRST_STEP
     steps = 0
     k = 0  # next sample
     n_samples = sample_t.size
     while k < n_samples and sample_t[k] <= 0.0:
         out_theta[k] = th
-        out_theta_dot[k] = om
+        out_theta_dot[k] = theta_dot
         k += 1
     while t < duration:
         if steps >= MAGNUS_MAX_STEPS:
@@ -314,18 +410,37 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         last = t + h >= duration
         if last:
             h = duration - t
-        big = magnus6_step(t, h, th, om, fp, law)
-        half = magnus6_step(t, 0.5 * h, th, om, fp, law)
-        two = magnus6_step(t + 0.5 * h, 0.5 * h, half.theta, half.theta_dot, fp, law)
+        big = magnus6_step(t, h, th, x2, fp, law, foot)
+        half = magnus6_step(t, 0.5 * h, th, x2, fp, law, foot)
+        two = magnus6_step(t + 0.5 * h, 0.5 * h, half.theta, half.theta_dot, fp, law, foot)
         d_th = (two.theta - big.theta) / RICHARDSON
-        d_om = (two.theta_dot - big.theta_dot) / RICHARDSON
+        d_x2 = (two.theta_dot - big.theta_dot) / RICHARDSON
+        om_two = _rate(two.theta, two.theta_dot, law, foot)
+        d_om = (d_x2 - law.kp * d_th) / law.kd if foot else d_x2  # the error in θ̇
         # per component relative to max(|x_i|, s unit_i); the floor s is one natural
         # unit, or MAGNUS_FLOOR_GAIN times the state's size (in units) if that is less
         s_unit = min(1.0, max(MAGNUS_FLOOR_GAIN * max(abs(two.theta),
-                                                      abs(two.theta_dot) / law.unit_rate),
+                                                      abs(om_two) / law.unit_rate),
                               MAGNUS_FLOOR))
         err = max(abs(d_th) / max(s_unit, abs(two.theta)),
-                  abs(d_om) / max(s_unit * law.unit_rate, abs(two.theta_dot)))
+                  abs(d_om) / max(s_unit * law.unit_rate, abs(om_two)))
+        if foot:
+            # Δx against its own size where the rest of the stance can amplify it: a Δx
+            # decayed far below kd θ̇ grows again where the leg force is negative (by up
+            # to e^G), and so would an error measured against θ̇ alone
+            t_end = duration if last else t + h
+            i = min(FOOT_GRID + 1, int(t_end / duration * FOOT_GRID) + 1)
+            w_end = -sign * impulse(t_end, fp, law.g)
+            growth = abs(law.kd) / law.inertia * (max(w_end, suffix[i]) - w_end)
+            if growth > 0.0:
+                # Δx's size if θ and θ̇ were at the error test's floors (errors within
+                # the θ, θ̇ tests move Δx by at most MAGNUS_TOL times this), shrunk by
+                # the amplification to come
+                scale = (abs(law.kp) * max(s_unit, abs(two.theta)) + abs(law.kd)
+                         * max(s_unit * law.unit_rate, abs(om_two)))
+                floor = max(scale * math.exp(-min(growth + FOOT_GROWTH_MARGIN, 700.0)),
+                            MAGNUS_FLOOR * abs(law.kd) * law.unit_rate)
+                err = max(err, abs(d_x2) / max(floor, abs(two.theta_dot)))
         if not (err < math.inf and d_th - d_th == 0.0 and d_om - d_om == 0.0):
             # NaN or inf: the trial step overflowed: shrink it
             h *= STEP_SHRINK_MIN
@@ -333,14 +448,14 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         if err <= MAGNUS_TOL:
             t_new = duration if last else t + h
             while k < n_samples and sample_t[k] < t_new:
-                s = magnus6_step(t, sample_t[k] - t, th, om, fp, law)
+                s = magnus6_step(t, sample_t[k] - t, th, x2, fp, law, foot)
                 out_theta[k] = s.theta
-                out_theta_dot[k] = s.theta_dot
+                out_theta_dot[k] = _rate(s.theta, s.theta_dot, law, foot)
                 k += 1
             th = two.theta + d_th
-            om = two.theta_dot + d_om
+            x2 = two.theta_dot + d_x2
             t = t_new
-            if not (abs(th) < PITCH_OVERFLOW and abs(om) < PITCH_OVERFLOW):
+            if not (abs(th) < PITCH_OVERFLOW and abs(_rate(th, x2, law, foot)) < PITCH_OVERFLOW):
                 return PitchPhase(CODE_INTEGRATION_FAILED, nan, nan, steps, t)
             grow = STEP_GROW_MAX
             if err > 0.0:
@@ -350,9 +465,9 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
         else:
             h *= max(STEP_SHRINK_MIN,
                      STEP_SAFETY * (MAGNUS_TOL / err) ** (1.0 / MAGNUS_ERROR_ORDER))
+    om = _rate(th, x2, law, foot)
     while k < n_samples:
         out_theta[k] = th
         out_theta_dot[k] = om
         k += 1
     return PitchPhase(CODE_OK, th, om, steps, duration)
-

@@ -58,7 +58,9 @@ from slip_envs.models._hopper_pitch import (
     ForceProfile,
     PitchLaw,
     force,
+    growth_potential,
     pitch_phase,
+    uses_foot_coordinates,
 )
 from slip_envs.models.base import (
     CODE_FELL,
@@ -319,6 +321,17 @@ def discrete_row(theta: float, theta_dot: float, v0: float, dx: float, ground: f
 
 
 @njit(cache=True)
+def growth_after(duration: float, fp: ForceProfile, t_next: float, next_fp: ForceProfile,
+                 law: PitchLaw) -> float:
+    """``growth_after`` of a phase followed by the last one (``next_fp`` for ``t_next``):
+    the next phase's growth potential, computed only where the phase is integrated on
+    the foot coordinates (0 otherwise: unused)."""
+    if not uses_foot_coordinates(duration, fp, law):
+        return 0.0
+    return growth_potential(t_next, next_fp, law.g, law.kd)
+
+
+@njit(cache=True)
 def continuous_row(theta: float, theta_dot: float, v0: float, ground: float, leg: SpringLeg,
                    law: PitchLaw) -> SpringRow:
     """One stride with Δx(t) = u + kp θ + kd θ̇ in stance (u = law.u, the action):
@@ -328,12 +341,14 @@ def continuous_row(theta: float, theta_dot: float, v0: float, ground: float, leg
         return _row(vert.code, 0.0, 0.0, v0, vert, leg, law.inertia, 0, vert.t_stance)
     th_td = theta + theta_dot * vert.t_flight
     none = np.empty(0)  # no dense output
-    a = pitch_phase(th_td, theta_dot, vert.t_c, passive_motion(vert.v_td, leg), law,
-                    none, none, none)
+    passive = passive_motion(vert.v_td, leg)
+    rise = actuated_motion(vert.z_c, leg)
+    a = pitch_phase(th_td, theta_dot, vert.t_c, passive, law,
+                    none, none, none,
+                    growth_after(vert.t_c, passive, vert.t_rise, rise, law))
     if a.code != CODE_OK:
         return _row(a.code, 0.0, 0.0, v0, vert, leg, law.inertia, a.steps, a.t_reached)
-    b = pitch_phase(a.theta, a.theta_dot, vert.t_rise, actuated_motion(vert.z_c, leg), law,
-                    none, none, none)
+    b = pitch_phase(a.theta, a.theta_dot, vert.t_rise, rise, law, none, none, none)
     return _row(b.code, b.theta, b.theta_dot, v0, vert, leg, law.inertia, a.steps + b.steps,
                 vert.t_c + b.t_reached)
 
@@ -350,7 +365,7 @@ def spring_batch(states: np.ndarray, actions: np.ndarray, grounds: np.ndarray, l
         if continuous:
             r = continuous_row(states[i, 0], states[i, 1], states[i, 2], grounds[i], leg,
                                PitchLaw(law.inertia, actions[i, 0], law.kp, law.kd,
-                                        law.unit_rate))
+                                        law.unit_rate, law.g))
         else:
             r = discrete_row(states[i, 0], states[i, 1], states[i, 2], actions[i, 0],
                              grounds[i], leg, law.inertia)
@@ -385,7 +400,7 @@ def _continuous_entry(theta: float, theta_dot: float, v0: float, dx: float, grou
                       g: float, omega_n: float, zeta: float, f: float, m: float, l0: float,
                       inertia: float, kp: float, kd: float, unit_rate: float) -> tuple:
     return continuous_row(theta, theta_dot, v0, ground, spring_leg(g, omega_n, zeta, f, m, l0),
-                          PitchLaw(inertia, dx, kp, kd, unit_rate))[:]
+                          PitchLaw(inertia, dx, kp, kd, unit_rate, g))[:]
 
 
 #: a compiled row's plain tuple named again (SpringRow._make without its checks)
@@ -490,7 +505,7 @@ class _SpringBase(Hopper):
                                            "impulse", "impulse_moment", "energy",
                                            "liftoff_force", "apex_height")}
         p = self.params
-        law = PitchLaw(p.I, 0.0, self._kp, self._kd, self._unit_rate)  # u: each row's action
+        law = PitchLaw(p.I, 0.0, self._kp, self._kd, self._unit_rate, p.g)  # u: each row's action
         run_batch(spring_batch, n, self.row_cost_us, X, U, G, self.leg, law,
                   p.pitch_control == "continuous", state, code, arrays["t_stance"], arrays["t_flight"], arrays["t_max_compression"],
                      arrays["z_c"], arrays["impulse"], arrays["impulse_moment"],
@@ -719,12 +734,17 @@ class SpringHopperContinuous(_SpringBase):
                          phases: list[tuple[ForceProfile, np.ndarray, float]]
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
         """The same Magnus steps as the stride, with dense output at the sample times."""
-        law = PitchLaw(self.params.I, u, self._kp, self._kd, self._unit_rate)
+        law = PitchLaw(self.params.I, u, self._kp, self._kd, self._unit_rate,
+                       self.params.g)
         out = []
         th, o = th_td, om
-        for fp, tau, _ in phases:
+        for i, (fp, tau, _) in enumerate(phases):
             a, b = np.empty(tau.size), np.empty(tau.size)
-            res = pitch_phase(th, o, float(tau[-1]), fp, law, tau, a, b)
+            after = 0.0
+            if i + 1 < len(phases):  # the passive phase, followed by the actuated one
+                after = growth_after(float(tau[-1]), fp, float(phases[i + 1][1][-1]),
+                                     phases[i + 1][0], law)
+            res = pitch_phase(th, o, float(tau[-1]), fp, law, tau, a, b, after)
             th, o = res.theta, res.theta_dot
             out.append((a, b))
         return out
