@@ -182,6 +182,16 @@ def test_a_correct_model_gives_no_anomaly():
     assert rep.acc["Toy"].counts[("bad_input", "checked")] > 30
 
 
+def test_both_phases_show_progress(capsys):
+    """The stride phase and the reference phase (up to the 900 s budget in the full run)
+    each print progress lines."""
+    run(Options(**QUICK), cases=[toy_case()], progress=True)
+    out = capsys.readouterr().out
+    assert "  strides: " in out
+    lines = [ln for ln in out.splitlines() if ln.startswith("  references: ")]
+    assert 1 <= len(lines) <= 11 and "0 disagreements" in lines[-1]
+
+
 def test_a_perturbed_success_is_reported_by_the_reference_and_the_energy():
     rep = _run(wrapped_case("Perturbed", perturb))
     ref = rep.reference["Perturbed"]

@@ -728,13 +728,25 @@ def run(options: Options | None = None, cases: list[Case] | None = None,
         examples: dict[str, list[dict]] = collections.defaultdict(list)
         errors = [e for a in accs.values() for e in a.errors]
         n_done = 0
+        next_note = 0.1
         if cands:
             it = _imap(pool, run_reference, cands)
             try:
                 for out in it:
                     n_done += 1
                     _take_reference(out, accs, reference, ref_max, examples, errors)
-                    if PC() - t0 > opts.time_budget:
+                    elapsed = PC() - t0
+                    # progress: every tenth of the sample or of the time budget
+                    done_frac = max(n_done / len(cands), elapsed / opts.time_budget)
+                    if progress and done_frac >= next_note:
+                        disagree = sum(r[k] for r in reference.values()
+                                       for k in ("reference_state", "reference_outcome"))
+                        print(f"  references: {n_done}/{len(cands)} strides, {elapsed:.0f} s "
+                              f"of a {opts.time_budget:.0f} s budget, {disagree} "
+                              f"disagreements", flush=True)
+                        while next_note <= done_frac:
+                            next_note += 0.1
+                    if elapsed > opts.time_budget:
                         break
             finally:
                 if pool is not None:
