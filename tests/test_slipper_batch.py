@@ -68,7 +68,7 @@ def test_every_failure_reason_row_is_bit_identical_to_stride():
     assert set(b.failure) | {"integration_failed", "double_support"} == set(FAILURES) | {None}
     # integration_failed: an unreachable error tolerance (a test-only configuration)
     strict = SLIPPER(SOFT)
-    strict._cfg = tuple(K.Config(*strict._cfg)._replace(step_tol=1e-30))
+    strict._set_config(K.Config(*strict._cfg)._replace(step_tol=1e-30))
     b2 = _check_rows(strict, states[-1:], actions[-1:])
     assert b2.failure == ["integration_failed"]
     assert math.isfinite(b2.info["hip_work"][0])

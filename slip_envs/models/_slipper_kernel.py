@@ -1596,6 +1596,22 @@ def stride_one(cfg_t, state, action, ground, flat, rec, record):  # pragma: no c
         touchdown_stride(cfg, state, action, ground, out, rec, record)
 
 
+@njit(cache=True)
+def stride_plain(cfg_a, state, action, ground, flat):  # pragma: no cover
+    """:func:`stride_one` without a record, the configuration as a float64 array of the
+    Config fields (its integer fields exact): the per-stride hot path, since numba
+    dispatches an array and five arguments faster than a 16-tuple and seven."""
+    cfg = Config(cfg_a[0], cfg_a[1], cfg_a[2], cfg_a[3], cfg_a[4], cfg_a[5], cfg_a[6],
+                 int(cfg_a[7]), cfg_a[8], cfg_a[9], cfg_a[10], int(cfg_a[11]), cfg_a[12],
+                 int(cfg_a[13]), cfg_a[14], cfg_a[15])
+    out = flat.view(RESULT_DTYPE)[0]
+    rec = np.empty((0, N_REC))
+    if cfg.section == SECTION_APEX:
+        apex_stride(cfg, state, action, ground, out, rec, False)
+    else:
+        touchdown_stride(cfg, state, action, ground, out, rec, False)
+
+
 @njit(cache=True, parallel=True)
 def stride_batch(cfg_t, states, actions, grounds, out):  # pragma: no cover
     """N strides in parallel (numba prange), row i into the record out[i]: the same code

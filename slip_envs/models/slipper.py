@@ -158,6 +158,14 @@ _N_SLOTS = RESULT_DTYPE.itemsize // 8
 _S = _SLOT
 _F64 = np.dtype(np.float64)  #: the float64 dtype (a singleton: compared with ``is``)
 _CODE, _T_STANCE, _T_FLIGHT = _S["code"], _S["t_stance"], _S["t_flight"]
+# the slots ``stride`` reads on every call, resolved once (dict lookups by name cost
+# ~0.4 µs per stride)
+_STRIDE_LENGTH, _ENERGY, _HIP_WORK = _S["stride_length"], _S["energy"], _S["hip_work"]
+_TD_SPEED, _TD_DELTA, _FOOT_X, _STEPS = (_S["touchdown_speed"], _S["touchdown_delta"],
+                                        _S["foot_x"], _S["steps"])
+_TD_STATE = slice(_S["touchdown_state"], _S["touchdown_state"] + 6)
+_LO_STATE = slice(_S["liftoff_state"], _S["liftoff_state"] + 6)
+_STATE4 = slice(_S["state"], _S["state"] + 4)
 
 
 # ------------------------------------------------------------------------------------
@@ -363,6 +371,12 @@ class _SLIPPERBase:
         self._empty_rec = np.empty((0, _k.N_REC))
         self._build()
 
+    def _set_config(self, cfg: Any) -> None:
+        """The kernel configuration (a ``_slipper_kernel.Config``), in both forms the
+        kernels take."""
+        self._cfg = tuple(cfg)  # a plain tuple: numba dispatches it much faster
+        self._cfg_array = np.array(self._cfg, dtype=np.float64)  # (stride_plain)
+
     def _build(self) -> None:
         p = self.params
         cfg = _k.Config(float(p.m_f), float(p.m_b), float(p.r_c), float(p.I), float(p.k),
@@ -370,7 +384,7 @@ class _SLIPPERBase:
                         float(p.hip_torque), float(p.phi_dot_des),
                         1 if p.pitch_rate_action else 0, self.step_fraction, self._section,
                         float(self._held_speed), STEP_TOL)
-        self._cfg = tuple(cfg)  # a plain tuple: numba dispatches it much faster
+        self._set_config(cfg)
         self._p = (float(p.m_f), float(p.m_b), float(p.r_c), float(p.I), float(p.k),
                    float(p.l0), float(p.g))
 
@@ -430,7 +444,7 @@ class _SLIPPERBase:
             _k.stride_one(self._cfg, s4, a, ground, flat, rec, True)
         else:
             rec = self._empty_rec
-            _k.stride_one(self._cfg, s4, a, ground, flat, rec, False)
+            _k.stride_plain(self._cfg_array, s4, a, ground, flat)
         vals = flat.tolist()
         if vals[_CODE] < 0.0:
             self._raise_bad(int(vals[_CODE]), s4, a, ground)
@@ -438,13 +452,11 @@ class _SLIPPERBase:
 
     def _stride(self, flat: np.ndarray, vals: list[float], new: np.ndarray,
                 traj: Trajectory | None) -> Stride:
-        info = {"stride_length": vals[_S["stride_length"]], "energy": vals[_S["energy"]],
-                "hip_work": vals[_S["hip_work"]],
-                "touchdown_speed": vals[_S["touchdown_speed"]],
-                "touchdown_delta": vals[_S["touchdown_delta"]], "foot_x": vals[_S["foot_x"]],
-                "touchdown_state": flat[_S["touchdown_state"]:_S["touchdown_state"] + 6],
-                "liftoff_state": flat[_S["liftoff_state"]:_S["liftoff_state"] + 6],
-                "steps": int(vals[_S["steps"]])}
+        info = {"stride_length": vals[_STRIDE_LENGTH], "energy": vals[_ENERGY],
+                "hip_work": vals[_HIP_WORK], "touchdown_speed": vals[_TD_SPEED],
+                "touchdown_delta": vals[_TD_DELTA], "foot_x": vals[_FOOT_X],
+                "touchdown_state": flat[_TD_STATE], "liftoff_state": flat[_LO_STATE],
+                "steps": int(vals[_STEPS])}
         code = vals[_CODE]
         if code != 0.0:
             return Stride(np.full(len(self.state_names), math.nan), FAILURE_CODES[int(code)],
@@ -580,12 +592,16 @@ class SLIPPER(_SLIPPERBase):
     def stride(self, state: Any, action: Any, *, ground: float = 0.0,
                record: bool = False) -> Stride:
         """One stride apex -> apex. Failures come back as data (``Stride.failure``)."""
-        s = self._state(state, 4)
-        a = self._action(action)
-        gr = self._ground(ground)
+        # the hot path inline (float64 arrays of the right shapes, a float ground: their
+        # finiteness is checked in the kernel); anything else through the full checks
+        s = state if (type(state) is np.ndarray and state.dtype is _F64
+                      and state.shape == (4,)) else self._state(state, 4)
+        a = action if (type(action) is np.ndarray and action.dtype is _F64
+                       and action.shape == (self._na,)) else self._action(action)
+        gr = ground if type(ground) is float else self._ground(ground)
         flat, vals, rec = self._run(s, a, gr, record)
         traj = self._trajectory(rec, vals, gr) if record else None
-        return self._stride(flat, vals, _vec(flat, "state", 4), traj)
+        return self._stride(flat, vals, flat[_STATE4], traj)
 
     def stride_batch(self, states: Any, actions: Any, grounds: Any = None) -> StrideBatch:
         """N strides in one compiled, parallel call (numba ``prange``).
