@@ -275,6 +275,24 @@ G_DECAY_THEN_GROWTH = dict(
     state=[-8.906700466740543e-84, -3.059908665441411, 13.328930218823396], u=0.0)
 
 
+def _strict_reference(p, state, u: float, method: str):
+    """reference_spring with every solve by ``method`` at rtol 1e-12 and a relative pitch
+    tolerance (atol 1e-100), without the reference's fallback to an absolute one."""
+    import reference_hopper
+    from scipy.integrate import solve_ivp
+
+    def solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
+        return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
+                         atol=[1e-12, 1e-12, 1e-100, 1e-100] + [math.inf] * (len(q0) - 4),
+                         events=events, max_step=max_step)
+    old = reference_hopper._solve
+    reference_hopper._solve = solve
+    try:
+        return reference_spring(p, state, u)
+    finally:
+        reference_hopper._solve = old
+
+
 def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
     """Fuzz (seed 0): a·kd ~ 7000 /s damps the pitch by ~e^-350 in stance, and where the
     leg force turns negative before liftoff (a·kp ~ −1e6 /s²) it grows again by ~1e14.
@@ -282,25 +300,13 @@ def test_pitch_decaying_far_below_a_unit_then_growing_stays_relative():
     stride returned θ̇' = −292 /s (DOP853 at atol = 1e-12: +765 /s); the exact answer is
     ~1e-66. The test now follows the state's own size below one unit. Checked against
     DOP853 with a pitch atol of 1e-100 (relative, independent of the Magnus steps)."""
-    import reference_hopper
-    from scipy.integrate import solve_ivp
     g = G_DECAY_THEN_GROWTH
     p = HopperParams(**g["params"])
     s = Hopper(p).stride(g["state"], [g["u"]])
     assert s.failure is None
     assert abs(s.state[0]) < 1e-60 and abs(s.state[1]) < 1e-60
 
-    def tight(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
-        return solve_ivp(fun, (0.0, t_end), q0, method="DOP853", rtol=1e-12,
-                         atol=[1e-12, 1e-12, 1e-100, 1e-100] + [math.inf] * (len(q0) - 4),
-                         events=events,
-                         max_step=max_step)
-    old = reference_hopper._solve
-    reference_hopper._solve = tight
-    try:
-        ref = reference_spring(p, g["state"], g["u"])
-    finally:
-        reference_hopper._solve = old
+    ref = _strict_reference(p, g["state"], g["u"], "DOP853")
     assert ref.failure is None
     assert rel_error(p, s.state, ref.state) < 1e-12
     # relative to the tiny state itself, too
@@ -331,25 +337,12 @@ def test_stiff_or_fast_stance_pitch_within_the_step_bound(name):
     = 6000 per phase, and the strides agree with an independent scipy integration of
     the full ODE (Radau, implicit, for the stiff one; DOP853 for the oscillating one;
     pitch tolerances relative)."""
-    import reference_hopper
-    from scipy.integrate import solve_ivp
     kw, state, u, method = _STIFF_OR_FAST_PITCH[name]
     p = HopperParams(**kw, contact_time=0.1, vertical="spring", pitch_control="continuous")
     s = Hopper(p).stride(state, [u])
     assert s.failure is None
     assert 1000 < s.info["pitch_steps"] <= 2 * MAGNUS_MAX_STEPS
-
-    def solve(fun, t_end, q0, events=None, max_step=math.inf, pitch_atol=None):
-        return solve_ivp(fun, (0.0, t_end), q0, method=method, rtol=1e-12,
-                         atol=[1e-12, 1e-12, 1e-100, 1e-100] + [math.inf] * (len(q0) - 4),
-                         events=events,
-                         max_step=max_step)
-    old = reference_hopper._solve
-    reference_hopper._solve = solve
-    try:
-        ref = reference_spring(p, state, u)
-    finally:
-        reference_hopper._solve = old
+    ref = _strict_reference(p, state, u, method)
     assert ref.failure is None
     assert rel_error(p, s.state, ref.state) < 1e-9
 

@@ -385,7 +385,7 @@ def pitch_phase(theta: float, theta_dot: float, duration: float, fp: ForceProfil
     # |kd| / I (max over [t, end of stance] of −sign(kd) J, minus its value at t); the
     # future's maximum from the grid points after t (suffix maxima; the last entry
     # holds the later phases)
-    suffix = np.zeros(FOOT_GRID + 2)
+    suffix = np.zeros(FOOT_GRID + 2 if foot else 1)  # (no grid off the foot coordinates)
     sign = 1.0 if law.kd > 0.0 else -1.0
     if foot:
         w = _impulse_grid(duration, fp, law.g, sign)
