@@ -99,6 +99,7 @@ from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.base_class import BaseAlgorithm  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env as _sb3_make_vec_env  # noqa: E402
+from stable_baselines3.common.logger import HumanOutputFormat, Logger  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import (  # noqa: E402
     DummyVecEnv,
@@ -899,6 +900,11 @@ def train(env_id: str, algo: str, out_dir: str | os.PathLike, *, condition: str 
     model = ALGOS[algo](saved_hp.get("policy", "MlpPolicy"), venv, seed=seed, verbose=verbose,
                         device="cpu", tensorboard_log=str(dirs["tb"]) if tensorboard else None,
                         **hp)
+    if not tensorboard:
+        # without a log folder SB3 would make an empty tempdir/SB3-<time> per run: log to
+        # stdout (verbose) or nowhere instead
+        model.set_logger(Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)]
+                                if verbose else []))
     t0 = time.perf_counter()
     model.learn(total_timesteps=total, callback=callbacks, progress_bar=progress_bar,
                 tb_log_name=algo)
