@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench fuzz install-check clean
+.PHONY: venv demo test bench fuzz limits install-check clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,19 @@ bench: $(STAMP)
 # seeded fuzz over every model and mode (tools/fuzz; `make fuzz FUZZ_ARGS="--quick"`)
 fuzz: $(STAMP)
 	$(PY) tools/fuzz $(FUZZ_ARGS)
+
+# what the analytic designs can and cannot do (README "Learned vs analytic"): the raised
+# family's return/robustness frontier of SLIP and SLIPPER, with the full preset's models
+# when runs/full has them, and the hopper's survival ceiling by dynamic programming (~5 min)
+FULL   ?= runs/full
+LIMITS ?= runs/limits
+limits: $(STAMP)
+	$(PY) -m slip_envs.agents.frontier --env SLIP-v0 --out $(LIMITS) \
+	    --model $(wildcard $(FULL)/SLIP-v0/*/*)
+	$(PY) -m slip_envs.agents.frontier --env SLIPPER-v0 --out $(LIMITS) \
+	    --model $(wildcard $(FULL)/SLIPPER-v0/*/*)
+	$(PY) -m slip_envs.agents.hopper_ceiling --out $(LIMITS) \
+	    --model $(wildcard $(FULL)/Hopper-v0/*/*)
 
 # fresh venvs outside the repo: the core install (no torch) and [train] with the console script
 install-check:

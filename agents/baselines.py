@@ -351,6 +351,24 @@ def raised_apex(model: SLIP, target: Any, raise_by: float) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
+def slip_raised(env: gym.Env, raise_by: float) -> dict[str, Policy]:
+    """``deadbeat_raised`` and ``lqr_raised`` aimed at the target apex raised by
+    ``raise_by`` [m] on the target's energy level (:func:`raised_apex`). The baselines of
+    :func:`slip_baselines` use ``raise_by`` = the rough level's roughness; other values
+    trace the family's trade of nominal return for clearance
+    (:mod:`slip_envs.agents.frontier`)."""
+    e = env.unwrapped
+    low = float(e.action_space.low[0])
+    high = float(e.action_space.high[0])
+    xr, beta_r = slip_gait(e.model, raised_apex(e.model, e.target, raise_by), low, high)
+    return {
+        "deadbeat_raised": Deadbeat(e.model, xr[0], low, high, beta_ref=beta_r,
+                                    name="deadbeat_raised"),
+        "lqr_raised": LinearFeedback.design(e.model, xr, [beta_r], [low], [high], gain="lqr",
+                                            name="lqr_raised"),
+    }
+
+
 def slip_baselines(env: gym.Env) -> dict[str, Policy]:
     """The SLIP-v0 baselines at the env's target gait, and their raised variants.
 
@@ -366,17 +384,12 @@ def slip_baselines(env: gym.Env) -> dict[str, Policy]:
     low = float(e.action_space.low[0])
     high = float(e.action_space.high[0])
     xs, beta = slip_gait(e.model, e.target, low, high)
-    xr, beta_r = slip_gait(e.model, raised_apex(e.model, e.target, disturbance(SLIP_ID).rough),
-                           low, high)
     return {
         "fixed_angle": FixedAngle(beta),
         "deadbeat": Deadbeat(e.model, xs[0], low, high, beta_ref=beta),
         "lqr": LinearFeedback.design(e.model, xs, [beta], [low], [high], gain="lqr",
                                      name="lqr"),
-        "deadbeat_raised": Deadbeat(e.model, xr[0], low, high, beta_ref=beta_r,
-                                    name="deadbeat_raised"),
-        "lqr_raised": LinearFeedback.design(e.model, xr, [beta_r], [low], [high], gain="lqr",
-                                            name="lqr_raised"),
+        **slip_raised(env, disturbance(SLIP_ID).rough),
     }
 
 

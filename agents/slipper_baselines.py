@@ -113,14 +113,31 @@ def baselines(env: gym.Env) -> dict[str, Policy]:
     if (us < low).any() or (us > high).any():
         raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
                          f"[{low.tolist()}, {high.tolist()}]")
-    r = disturbance(SLIPPER_ID).rough
-    raised = np.asarray(e.target, dtype=np.float64) + [r, 0.0]
-    if e.model.conserves_energy:  # no hip work: trade the COM's speed for height, as SLIP
-        raised[1] = math.sqrt(raised[1] ** 2 - 2.0 * e.model.params.g * r)
-    xr, ur = slipper_gait(e.model, raised, xs, us)
-    if (ur < low).any() or (ur > high).any():
-        raise ValueError(f"the raised gait's action {ur.tolist()} lies outside the action box")
     return {"fixed_angle": FixedAction(us),
             "lqr": LinearFeedback.design(e.model, xs, us, low, high, gain="lqr", name="lqr"),
-            "lqr_raised": LinearFeedback.design(e.model, xr, ur, low, high, gain="lqr",
+            **raised(env, disturbance(SLIPPER_ID).rough, xs, us)}
+
+
+def raised(env: gym.Env, raise_by: float, xs: Any = None, us: Any = None) -> dict[str, Policy]:
+    """``lqr_raised``: LQR at the periodic gait through the target apex raised by
+    ``raise_by`` [m] (with the speed traded for it when energy is conserved), found by
+    shooting from the target gait (xs, us) (computed when not given). :func:`baselines`
+    uses ``raise_by`` = the rough level's roughness; other values trace the family's
+    trade of nominal return for clearance (:mod:`slip_envs.agents.frontier`)."""
+    e = env.unwrapped
+    low = e.action_space.low.astype(np.float64)
+    high = e.action_space.high.astype(np.float64)
+    if xs is None or us is None:
+        from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
+
+        u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
+        xs, us = slipper_gait(e.model, e.target, e.nominal_state(), u_guess)
+    r = float(raise_by)
+    target = np.asarray(e.target, dtype=np.float64) + [r, 0.0]
+    if e.model.conserves_energy:  # no hip work: trade the COM's speed for height, as SLIP
+        target[1] = math.sqrt(target[1] ** 2 - 2.0 * e.model.params.g * r)
+    xr, ur = slipper_gait(e.model, target, xs, us)
+    if (ur < low).any() or (ur > high).any():
+        raise ValueError(f"the raised gait's action {ur.tolist()} lies outside the action box")
+    return {"lqr_raised": LinearFeedback.design(e.model, xr, ur, low, high, gain="lqr",
                                                 name="lqr_raised")}

@@ -559,6 +559,34 @@ def _model_runs(path: Path) -> list[Path]:
     return [path]
 
 
+def load_saved(paths: list[str], env_id: str) -> dict[str, list[tuple[int, Any]]]:
+    """The saved models under ``paths`` (each a run or a directory of ``seed<k>/`` runs),
+    loaded for ``env_id``, grouped by policy name: {name: [(seed, Policy)]}. Raises
+    :class:`slip_envs.agents.rl.EnvMismatch` (a ValueError) for a model of another env."""
+    out: dict[str, list[tuple[int, Any]]] = {}
+    if not paths:  # nothing to load: no training stack needed
+        return out
+    from slip_envs.agents.rl import load_policy
+
+    for m in paths:
+        for run in _model_runs(Path(m)):
+            pol = load_policy(run, env_id=env_id)
+            seed = pol.meta.get("seed")
+            out.setdefault(pol.name, []).append(
+                (int(seed) if seed is not None else len(out.get(pol.name, [])), pol))
+    return out
+
+
+def load_saved_or_say(paths: list[str], env_id: str) -> dict[str, list[tuple[int, Any]]] | None:
+    """:func:`load_saved` for a command line: None (after one ``error:`` line on stderr)
+    when a model is missing, unreadable or of another env."""
+    try:
+        return load_saved(paths, env_id)
+    except (FileNotFoundError, ValueError, OSError) as exc:
+        print(f"error: cannot load model: {exc}", file=sys.stderr)
+        return None
+
+
 def main_evaluate(args: EvaluateArgs) -> int:
     import gymnasium as gym
 
