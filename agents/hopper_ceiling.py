@@ -13,21 +13,29 @@ and the episode ends (a fall) when |θ'| > θ_limit. Survival of an episode is r
 
 V_k(x) is the largest probability over *all* policies (any function of the state and the
 strides left) of surviving k more strides from x. Its mean over the reset distribution
-(θ, θ̇ ~ U(−n, n)) is the ceiling of the survival rate at that kick level, and the
-trapezoid of the ceilings over the robustness levels bounds every policy's survival AUC.
-The same recursion with u fixed to a policy's action (policy evaluation) gives that
-policy's survival on the same grid, so the grid's error largely cancels in the
-difference. The ceiling is reached by the policy that, at each stride, takes the action
-that maximises E_w[V_{k−1}] (:class:`CeilingPolicy`); it is run in the env itself
-(Monte Carlo, paired episodes) to show the ceiling is attainable, not only computed.
+(θ, θ̇ ~ U(−n, n)) is the survival ceiling at that kick level; the trapezoid of the
+ceilings over the robustness levels is the ceiling of the survival AUC (an optimum per
+level: a single policy that does not know the level can only do worse). The same
+recursion with u fixed to a policy's action (policy evaluation) gives that policy's
+survival on the same grid.
 
-Numerics: V on a regular (θ, θ̇) grid with bilinear interpolation (0 outside the grid:
-states that far out cannot be saved within a stride or two), the kick expectation by
-Gauss–Legendre quadrature over the kicks that keep the pitch within the
-limit (the fall's indicator is never integrated across), the action maximised over a grid of the action box. With
-z = A x + B u (the state before the kick) the kick only shifts z along A e₂, so each
-iteration first tabulates W(z) = E_w[1{|θ| ≤ θ_limit} V(z + A e₂ w)] on the grid and then
-maximises W(A x + B u) over u: O(grid × (nodes + actions)) per stride.
+The grid's values are estimates, not bounds: interpolation and the action grid err
+either way by a fraction of a point. Two runs in the env bracket the optimum from
+below. :class:`CeilingPolicy` takes at every stride the action that is optimal for the
+first stride of the 200-stride problem (a stationary policy; the exact optimum may
+change its action as the strides left run out), and the baselines and learned policies
+run beside it on the same paired episodes.
+
+Numerics: V on a regular (θ, θ̇) grid over |θ| ≤ θ_limit (beyond it the stride has
+failed) and |θ̇| ≤ THETA_DOT_MAX (0 outside: from there no action in the box saves the
+pitch), with bilinear interpolation; the action is maximised over a grid of the action
+box. With z = A x + B u (the state before the kick) the kick only shifts z along A e₂, so
+each iteration first tabulates W(z) = E_w[1{|θ_z + A12 w| ≤ θ_limit} V(z + A e₂ w)] and
+then maximises W(A x + B u) over u: O(grid × (nodes + actions)) per stride. W's pitch
+axis extends |A12|·KICK_CUT·σ beyond the limit, since a kick can bring such a pre-kick
+pitch back inside it. The kick expectation is Gauss–Legendre quadrature over the
+interval of kicks that end the stride within the limit, so the fall's indicator is
+never integrated across.
 
 Run ``python -m slip_envs.agents.hopper_ceiling --out docs/figures/full`` (JSON, PNG);
 ``--model runs/full/Hopper-v0/ppo/curriculum …`` adds saved learned policies, run on the
@@ -88,16 +96,17 @@ def _interp(V, t0, dt, s0, ds, t, s):
 
 
 @numba.njit(cache=True)
-def _kick_expectation(V, t0, dt, s0, ds, et, es, sigma, xg, wg, limit, cut):
-    """W[i, j] = E_w[1{|θ_z + et w| ≤ limit} V(z + (et, es) w)], w ~ N(0, σ²), z the grid
-    point (i, j). The indicator is handled exactly: w is integrated over the interval
-    where the pitch stays within the limit (cut to ±cut·σ), by Gauss–Legendre nodes xg,
-    weights wg on [−1, 1] with the normal density."""
-    n, m = V.shape
-    W = np.zeros((n, m))
+def _kick_expectation(V, t0, dt, s0, ds, tw0, n_w, et, es, sigma, xg, wg, limit, cut):
+    """W[i, j] = E_w[1{|θ_z + et w| ≤ limit} V(z + (et, es) w)], w ~ N(0, σ²), at the
+    pre-kick states z = (tw0 + i dt, s0 + j ds), i < n_w: W's pitch axis is wider than V's
+    (a kick can bring a pitch beyond the limit back inside it). The indicator is handled
+    exactly: w is integrated over the interval where the pitch ends within the limit (cut
+    to ±cut·σ), by Gauss–Legendre nodes xg, weights wg on [−1, 1] with the normal density."""
+    m = V.shape[1]
+    W = np.zeros((n_w, m))
     c = 1.0 / (sigma * math.sqrt(2.0 * math.pi)) if sigma > 0.0 else 0.0
-    for i in range(n):
-        t = t0 + i * dt
+    for i in range(n_w):
+        t = tw0 + i * dt
         for j in range(m):
             s = s0 + j * ds
             if sigma == 0.0:
@@ -128,25 +137,26 @@ def _kick_expectation(V, t0, dt, s0, ds, et, es, sigma, xg, wg, limit, cut):
 
 @numba.njit(cache=True)
 def _greedy(W, t0, dt, s0, ds, A, B, us, X, ref, tie=TIE):
-    """For every state row of X: max over us of W(A x + B u), and the maximiser (ties:
-    the u nearest ref[row])."""
+    """For every state row of X: max over us of W(A x + B u) (W's axes t0, dt, s0, ds), and
+    the maximiser: among the actions within ``tie`` of the maximum, the one nearest
+    ref[row]."""
     N = X.shape[0]
     best = np.empty(N)
     arg = np.empty(N)
+    vals = np.empty(us.size)
     for r in range(N):
         zt = A[0, 0] * X[r, 0] + A[0, 1] * X[r, 1]
         zs = A[1, 0] * X[r, 0] + A[1, 1] * X[r, 1]
         vb = -1.0
-        a = us[0]
         for k in range(us.size):
-            v = _interp(W, t0, dt, s0, ds, zt + B[0] * us[k], zs + B[1] * us[k])
-            if v > vb + tie:
-                vb = v
+            vals[k] = _interp(W, t0, dt, s0, ds, zt + B[0] * us[k], zs + B[1] * us[k])
+            vb = max(vb, vals[k])
+        a = us[0]
+        d = math.inf
+        for k in range(us.size):
+            if vals[k] >= vb - tie and abs(us[k] - ref[r]) < d:
                 a = us[k]
-            elif v >= vb - tie:
-                if abs(us[k] - ref[r]) < abs(a - ref[r]):
-                    a = us[k]
-                vb = max(vb, v)
+                d = abs(us[k] - ref[r])
         best[r] = vb
         arg[r] = a
     return best, arg
@@ -172,7 +182,7 @@ class Grid:
     limit: float
     dx_max: float
     sigma: float
-    theta: np.ndarray
+    theta: np.ndarray  #: V's pitch axis, ±θ_limit [rad]
     theta_dot: np.ndarray
     nodes: np.ndarray  #: Gauss–Legendre nodes on [−1, 1]
     weights: np.ndarray
@@ -200,8 +210,22 @@ class Grid:
 
     @property
     def _axes(self) -> tuple[float, float, float, float]:
+        """V's axes: θ start and step, θ̇ start and step."""
         t, s = self.theta, self.theta_dot
         return float(t[0]), float(t[1] - t[0]), float(s[0]), float(s[1] - s[0])
+
+    @property
+    def n_pad(self) -> int:
+        """Extra pitch nodes on each side of W's axis: a pre-kick pitch up to
+        |A12|·KICK_CUT·σ beyond the limit can still end the stride within it."""
+        dt = float(self.theta[1] - self.theta[0])
+        return int(math.ceil(abs(self.A[0, 1]) * KICK_CUT * self.sigma / dt))
+
+    @property
+    def w_axes(self) -> tuple[float, float, float, float]:
+        """W's axes: V's, with the pitch axis padded by :attr:`n_pad` nodes each side."""
+        t0, dt, s0, ds = self._axes
+        return t0 - self.n_pad * dt, dt, s0, ds
 
     def points(self) -> np.ndarray:
         T, S = np.meshgrid(self.theta, self.theta_dot, indexing="ij")
@@ -209,8 +233,9 @@ class Grid:
 
     def kick_expectation(self, V: np.ndarray) -> np.ndarray:
         e = self.A[:, 1]  # A e₂: the kick's effect on (θ', θ̇')
-        return _kick_expectation(V, *self._axes, float(e[0]), float(e[1]), self.sigma,
-                                 self.nodes, self.weights, self.limit, KICK_CUT)
+        return _kick_expectation(V, *self._axes, self.w_axes[0], V.shape[0] + 2 * self.n_pad,
+                                 float(e[0]), float(e[1]), self.sigma, self.nodes,
+                                 self.weights, self.limit, KICK_CUT)
 
     def actions(self, n: int = N_ACTIONS) -> np.ndarray:
         return np.linspace(-self.dx_max, self.dx_max, n)
@@ -234,9 +259,9 @@ def value_iteration(grid: Grid, horizon: int = HORIZON, policy: Policy | None = 
         W = grid.kick_expectation(V)
         Ws.append(W)
         if fixed is None:
-            V = _greedy(W, *grid._axes, grid.A, grid.B, us, X, refs)[0].reshape(shape)
+            V = _greedy(W, *grid.w_axes, grid.A, grid.B, us, X, refs)[0].reshape(shape)
         else:
-            V = _evaluate(W, *grid._axes, grid.A, grid.B, X, fixed).reshape(shape)
+            V = _evaluate(W, *grid.w_axes, grid.A, grid.B, X, fixed).reshape(shape)
     return Ws
 
 
@@ -250,15 +275,16 @@ def survival_from(grid: Grid, Ws: list[np.ndarray], X0: np.ndarray,
     if policy is None:
         refs = (np.zeros(X0.shape[0]) if ref is None
                 else np.clip(ref.action_batch(X0)[:, 0], -grid.dx_max, grid.dx_max))
-        return _greedy(W, *grid._axes, grid.A, grid.B, grid.actions(n_actions), X0, refs)[0]
+        return _greedy(W, *grid.w_axes, grid.A, grid.B, grid.actions(n_actions), X0, refs)[0]
     u = np.clip(policy.action_batch(X0)[:, 0], -grid.dx_max, grid.dx_max)
-    return _evaluate(W, *grid._axes, grid.A, grid.B, X0, u)
+    return _evaluate(W, *grid.w_axes, grid.A, grid.B, X0, u)
 
 
 class CeilingPolicy(Policy):
-    """The survival-optimal policy of one kick level, stationary: at every stride the
-    action maximising E_w[V_{K−1}] (the value of the full horizon's first stride), ties
-    broken towards ``ref``'s action (the deadbeat PD). Its actions come from a table, so
+    """The survival-optimal policy of one kick level, made stationary: at every stride the
+    action maximising E_w[V_{K−1}] (optimal for the first stride of the K-stride problem;
+    its survival in the env is a lower bound on the optimum), ties broken towards
+    ``ref``'s action (the deadbeat PD). Its actions come from a table, so
     it has no Jacobian (``jacobian`` is that of ``ref``: where the ceiling policy agrees
     with the deadbeat PD, the interior, their closed loops are the same)."""
 
@@ -271,7 +297,7 @@ class CeilingPolicy(Policy):
     def action_batch(self, states: Any) -> np.ndarray:
         X = as_batch(states)[:, :2]
         refs = np.clip(self.ref.action_batch(X)[:, 0], -self.grid.dx_max, self.grid.dx_max)
-        return _greedy(self.W, *self.grid._axes, self.grid.A, self.grid.B, self.us,
+        return _greedy(self.W, *self.grid.w_axes, self.grid.A, self.grid.B, self.us,
                        np.ascontiguousarray(X, dtype=np.float64), refs)[1].reshape(-1, 1)
 
     def action(self, state: np.ndarray) -> np.ndarray:

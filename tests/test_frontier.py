@@ -92,3 +92,22 @@ def test_frontier_figure(tmp_path):
                      progress=False)
     F.plot_frontier(res, tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_matched_return_and_target_box_readings():
+    """A 'learned' policy that is the named lqr itself sits on the family's raise-0 point:
+    the family's AUC at its return is its own AUC, the best design within 95 % of the
+    best return is raise 0 (the other raise loses more), and nothing is in the box."""
+    env = gym.make("slip_envs/SLIPPER-v0")
+    lqr = slipper_baselines(env)["lqr"]
+    res = F.frontier("slip_envs/SLIPPER-v0", {"copy": [(0, lqr)]},
+                     raise_multiples=(0.0, 1.0), n_episodes=4, progress=False)
+    row = res["learned"]["copy"]["seeds"][0]
+    assert row["auc"] == res["named"]["lqr"]["auc"]
+    assert row["family_auc_at_return"]["lqr_raised"] == pytest.approx(
+        res["named"]["lqr"]["auc"]["mean"], abs=1e-12)
+    best = res["family_best_auc_within_return_share"]["lqr_raised"]
+    assert best["raise"] == 0.0
+    assert best["auc"] == res["named"]["lqr"]["auc"]["mean"]
+    assert res["family"]["lqr_raised"][1]["return_share"] < F.RETURN_SHARE
+    assert res["family_in_target_box"] == {"lqr_raised": []}

@@ -42,12 +42,17 @@ def test_pitch_map_is_the_envs_stride(env):
 
 
 def test_one_stride_kick_integral_is_the_normal_closed_form(grid):
-    """With V = 1, W(z) = P(|θ_z + A12 w| ≤ θ_limit) = Φ((L − θ)/(A12 σ)) − Φ((−L − θ)/(A12 σ))."""
+    """With V = 1, W(z) = P(|θ_z + A12 w| ≤ θ_limit) = Φ((L − θ)/(A12 σ)) − Φ((−L − θ)/(A12 σ)),
+    on W's whole pitch axis: also for pre-kick pitches beyond the limit, which a kick can
+    bring back inside it."""
     W = grid.kick_expectation(np.ones((grid.theta.size, grid.theta_dot.size)))
+    t0, dt, _, _ = grid.w_axes
+    theta_w = t0 + dt * np.arange(W.shape[0])
+    assert theta_w[0] < -grid.limit - 0.3 and theta_w[-1] > grid.limit + 0.3
     a12, L = grid.A[0, 1], grid.limit
     inner = np.abs(grid.theta_dot) <= 3.0  # the kick's ±6σ stays on the θ̇ grid
-    exact = (norm.cdf((L - grid.theta) / (a12 * SIGMA))
-             - norm.cdf((-L - grid.theta) / (a12 * SIGMA)))
+    exact = (norm.cdf((L - theta_w) / (a12 * SIGMA))
+             - norm.cdf((-L - theta_w) / (a12 * SIGMA)))
     np.testing.assert_allclose(W[:, inner], np.repeat(exact[:, None], inner.sum(), 1),
                                rtol=0, atol=1e-8)
 
@@ -66,6 +71,12 @@ def test_one_stride_optimum(env):
     off = 0.35 + a12 * 1.0 + b1 * u_max
     exact = norm.cdf((L - off) / (a12 * SIGMA)) - norm.cdf((-L - off) / (a12 * SIGMA))
     np.testing.assert_allclose(hc.survival_from(grid, Ws, x_far), [exact], atol=1e-3)
+    x_out = np.array([[0.4, 1.0]])  # even u_max leaves the pre-kick pitch beyond the limit
+    off = 0.4 + a12 * 1.0 + b1 * u_max
+    assert off > L
+    exact = norm.cdf((L - off) / (a12 * SIGMA)) - norm.cdf((-L - off) / (a12 * SIGMA))
+    assert exact > 0.4
+    np.testing.assert_allclose(hc.survival_from(grid, Ws, x_out), [exact], atol=1e-3)
 
 
 def test_the_optimum_bounds_every_baseline(env, grid):
@@ -79,16 +90,33 @@ def test_the_optimum_bounds_every_baseline(env, grid):
         assert v.mean() < v_opt.mean(), name  # the saturated linear laws are not optimal
 
 
-def test_policy_evaluation_agrees_with_the_env(env):
-    """The grid's survival of the deadbeat PD over 200 strides at 1.25× rough, averaged
-    over the reset box, against 600 env episodes (binomial s.e. ≈ 1.5 pts)."""
-    sigma = 0.375
-    g = hc.Grid.for_env(env, sigma, n_theta=81, n_theta_dot=121)
+def _map_monte_carlo(g, pol, x0, n_strides, rng):
+    """Survival of ``pol`` on the linear pitch map itself, all episodes at once."""
+    x = x0.copy()
+    alive = np.ones(len(x), dtype=bool)
+    for _ in range(n_strides):
+        u = np.clip(pol.action_batch(x)[:, 0], -g.dx_max, g.dx_max)
+        w = rng.normal(0.0, g.sigma, len(x))
+        x = x @ g.A.T + np.outer(u, g.B) + np.outer(w, g.A[:, 1])
+        alive &= np.abs(x[:, 0]) <= g.limit
+    return alive.mean()
+
+
+def test_policy_evaluation_agrees_with_monte_carlo_of_the_map(env):
+    """The grid's 200-stride survival of the deadbeat PD at 1.5× rough, averaged over the
+    reset box, against 20,000 episodes of the map itself (s.e. 0.3 pts) and 600 env
+    episodes (s.e. 2 pts)."""
+    sigma = 0.45
+    g = hc.Grid.for_env(env, sigma)
     pol = baselines(env)["deadbeat_pd"]
     grid_value = hc.survival_from(g, hc.value_iteration(g, policy=pol),
                                   hc._reset_states(env, 20), policy=pol).mean()
-    mc = hc._monte_carlo(pol, sigma, 600, 0).mean()
-    assert abs(grid_value - mc) < 0.05, (grid_value, mc)
+    rng = np.random.default_rng(1)
+    x0 = rng.uniform(-0.1, 0.1, size=(20_000, 2))
+    mc = _map_monte_carlo(g, pol, x0, hc.HORIZON, rng)
+    assert abs(grid_value - mc) < 0.01, (grid_value, mc)
+    env_mc = hc._monte_carlo(pol, sigma, 600, 0).mean()
+    assert abs(grid_value - env_mc) < 0.06, (grid_value, env_mc)
 
 
 def test_ceiling_policy_is_greedy_with_deadbeat_ties(env):
@@ -106,7 +134,7 @@ def test_ceiling_policy_is_greedy_with_deadbeat_ties(env):
     Ws = hc.value_iteration(g, horizon=3, ref=ref)
     best = hc.survival_from(g, Ws, x, ref=ref)
     u = hc.CeilingPolicy(g, Ws[-1], ref).action_batch(x)[:, 0]
-    np.testing.assert_allclose(hc._evaluate(Ws[-1], *g._axes, g.A, g.B, x, u), best, atol=1e-12)
+    np.testing.assert_allclose(hc._evaluate(Ws[-1], *g.w_axes, g.A, g.B, x, u), best, atol=1e-12)
 
 
 def test_bad_inputs(env):
