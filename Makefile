@@ -29,7 +29,7 @@ fuzz: $(STAMP)
 
 # what the analytic designs can and cannot do (README "Learned vs analytic"): the raised
 # family's return/robustness frontier of SLIP and SLIPPER, with the full preset's models
-# when runs/full has them, and the hopper's survival ceiling by dynamic programming (~7 min)
+# when runs/full has them, and the hopper's survival ceiling by dynamic programming (~6 min)
 FULL   ?= runs/full
 LIMITS ?= runs/limits
 limits: $(STAMP)
