@@ -18,7 +18,9 @@ attribute that the env reads at every stride:
   in the default gait's flight (g t_flight²/8 = 3.3 cm: a ground that much higher or lower
   meets the landing spoke a whole flight-rise earlier or later). Baselines, survival of
   20 episodes: fixed_kappa, lqr, deadbeat 100 % up to 0.02 m; at 0.03 m 35 %, 100 %, 40 %;
-  lqr 65 % at 0.05 m; none at 0.07 m.
+  lqr 65 % at 0.05 m; none at 0.07 m. (Measured before a tip under a higher next ground
+  at liftoff counted as ``double_support``; with that rule, 30 episodes at 0.03 m give
+  13 %, 100 %, 0 %.)
 
 The rough levels were fixed from the analytic baselines alone, before any learned policy
 was trained. A *level* is the keyword's value; robustness curves run over
@@ -30,6 +32,8 @@ through the wrapper chain): the curriculum of :mod:`slip_envs.agents.rl` uses it
 """
 from __future__ import annotations
 
+import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +100,27 @@ def rough_kwargs(env_id: str, multiple: float = 1.0) -> dict[str, float]:
 def levels(env_id: str, multiples: tuple[float, ...] = ROUGH_MULTIPLES) -> np.ndarray:
     """The disturbance levels [unit] of a robustness curve: ``multiples`` × rough."""
     return np.asarray(multiples, dtype=np.float64) * disturbance(env_id).rough
+
+
+#: the training conditions of ``train.py`` and :func:`slip_envs.agents.rl.train`, besides
+#: ``disturbed<m>x``
+CONDITIONS: tuple[str, ...] = ("nominal", "disturbed", "curriculum")
+_DISTURBED_AT = re.compile(r"disturbed(\d+(?:\.\d+)?)x")
+
+
+def condition_multiple(condition: Any) -> float | None:
+    """The disturbance level of a training condition as a multiple of the rough level:
+    0 for "nominal", 1 for "disturbed", m for "disturbed<m>x" (e.g. "disturbed1.5x":
+    every training episode at 1.5× the rough level; m > 0), None for "curriculum" (its
+    level changes during training). ValueError for anything else."""
+    if condition in CONDITIONS:
+        return {"nominal": 0.0, "disturbed": 1.0, "curriculum": None}[condition]
+    m = _DISTURBED_AT.fullmatch(condition) if isinstance(condition, str) else None
+    if m is None or not 0.0 < float(m.group(1)) < math.inf:
+        raise ValueError(f"unknown training condition {condition!r}; choose from "
+                         f"{list(CONDITIONS)} or disturbed<m>x (m > 0 times the rough level, "
+                         f"e.g. disturbed1.5x)")
+    return float(m.group(1))
 
 
 def _level(value: Any, what: str) -> float:

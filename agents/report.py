@@ -13,7 +13,7 @@
        "disturbance": {"keyword": str, "unit": str, "rough": float, "levels": [float, ...]},
        "policies": {NAME: {
          "kind": "baseline" | "learned", "algo": null | "ppo" | "sac",
-         "condition": null | "nominal" | "disturbed" | "curriculum",
+         "condition": null | "nominal" | "disturbed" | "disturbed<m>x" | "curriculum",
          "seeds": [int, ...],        # [] for a baseline (deterministic, no training seed)
          "n_episodes": int,
          "runs": [{                  # one per training seed; one (seed null) for a baseline

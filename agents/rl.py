@@ -9,6 +9,8 @@ under ``VecNormalize`` for the observations only (rewards are O(1) per stride al
 **Training conditions** (``condition``): ``nominal`` — the env as registered;
 ``disturbed`` — the env made with its rough level (``roughness`` or ``kick_std``,
 :mod:`slip_envs.agents.disturbance`: the distribution the evaluation calls "rough");
+``disturbed<m>x`` (e.g. ``disturbed1.5x``) — the same at m × the rough level, where the
+falls that separate policies above the rough level are frequent enough to learn from;
 ``curriculum`` — :class:`CurriculumCallback` widens the range from which every training
 episode draws its level: nominal (level 0) with probability ``CURRICULUM_NOMINAL_SHARE``,
 else U(0, m(t)), m rising linearly from 0 to ``CURRICULUM_TOP`` × rough over the first
@@ -110,14 +112,19 @@ from stable_baselines3.common.vec_env import (  # noqa: E402
     VecNormalize,
 )
 
-from slip_envs.agents.disturbance import DisturbanceControl, disturbance  # noqa: E402
+from slip_envs.agents.disturbance import (  # noqa: E402
+    CONDITIONS as _CONDITIONS,
+    DisturbanceControl,
+    condition_multiple,
+    disturbance,
+)
 from slip_envs.agents.hyperparams import HYPERPARAMS  # noqa: E402
 from slip_envs.agents.policy import Policy, as_batch  # noqa: E402
 
 #: the learners: name -> SB3 class
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
-#: training conditions (module docstring)
-CONDITIONS: tuple[str, ...] = ("nominal", "disturbed", "curriculum")
+#: training conditions (module docstring), besides disturbed<m>x
+CONDITIONS = _CONDITIONS
 #: keys of a hyperparameter entry that rl-zoo3 consumes itself (not algorithm arguments)
 ZOO_KEYS = ("n_timesteps", "n_envs", "normalize", "env_wrapper", "policy")
 #: evaluations by the EvalCallback over one training run
@@ -253,12 +260,11 @@ def _native_vec_env(env_id: str, n_envs: int, seed: int, specs: list[tuple[str, 
 
 
 def condition_kwargs(env_id: str, condition: str) -> dict[str, float]:
-    """The env keywords of a training condition: {} (nominal, curriculum) or the rough
-    level (disturbed)."""
-    if condition not in CONDITIONS:
-        raise ValueError(f"unknown training condition {condition!r}; choose from {CONDITIONS}")
+    """The env keywords of a training condition: {} (nominal, curriculum) or the level
+    of :func:`condition_multiple` × the rough level (disturbed, disturbed<m>x)."""
+    m = condition_multiple(condition)
     d = disturbance(env_id)
-    return {d.keyword: d.rough} if condition == "disturbed" else {}
+    return {d.keyword: m * d.rough} if m else {}
 
 
 def make_vec_env(env_id: str, n_envs: int = 1, seed: int = 0, *, algo: str = "ppo",
@@ -271,8 +277,9 @@ def make_vec_env(env_id: str, n_envs: int = 1, seed: int = 0, *, algo: str = "pp
         env_id: a registered slip_envs id.
         n_envs: env copies; seed: copy i resets first with seed + i.
         algo: whose hyperparameters give the wrappers and the normalization ("ppo"/"sac").
-        condition: "nominal", "disturbed" (the rough level) or "curriculum" (nominal until
-            a :class:`CurriculumCallback` widens the level range).
+        condition: "nominal", "disturbed" (the rough level), "disturbed<m>x" (m × the rough
+            level) or "curriculum" (nominal until a :class:`CurriculumCallback` widens the
+            level range).
         env_kwargs: further ``gym.make`` keywords (they win over the condition's).
         monitor_dir: where Monitor writes ``<i>.monitor.csv`` (native: VecMonitor writes
             ``native.monitor.csv``; None: no files).
@@ -829,7 +836,8 @@ def train(env_id: str, algo: str, out_dir: str | os.PathLike, *, condition: str 
     Args:
         out_dir: this run's directory (module docstring; :func:`model_dir` gives the
             standard place).
-        condition: "nominal", "disturbed" or "curriculum" (module docstring).
+        condition: "nominal", "disturbed", "disturbed<m>x" or "curriculum" (module
+            docstring).
         timesteps: total env steps (strides); default the entry's ``n_timesteps``.
         seed: seeds the algorithm, the training envs (seed + i) and the eval episodes.
         n_envs: parallel env copies; default the entry's ``n_envs``.
@@ -912,6 +920,7 @@ def train(env_id: str, algo: str, out_dir: str | os.PathLike, *, condition: str 
     vn = model.get_vec_normalize_env()
     meta = {**wanted, "timesteps": int(model.num_timesteps),
             "disturbance": {"keyword": d.keyword, "rough": d.rough, "unit": d.unit},
+            "train_multiple": condition_multiple(condition),
             "curriculum": ({"top": CURRICULUM_TOP * d.rough, "ramp": CURRICULUM_RAMP,
                             "nominal_share": CURRICULUM_NOMINAL_SHARE}
                            if condition == "curriculum" else None),

@@ -28,7 +28,8 @@ the models under ``<Env>/<algo>/<condition>/seed<k>/`` (layout and ``meta.json``
 Presets (explicit options win): ``default`` — PPO, training condition ``curriculum``,
 seed 0, 20 episodes per level; ``demo`` — as default at half the PPO budgets with 10
 episodes; ``full`` — every env, ``FULL_ALGOS`` (PPO and SAC), ``FULL_CONDITION``
-(curriculum), seeds 0–2, ``FULL_TIMESTEPS``, 30 episodes per level, two worker
+(curriculum; ``FULL_CONDITIONS`` per env: the hopper at 1.5× its rough kicks), seeds 0–2,
+``FULL_TIMESTEPS`` and ``FULL_N_ENVS``, 30 episodes per level, two worker
 processes, output in ``runs/full``, resumable (a finished training run with the same
 settings is loaded instead of retrained, so running the same command again after an
 interruption continues where it stopped). Deterministic: every
@@ -57,19 +58,27 @@ from slip_envs.analysis._cli import int_arg
 
 #: fraction of each env's default PPO budget used by --demo
 DEMO_FRACTION = 0.5
-#: the training conditions and algorithms
+#: the training conditions (besides disturbed<m>x) and algorithms
 CONDITIONS = ("nominal", "disturbed", "curriculum")
 ALGOS = ("ppo", "sac")
 #: the full preset's learners and training condition (chosen by the tuning runs of
-#: agents/TUNING.md, at other seeds than the preset's): both learners, the curriculum
+#: agents/TUNING.md, at other seeds than the preset's): both learners, the curriculum,
+#: except on the envs of FULL_CONDITIONS
 FULL_ALGOS = ("ppo", "sac")
 FULL_CONDITION = "curriculum"
+#: the full preset's training condition where it is not FULL_CONDITION (unless
+#: --train-condition is given): the hopper trains at 1.5× its rough kicks (the third
+#: tuning round: falls, rare at 1×, are frequent enough there to learn from)
+FULL_CONDITIONS: dict[str, str] = {"slip_envs/Hopper-v0": "disturbed1.5x"}
+#: the full preset's env copies per training run where they are not the hyperparameters'
+#: (unless --n-envs is given): more PPO updates per stride on the hopper
+FULL_N_ENVS: dict[tuple[str, str], int] = {("ppo", "slip_envs/Hopper-v0"): 2}
 #: the full preset's budgets [strides per run]; unlisted pairs use n_timesteps of
 #: agents/hyperparams.py. PPO gets twice its default on every env (the curriculum's
 #: second half then trains on the whole range as long as the first half widened it).
 FULL_TIMESTEPS: dict[tuple[str, str], int] = {
     ("ppo", "slip_envs/SLIP-v0"): 300_000,
-    ("ppo", "slip_envs/Hopper-v0"): 120_000,
+    ("ppo", "slip_envs/Hopper-v0"): 240_000,
     ("ppo", "slip_envs/SLIPPER-v0"): 120_000,
     ("ppo", "slip_envs/FlywheelSLIP-v0"): 80_000,
     ("ppo", "slip_envs/SpokedRunner-v0"): 60_000,
@@ -96,7 +105,7 @@ class Args:
     n_seeds: int | None = None
     """train on seeds 0 .. n-1 instead of --seeds"""
     train_condition: list[str] = field(default_factory=lambda: ["curriculum"])
-    """training conditions: nominal, disturbed (the rough level), curriculum (half the episodes flat, the others at a level drawn up to a top that widens from 0 to 2x rough)"""
+    """training conditions: nominal, disturbed (the rough level), disturbed<m>x (m times the rough level, e.g. disturbed1.5x), curriculum (half the episodes flat, the others at a level drawn up to a top that widens from 0 to 2x rough)"""
     timesteps: int | None = None
     """timesteps (strides) per training run; default: n_timesteps of agents/hyperparams.py"""
     n_envs: int | None = None
@@ -123,6 +132,11 @@ class Args:
     """the same as --preset demo"""
     progress_bar: bool = True
     """show SB3's progress bar while training (with --jobs 1)"""
+    condition_by_env: dict[str, list[str]] = field(default_factory=dict, metadata={"cli": False})
+    """per-env training conditions that replace train_condition (set by --preset full)"""
+    n_envs_by_run: dict[tuple[str, str], int] = field(default_factory=dict,
+                                                      metadata={"cli": False})
+    """per (algo, env) env copies that replace the hyperparameters' (set by --preset full)"""
 
 
 @dataclass
@@ -155,6 +169,17 @@ def _field_docs(cls: type) -> dict[str, str]:
 
 
 _positive_int = int_arg(1, what="value")
+
+
+def _condition(text: str) -> str:
+    """A --train-condition value: nominal, disturbed, disturbed<m>x or curriculum."""
+    from slip_envs.agents.disturbance import condition_multiple
+
+    try:
+        condition_multiple(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 _seed = int_arg(0, 2**31 - 1, what="seed")
 
 
@@ -177,9 +202,10 @@ def _env_id(allow_all: bool):
 _TYPES: dict[str, Any] = {"timesteps": _positive_int, "n_envs": _positive_int,
                           "eval_episodes": _positive_int, "jobs": _positive_int,
                           "selection_episodes": _positive_int,
-                          "n_seeds": _positive_int, "seeds": _seed, "eval_seed": _seed}
+                          "n_seeds": _positive_int, "seeds": _seed, "eval_seed": _seed,
+                          "train_condition": _condition}
 _CHOICES: dict[str, list[str]] = {"vec_env": ["dummy", "subproc", "native"], "algo": list(ALGOS),
-                                  "train_condition": list(CONDITIONS), "preset": list(PRESETS)}
+                                  "preset": list(PRESETS)}
 
 
 def _default(f: dataclasses.Field) -> Any:
@@ -191,6 +217,8 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, allow_all: bool) -> 
     and shown in the help text."""
     docs = _field_docs(cls)
     for f in dataclasses.fields(cls):
+        if not f.metadata.get("cli", True):
+            continue
         flag = "--" + f.name.replace("_", "-")
         d = _default(f)
         shown = " ".join(map(str, d)) if isinstance(d, list) else d
@@ -231,9 +259,16 @@ def parse_args(argv: list[str] | None = None) -> Args | EvaluateArgs:
     preset = PRESETS["demo" if ns.demo else (ns.preset or "default")]
     values = {}
     for f in dataclasses.fields(Args):
+        if not f.metadata.get("cli", True):
+            continue
         given = getattr(ns, f.name)
         values[f.name] = given if given is not None else preset.get(f.name, _default(f))
     args = Args(**values)
+    if (ns.preset or "default") == "full" and not ns.demo:
+        if ns.train_condition is None:
+            args.condition_by_env = {e: [c] for e, c in FULL_CONDITIONS.items()}
+        if ns.n_envs is None:
+            args.n_envs_by_run = dict(FULL_N_ENVS)
     if ns.demo:
         args.preset, args.demo = "demo", True
     if args.preset == "demo":
@@ -493,13 +528,16 @@ def main_train(args: Args) -> int:
     env_ids = [e for e in env_ids if e in baseline_names]
 
     # 1. train every learner on every seed and condition
-    train_jobs = [TrainJob(e, a, c, s, _budget(e, a, args), args.n_envs, args.vec_env,
+    train_jobs = [TrainJob(e, a, c, s, _budget(e, a, args),
+                           args.n_envs_by_run.get((a, e), args.n_envs), args.vec_env,
                            str(model_dir(out, e, a, c, s)), args.resume,
                            args.progress_bar and args.jobs == 1, args.selection_episodes)
-                  for e in env_ids for a in args.algo for c in args.train_condition
+                  for e in env_ids for a in args.algo
+                  for c in args.condition_by_env.get(e, args.train_condition)
                   for s in args.seeds]
+    conditions = list(dict.fromkeys(j.condition for j in train_jobs))
     print(f"training {len(train_jobs)} runs ({', '.join(args.algo)} × "
-          f"{', '.join(args.train_condition)} × seeds {args.seeds} × {len(env_ids)} envs) "
+          f"{', '.join(conditions)} × seeds {args.seeds} × {len(env_ids)} envs) "
           f"with {args.jobs} worker(s)", flush=True)
     trained = run_jobs(run_train_job, train_jobs, args.jobs, "train")
 
@@ -540,7 +578,8 @@ def main_train(args: Args) -> int:
             "seeds": list(args.seeds), "eval_seed": args.eval_seed,
             "eval_episodes": args.eval_episodes,
             "multiples": list(next(iter(results.values())).multiples) if results else [],
-            "algos": list(args.algo), "train_conditions": list(args.train_condition),
+            "algos": list(args.algo), "train_conditions": list(dict.fromkeys(
+                j.condition for j in train_jobs)),
             "preset": args.preset}
     write_report(out, meta, results, entries, skipped, failed)
     print(f"wrote {out / 'report.json'} and {out / 'report.md'} in {seconds:.1f} s", flush=True)

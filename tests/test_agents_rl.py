@@ -188,8 +188,16 @@ def test_make_vec_env_public_and_conditions():
     assert nominal.get_attr("roughness") == [0.0, 0.0]
     hop = make_vec_env("slip_envs/Hopper-v0", 1, 0, algo="sac", condition="disturbed")
     assert hop.get_attr("kick_std") == [0.3]
-    with pytest.raises(ValueError, match="training condition"):
-        make_vec_env(SLIP_ID, 1, 0, condition="windy")
+    hop15 = make_vec_env("slip_envs/Hopper-v0", 2, 0, condition="disturbed1.5x")
+    assert hop15.get_attr("kick_std") == pytest.approx([0.45, 0.45], abs=1e-15)
+    slip2 = make_vec_env(SLIP_ID, 1, 0, condition="disturbed2x")
+    assert slip2.get_attr("roughness") == pytest.approx([0.1], abs=1e-15)
+    hop15.close()
+    slip2.close()
+    for bad in ("windy", "disturbedx", "disturbed0x", "disturbed-1x", "disturbed1.5",
+                "Disturbed", 1.5):
+        with pytest.raises(ValueError, match="training condition"):
+            make_vec_env(SLIP_ID, 1, 0, condition=bad)
     with pytest.raises(ValueError, match="vec_env"):
         make_vec_env(SLIP_ID, 1, 0, vec_env="threads")
     for v in (nominal, hop):

@@ -5,6 +5,8 @@ model of another env (exit 2); every env runs through the trainer; bad arguments
 non-zero with a message; --help documents every option and its default."""
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import subprocess
@@ -187,7 +189,8 @@ def test_every_env_runs_through_the_trainer(tmp_path):
     (["--seeds", "-1"], "seed must be an integer in [0, 2147483647]"),
     (["--seeds", "1", "1"], "must be distinct"),
     (["--algo", "dqn"], "invalid choice"),
-    (["--train-condition", "windy"], "invalid choice"),
+    (["--train-condition", "windy"], "unknown training condition"),
+    (["--train-condition", "disturbed0x"], "disturbed<m>x"),
     (["--preset", "huge"], "invalid choice"),
     (["--jobs", "0"], "must be an integer >= 1"),
     (["--vec-env", "threads"], "invalid choice"),
@@ -214,8 +217,11 @@ def test_real_cli_exit_status_and_help():
     ok = subprocess.run([sys.executable, "train.py", "--help"], cwd=ROOT, capture_output=True,
                         text=True, timeout=60)
     assert ok.returncode == 0
-    for line in train._field_docs(train.Args).values():
-        assert line.split()[0] in ok.stdout
+    cli = {f.name for f in dataclasses.fields(train.Args) if f.metadata.get("cli", True)}
+    assert {"condition_by_env", "n_envs_by_run"}.isdisjoint(cli)  # set by presets only
+    for name, line in train._field_docs(train.Args).items():
+        if name in cli:
+            assert line.split()[0] in ok.stdout
     for flag in ("--env", "--timesteps", "--seeds", "--n-seeds", "--algo", "--train-condition",
                  "--n-envs", "--eval-episodes", "--out", "--demo", "--preset", "evaluate"):
         assert flag in ok.stdout
@@ -233,6 +239,14 @@ def test_seeds_and_presets():
     full = train.parse_args(["--preset", "full"])
     assert len(full.seeds) >= 3 and full.env == "all" and full.resume
     assert set(full.train_condition) <= {"disturbed", "curriculum"}
+    assert full.condition_by_env == {e: [c] for e, c in train.FULL_CONDITIONS.items()}
+    assert full.n_envs_by_run == train.FULL_N_ENVS
+    given = train.parse_args(["--preset", "full", "--train-condition", "curriculum",
+                              "--n-envs", "3"])
+    assert given.condition_by_env == {} and given.n_envs_by_run == {}  # explicit wins
+    assert train.parse_args([]).condition_by_env == {}
+    assert train.parse_args(["--train-condition", "disturbed1.5x"]).train_condition == [
+        "disturbed1.5x"]
     assert train.parse_args(["--preset", "full", "--seeds", "5"]).seeds == [5]  # explicit wins
     demo = train.parse_args(["--demo"])
     assert demo.demo and demo.seeds == [0] and demo.eval_episodes == 10
@@ -251,3 +265,38 @@ def test_out_that_is_a_file_fails_cleanly(sub, tiny_run, tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "--out" in err and "a_file" in err
+
+
+class _Stop(Exception):
+    pass
+
+
+def _planned_jobs(argv, monkeypatch):
+    """The training jobs main_train would run for argv (stopped before any training)."""
+    seen = []
+
+    def fake_run_jobs(fn, jobs, n, label):
+        seen.extend(jobs)
+        raise _Stop
+
+    monkeypatch.setattr(train, "run_jobs", fake_run_jobs)
+    with pytest.raises(_Stop):
+        train.main_train(train.parse_args(argv))
+    return seen
+
+
+def test_full_preset_plans_the_hopper_at_its_own_condition(tmp_path, monkeypatch):
+    jobs = _planned_jobs(["--preset", "full", "--out", str(tmp_path / "f")], monkeypatch)
+    assert len(jobs) == 30
+    for j in jobs:
+        if j.env_id == "slip_envs/Hopper-v0":
+            assert j.condition == "disturbed1.5x"
+            assert j.n_envs == (2 if j.algo == "ppo" else None)
+            assert j.out_dir.endswith(f"Hopper-v0/{j.algo}/disturbed1.5x/seed{j.seed}")
+        else:
+            assert j.condition == "curriculum" and j.n_envs is None
+    hop_ppo = next(j for j in jobs if j.env_id == "slip_envs/Hopper-v0" and j.algo == "ppo")
+    assert hop_ppo.timesteps == train.FULL_TIMESTEPS[("ppo", "slip_envs/Hopper-v0")]
+    mine = _planned_jobs(["--preset", "full", "--train-condition", "nominal", "--out",
+                          str(tmp_path / "g")], monkeypatch)
+    assert {j.condition for j in mine} == {"nominal"}
