@@ -26,6 +26,7 @@ def test_training_without_tensorboard_leaves_no_temp_folder(tmp_path, monkeypatc
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)  # conftest's; SB3 would use it instead
     assert tempfile.gettempdir() == str(scratch)
     for algo in ("ppo", "sac"):
         rl.train("slip_envs/SLIP-v0", algo, tmp_path / algo, timesteps=64, seed=1,
