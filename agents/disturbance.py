@@ -102,9 +102,13 @@ def levels(env_id: str, multiples: tuple[float, ...] = ROUGH_MULTIPLES) -> np.nd
     return np.asarray(multiples, dtype=np.float64) * disturbance(env_id).rough
 
 
+#: the named training conditions and their level as a multiple of the rough level
+#: (None: the curriculum's changes during training)
+_CONDITION_MULTIPLES: dict[str, float | None] = {"nominal": 0.0, "disturbed": 1.0,
+                                                 "curriculum": None}
 #: the training conditions of ``train.py`` and :func:`slip_envs.agents.rl.train`, besides
 #: ``disturbed<m>x``
-CONDITIONS: tuple[str, ...] = ("nominal", "disturbed", "curriculum")
+CONDITIONS: tuple[str, ...] = tuple(_CONDITION_MULTIPLES)
 _DISTURBED_AT = re.compile(r"disturbed(\d+(?:\.\d+)?)x")
 
 
@@ -113,8 +117,8 @@ def condition_multiple(condition: Any) -> float | None:
     0 for "nominal", 1 for "disturbed", m for "disturbed<m>x" (e.g. "disturbed1.5x":
     every training episode at 1.5× the rough level; m > 0), None for "curriculum" (its
     level changes during training). ValueError for anything else."""
-    if condition in CONDITIONS:
-        return {"nominal": 0.0, "disturbed": 1.0, "curriculum": None}[condition]
+    if condition in _CONDITION_MULTIPLES:
+        return _CONDITION_MULTIPLES[condition]
     m = _DISTURBED_AT.fullmatch(condition) if isinstance(condition, str) else None
     if m is None or not 0.0 < float(m.group(1)) < math.inf:
         raise ValueError(f"unknown training condition {condition!r}; choose from "

@@ -170,9 +170,9 @@ def frontier(env_id: str, learned: dict[str, list[tuple[int, Policy]]] | None = 
     best_in_share = {}
     for n, f in family.items():
         ok = [p for p in f if p.ret.mean() >= RETURN_SHARE * ref]
-        best_in_share[n] = (None if not ok else
-                            {"raise": max(ok, key=lambda p: p.auc.mean()).raise_by,
-                             "auc": float(max(p.auc.mean() for p in ok))})
+        top = max(ok, key=lambda p: p.auc.mean()) if ok else None
+        best_in_share[n] = (None if top is None else
+                            {"raise": top.raise_by, "auc": float(top.auc.mean())})
     return {
         "env_id": env_id, "n_episodes": n_episodes, "eval_seed": eval_seed,
         "multiples": list(ROUGH_MULTIPLES),
@@ -191,8 +191,8 @@ def frontier(env_id: str, learned: dict[str, list[tuple[int, Policy]]] | None = 
 
 
 def plot_frontier(res: dict[str, Any], path: Path) -> None:
-    """AUC against nominal return share: the family's lines (raise labels in cm), the
-    named baselines, the learned seeds, and the target box shaded."""
+    """AUC against nominal return share: the family's lines (raise labels in cm; raise 0
+    is the nominal baseline), the learned seeds, and the target box shaded."""
     from slip_envs.agents.figures import _legend_outside, _plt, _slug, _style
 
     plt = _plt()

@@ -240,44 +240,47 @@ class Grid:
     def actions(self, n: int = N_ACTIONS) -> np.ndarray:
         return np.linspace(-self.dx_max, self.dx_max, n)
 
+    def clipped(self, policy: Policy | None, X: np.ndarray) -> np.ndarray:
+        """``policy``'s foot placement at every row of X, clipped to the action box as the
+        env clips it; zeros for no policy."""
+        if policy is None:
+            return np.zeros(X.shape[0])
+        return np.clip(policy.action_batch(X)[:, 0], -self.dx_max, self.dx_max)
+
 
 def value_iteration(grid: Grid, horizon: int = HORIZON, policy: Policy | None = None,
-                    n_actions: int = N_ACTIONS, ref: Policy | None = None) -> list[np.ndarray]:
-    """[W_0, …, W_{horizon−1}]: W_k(z) = E_w[1{|θ'| ≤ limit} V_k(z + A e₂ w)], with V_k the
-    optimal (``policy`` None) or ``policy``'s survival probability over k strides. The
-    survival over k+1 strides from x is then W_k(A x + B u(x))."""
+                    n_actions: int = N_ACTIONS, ref: Policy | None = None) -> np.ndarray:
+    """W_{horizon−1}, from W_k(z) = E_w[1{|θ'| ≤ limit} V_k(z + A e₂ w)], with V_k the
+    optimal (``policy`` None; ties towards ``ref``) or ``policy``'s survival probability
+    over k strides. The survival over ``horizon`` strides from x is then
+    W(A x + B u(x)) (:func:`survival_from`)."""
     X = grid.points()
     shape = (grid.theta.size, grid.theta_dot.size)
     V = np.ones(shape)
-    Ws = []
     us = grid.actions(n_actions)
-    fixed = None if policy is None else np.clip(policy.action_batch(X)[:, 0], -grid.dx_max,
-                                                 grid.dx_max)
-    refs = (np.zeros(X.shape[0]) if ref is None
-            else np.clip(ref.action_batch(X)[:, 0], -grid.dx_max, grid.dx_max))
-    for _ in range(horizon):
-        W = grid.kick_expectation(V)
-        Ws.append(W)
+    fixed = None if policy is None else grid.clipped(policy, X)
+    refs = grid.clipped(ref, X)
+    W = grid.kick_expectation(V)
+    for _ in range(horizon - 1):
         if fixed is None:
             V = _greedy(W, *grid.w_axes, grid.A, grid.B, us, X, refs)[0].reshape(shape)
         else:
             V = _evaluate(W, *grid.w_axes, grid.A, grid.B, X, fixed).reshape(shape)
-    return Ws
+        W = grid.kick_expectation(V)
+    return W
 
 
-def survival_from(grid: Grid, Ws: list[np.ndarray], X0: np.ndarray,
+def survival_from(grid: Grid, W: np.ndarray, X0: np.ndarray,
                   policy: Policy | None = None, n_actions: int = N_ACTIONS,
                   ref: Policy | None = None) -> np.ndarray:
-    """Survival probability over len(Ws) strides from each row of X0 (optimal, or of
-    ``policy`` when given: then Ws must come from the same policy's evaluation)."""
+    """Survival probability from each row of X0 over the strides ``W`` was computed for
+    (:func:`value_iteration`): optimal, or ``policy``'s when given (then W must come from
+    the same policy's evaluation)."""
     X0 = as_batch(X0)
-    W = Ws[-1]
     if policy is None:
-        refs = (np.zeros(X0.shape[0]) if ref is None
-                else np.clip(ref.action_batch(X0)[:, 0], -grid.dx_max, grid.dx_max))
-        return _greedy(W, *grid.w_axes, grid.A, grid.B, grid.actions(n_actions), X0, refs)[0]
-    u = np.clip(policy.action_batch(X0)[:, 0], -grid.dx_max, grid.dx_max)
-    return _evaluate(W, *grid.w_axes, grid.A, grid.B, X0, u)
+        return _greedy(W, *grid.w_axes, grid.A, grid.B, grid.actions(n_actions), X0,
+                       grid.clipped(ref, X0))[0]
+    return _evaluate(W, *grid.w_axes, grid.A, grid.B, X0, grid.clipped(policy, X0))
 
 
 class CeilingPolicy(Policy):
@@ -295,10 +298,9 @@ class CeilingPolicy(Policy):
         self.name = name
 
     def action_batch(self, states: Any) -> np.ndarray:
-        X = as_batch(states)[:, :2]
-        refs = np.clip(self.ref.action_batch(X)[:, 0], -self.grid.dx_max, self.grid.dx_max)
-        return _greedy(self.W, *self.grid.w_axes, self.grid.A, self.grid.B, self.us,
-                       np.ascontiguousarray(X, dtype=np.float64), refs)[1].reshape(-1, 1)
+        X = np.ascontiguousarray(as_batch(states)[:, :2], dtype=np.float64)
+        return _greedy(self.W, *self.grid.w_axes, self.grid.A, self.grid.B, self.us, X,
+                       self.grid.clipped(self.ref, X))[1].reshape(-1, 1)
 
     def action(self, state: np.ndarray) -> np.ndarray:
         return self.action_batch(np.asarray(state, dtype=np.float64).reshape(1, -1))[0]
@@ -364,14 +366,14 @@ def ceiling(multiples: tuple[float, ...] = ROUGH_MULTIPLES, mc_episodes: int = 1
     for m in multiples:
         sigma = float(m) * d.rough
         g = Grid.for_env(env, sigma, **grid_kw)
-        Ws = value_iteration(g, ref=ref)
+        W = value_iteration(g, ref=ref)
         row: dict[str, Any] = {"multiple": float(m), "level": sigma,
-                               "ceiling_grid": float(survival_from(g, Ws, X0, ref=ref).mean())}
+                               "ceiling_grid": float(survival_from(g, W, X0, ref=ref).mean())}
         for n, p in base.items():
             row[f"{n}_grid"] = float(survival_from(g, value_iteration(g, policy=p), X0,
                                                    policy=p).mean())
         if mc_episodes > 0:
-            opt.append(_monte_carlo(CeilingPolicy(g, Ws[-1], ref), sigma, mc_episodes,
+            opt.append(_monte_carlo(CeilingPolicy(g, W, ref), sigma, mc_episodes,
                                     eval_seed))
             row["survival_optimal_mc"] = float(opt[-1].mean())
             for n, p in base.items():

@@ -94,6 +94,16 @@ def slipper_gait(model: Model, target: Any, state_guess: Any = None, action_gues
     return fp.state, fp.action
 
 
+def _target_gait(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    """The periodic gait (x*, u*) through the env's target apex, shot from its nominal
+    state (and, with a pitch-rate action, the default gait's action)."""
+    from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
+
+    e = env.unwrapped
+    u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
+    return slipper_gait(e.model, e.target, e.nominal_state(), u_guess)
+
+
 def baselines(env: gym.Env) -> dict[str, Policy]:
     """``fixed_angle`` (FixedAction(u*)) and ``lqr`` (LinearFeedback) at the env's target
     gait, and ``lqr_raised``: the *raised-target rule* (fixed before any learned
@@ -105,11 +115,7 @@ def baselines(env: gym.Env) -> dict[str, Policy]:
     e = env.unwrapped
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
-    guess = e.nominal_state()
-    from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
-
-    u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
-    xs, us = slipper_gait(e.model, e.target, guess, u_guess)
+    xs, us = _target_gait(env)
     if (us < low).any() or (us > high).any():
         raise ValueError(f"the gait's action {us.tolist()} lies outside the action box "
                          f"[{low.tolist()}, {high.tolist()}]")
@@ -128,10 +134,7 @@ def raised(env: gym.Env, raise_by: float, xs: Any = None, us: Any = None) -> dic
     low = e.action_space.low.astype(np.float64)
     high = e.action_space.high.astype(np.float64)
     if xs is None or us is None:
-        from slip_envs.envs.slipper import DEFAULT_GAIT_ACTION
-
-        u_guess = (np.array(DEFAULT_GAIT_ACTION) if len(e.model.action_names) == 2 else None)
-        xs, us = slipper_gait(e.model, e.target, e.nominal_state(), u_guess)
+        xs, us = _target_gait(env)
     r = float(raise_by)
     target = np.asarray(e.target, dtype=np.float64) + [r, 0.0]
     if e.model.conserves_energy:  # no hip work: trade the COM's speed for height, as SLIP

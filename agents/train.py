@@ -54,12 +54,12 @@ from pathlib import Path
 from typing import Any
 
 import slip_envs
+from slip_envs.agents.disturbance import CONDITIONS, condition_multiple  # noqa: F401
 from slip_envs.analysis._cli import int_arg
 
 #: fraction of each env's default PPO budget used by --demo
 DEMO_FRACTION = 0.5
-#: the training conditions (besides disturbed<m>x) and algorithms
-CONDITIONS = ("nominal", "disturbed", "curriculum")
+#: the algorithms (the training conditions: slip_envs.agents.disturbance.CONDITIONS)
 ALGOS = ("ppo", "sac")
 #: the full preset's learners and training condition (chosen by the tuning runs of
 #: agents/TUNING.md, at other seeds than the preset's): both learners, the curriculum,
@@ -169,18 +169,16 @@ def _field_docs(cls: type) -> dict[str, str]:
 
 
 _positive_int = int_arg(1, what="value")
+_seed = int_arg(0, 2**31 - 1, what="seed")
 
 
 def _condition(text: str) -> str:
     """A --train-condition value: nominal, disturbed, disturbed<m>x or curriculum."""
-    from slip_envs.agents.disturbance import condition_multiple
-
     try:
         condition_multiple(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
-_seed = int_arg(0, 2**31 - 1, what="seed")
 
 
 def _env_id(allow_all: bool):
@@ -578,8 +576,7 @@ def main_train(args: Args) -> int:
             "seeds": list(args.seeds), "eval_seed": args.eval_seed,
             "eval_episodes": args.eval_episodes,
             "multiples": list(next(iter(results.values())).multiples) if results else [],
-            "algos": list(args.algo), "train_conditions": list(dict.fromkeys(
-                j.condition for j in train_jobs)),
+            "algos": list(args.algo), "train_conditions": conditions,
             "preset": args.preset}
     write_report(out, meta, results, entries, skipped, failed)
     print(f"wrote {out / 'report.json'} and {out / 'report.md'} in {seconds:.1f} s", flush=True)

@@ -62,21 +62,21 @@ def test_one_stride_optimum(env):
     (survival 2Φ(L/(A12 σ)) − 1), else it saturates towards it (bilinear interpolation
     of W on a 161-point pitch grid: error ≈ dθ²/8 · W'' < 1e-3)."""
     grid = hc.Grid.for_env(env, SIGMA, n_theta=161, n_theta_dot=61)
-    Ws = hc.value_iteration(grid, horizon=1)
+    W = hc.value_iteration(grid, horizon=1)
     a12, b1, L, u_max = grid.A[0, 1], grid.B[0], grid.limit, grid.dx_max
     best = 2 * norm.cdf(L / (a12 * SIGMA)) - 1
     x_ok = np.array([[0.05, 0.2]])  # centring needs |u| < u_max
-    np.testing.assert_allclose(hc.survival_from(grid, Ws, x_ok), [best], atol=1e-3)
+    np.testing.assert_allclose(hc.survival_from(grid, W, x_ok), [best], atol=1e-3)
     x_far = np.array([[0.35, 1.0]])  # θ + A12 θ̇ = 0.554: u_max leaves an offset
     off = 0.35 + a12 * 1.0 + b1 * u_max
     exact = norm.cdf((L - off) / (a12 * SIGMA)) - norm.cdf((-L - off) / (a12 * SIGMA))
-    np.testing.assert_allclose(hc.survival_from(grid, Ws, x_far), [exact], atol=1e-3)
+    np.testing.assert_allclose(hc.survival_from(grid, W, x_far), [exact], atol=1e-3)
     x_out = np.array([[0.4, 1.0]])  # even u_max leaves the pre-kick pitch beyond the limit
     off = 0.4 + a12 * 1.0 + b1 * u_max
     assert off > L
     exact = norm.cdf((L - off) / (a12 * SIGMA)) - norm.cdf((-L - off) / (a12 * SIGMA))
     assert exact > 0.4
-    np.testing.assert_allclose(hc.survival_from(grid, Ws, x_out), [exact], atol=1e-3)
+    np.testing.assert_allclose(hc.survival_from(grid, W, x_out), [exact], atol=1e-3)
 
 
 def test_the_optimum_bounds_every_baseline(env, grid):
@@ -125,16 +125,16 @@ def test_ceiling_policy_is_greedy_with_deadbeat_ties(env):
     grid's step); with kicks it maximises the survival probability."""
     ref = baselines(env)["deadbeat_pd"]
     g0 = hc.Grid.for_env(env, 0.0, n_theta=41, n_theta_dot=61)
-    pol = hc.CeilingPolicy(g0, hc.value_iteration(g0, horizon=3, ref=ref)[-1], ref)
+    pol = hc.CeilingPolicy(g0, hc.value_iteration(g0, horizon=3, ref=ref), ref)
     x = np.array([[0.0, 0.0], [0.02, -0.05], [-0.1, 0.3]])
     step = 2 * g0.dx_max / (hc.N_ACTIONS - 1)
     np.testing.assert_allclose(pol.action_batch(x), ref.action_batch(x), atol=step / 2 + 1e-12)
     assert pol(np.array([0.0, 0.0])).shape == (1,)
     g = hc.Grid.for_env(env, SIGMA, n_theta=41, n_theta_dot=61)
-    Ws = hc.value_iteration(g, horizon=3, ref=ref)
-    best = hc.survival_from(g, Ws, x, ref=ref)
-    u = hc.CeilingPolicy(g, Ws[-1], ref).action_batch(x)[:, 0]
-    np.testing.assert_allclose(hc._evaluate(Ws[-1], *g.w_axes, g.A, g.B, x, u), best, atol=1e-12)
+    W = hc.value_iteration(g, horizon=3, ref=ref)
+    best = hc.survival_from(g, W, x, ref=ref)
+    u = hc.CeilingPolicy(g, W, ref).action_batch(x)[:, 0]
+    np.testing.assert_allclose(hc._evaluate(W, *g.w_axes, g.A, g.B, x, u), best, atol=1e-12)
 
 
 def test_bad_inputs(env):
